@@ -1,0 +1,127 @@
+"""The station interface: what a session process drives, one control period at a time.
+
+A station owns a MuJoCo plant, a virtual patient and its controllers. The session
+process (``backend.worker.session_process``) calls, per trial::
+
+    station.begin_trial(index)
+    while not station.trial_finished:
+        tick = station.tick()          # exactly one control period
+    result = station.end_trial()       # metrics + samples; updates ILC memory
+
+and, from any thread, ``station.estop()`` which must zero every stimulation and
+motor command at once (the plant's ``ctrl`` is cleared in the call itself and
+stays cleared by the safety supervisor until ``reset_estop()``).
+
+Nothing here knows about the web application.
+"""
+
+from __future__ import annotations
+
+import abc
+from dataclasses import dataclass, field
+import numpy as np
+import numpy.typing as npt
+
+__all__ = ["BodyPose", "SafetyEvent", "Station", "TrialResult", "Tick"]
+
+FloatArray = npt.NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class SafetyEvent:
+    """A safety trip or limit action, reported as a session event (never a crash)."""
+
+    cause: str  # "estop" | "pulse_width_clipped" | "torque_clipped" | "speed" | "workspace" | ...
+    detail: str
+    t: float
+
+
+@dataclass(frozen=True)
+class Tick:
+    """What happened in one control period."""
+
+    t: float  # time since trial start, s
+    phase: str  # "wait" | "move" | "hold"
+    error: float  # current tracking error in the station's ``error_unit``
+    commands: dict[str, float]  # e.g. {"pw_deltoid_us": ..., "pw_triceps_us": ...}
+    events: list[SafetyEvent] = field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class TrialResult:
+    """A finished trial: scalar metrics and the per-sample time series."""
+
+    index: int
+    rms_error: float  # headline error in ``Station.error_unit``
+    joint_rms_error: dict[str, float]  # per joint, same unit
+    metrics: dict[str, float]  # every other scalar metric, names with unit suffixes
+    samples: dict[str, FloatArray]  # columns documented in ``Station.sample_schema``
+    duration_s: float
+
+
+@dataclass(frozen=True)
+class BodyPose:
+    name: str
+    position: FloatArray  # (3,) m, world frame
+    wxyz: FloatArray  # (4,) unit quaternion
+
+
+class Station(abc.ABC):
+    """One simulated rehabilitation station. Subclasses: see ``sim.stations``."""
+
+    kind: str
+    control_period_s: float
+    error_unit: str
+    #: column name -> (unit, description); the schema of ``TrialResult.samples``
+    sample_schema: dict[str, tuple[str, str]]
+
+    @abc.abstractmethod
+    def begin_trial(self, index: int) -> None: ...
+
+    @abc.abstractmethod
+    def tick(self) -> Tick: ...
+
+    @property
+    @abc.abstractmethod
+    def trial_finished(self) -> bool: ...
+
+    @property
+    @abc.abstractmethod
+    def trial_duration_s(self) -> float: ...
+
+    @abc.abstractmethod
+    def end_trial(self) -> TrialResult: ...
+
+    @abc.abstractmethod
+    def abort_trial(self) -> None:
+        """Discard the trial in progress; the ILC memory is left as it was."""
+
+    @abc.abstractmethod
+    def estop(self) -> None:
+        """Latch the e-stop and zero every command now (thread-safe)."""
+
+    @abc.abstractmethod
+    def reset_estop(self) -> None:
+        """Clear the latch. Never starts motion by itself."""
+
+    @property
+    @abc.abstractmethod
+    def estopped(self) -> bool: ...
+
+    @abc.abstractmethod
+    def commands_zeroed(self) -> bool:
+        """True when every stimulation and motor command applied to the plant is zero."""
+
+    @abc.abstractmethod
+    def get_state(self) -> dict[str, FloatArray]:
+        """Learning memory (ILC feedforward etc.) as named arrays, for resume."""
+
+    @abc.abstractmethod
+    def set_state(self, state: dict[str, FloatArray]) -> None: ...
+
+    @abc.abstractmethod
+    def body_poses(self) -> list[BodyPose]: ...
+
+    @abc.abstractmethod
+    def reference_position(self) -> FloatArray:
+        """Where the reference sphere is now (world frame, m)."""
