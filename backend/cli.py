@@ -1,0 +1,200 @@
+"""The `rehab` command."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import secrets
+import signal
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _alembic_config(url: str | None = None) -> Any:
+    from alembic.config import Config
+
+    cfg = Config(str(ROOT / "alembic.ini"))
+    cfg.set_main_option("script_location", str(ROOT / "migrations"))
+    if url:
+        cfg.attributes["url"] = url
+    return cfg
+
+
+def migrate(revision: str = "head", *, down: bool = False, url: str | None = None) -> None:
+    from alembic import command
+
+    cfg = _alembic_config(url)
+    if down:
+        command.downgrade(cfg, revision)
+    else:
+        command.upgrade(cfg, revision)
+
+
+def _bootstrap_admin() -> None:
+    from backend.auth.service import count_users, create_user
+    from backend.db import get_sessionmaker
+
+    with get_sessionmaker()() as db:
+        if count_users(db=db) > 0:
+            return
+        password = secrets.token_urlsafe(16)
+        create_user(db=db, email="admin@localhost", password=password, role="admin")
+    print("=" * 64, flush=True)
+    print("First start: created the admin account (shown once, keep it):", flush=True)
+    print("  email:    admin@localhost", flush=True)
+    print(f"  password: {password}", flush=True)
+    print("=" * 64, flush=True)
+
+
+def cmd_serve(args: argparse.Namespace) -> int:
+    import uvicorn
+
+    from backend.config import get_settings
+
+    settings = get_settings()  # refuses a weak secret in production before anything starts
+    migrate()
+    _bootstrap_admin()
+    worker: subprocess.Popen[bytes] | None = None
+    if settings.start_worker and not args.no_worker:
+        worker = subprocess.Popen([sys.executable, "-m", "backend.cli", "worker"], env=os.environ)
+    try:
+        from backend.app import create_app
+
+        uvicorn.run(
+            create_app(),
+            host=args.host or settings.host,
+            port=args.port or settings.port,
+            ws="websockets-sansio",
+            ws_per_message_deflate=False,
+            log_level="info",
+        )
+    finally:
+        if worker is not None and worker.poll() is None:
+            worker.send_signal(signal.SIGINT)
+            try:
+                worker.wait(15)
+            except subprocess.TimeoutExpired:
+                worker.kill()
+    return 0
+
+
+def cmd_api(args: argparse.Namespace) -> int:
+    """The API alone (scale-out: workers run elsewhere)."""
+    args.no_worker = True
+    return cmd_serve(args)
+
+
+def cmd_worker(args: argparse.Namespace) -> int:
+    import logging
+
+    from backend.config import get_settings
+    from backend.worker import tasks  # noqa: F401  (registers the tasks)
+    from backend.worker.queue import huey
+
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s worker %(message)s")
+    threads = args.threads or get_settings().worker_threads
+    consumer = huey.create_consumer(
+        workers=threads,
+        worker_type="thread",
+        periodic=False,
+        initial_delay=0.05,
+        backoff=1.15,
+        max_delay=0.5,
+    )
+    consumer.run()
+    return 0
+
+
+def cmd_migrate(args: argparse.Namespace) -> int:
+    if args.downgrade:
+        migrate(args.downgrade, down=True)
+    else:
+        migrate(args.revision)
+    return 0
+
+
+def cmd_create_user(args: argparse.Namespace) -> int:
+    from backend.auth.service import create_user
+    from backend.db import get_sessionmaker
+
+    migrate()
+    try:
+        with get_sessionmaker()() as db:
+            user = create_user(db=db, email=args.email, password=args.password, role=args.role)
+    except ValueError as exc:
+        print(f"rehab create-user: {exc}", file=sys.stderr)
+        return 2
+    print(f"created {user.role} {user.email} (id {user.id})")
+    return 0
+
+
+def cmd_openapi(_args: argparse.Namespace) -> int:
+    from backend.app import create_app
+
+    print(json.dumps(create_app(start_reaper=False).openapi(), indent=2))
+    return 0
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    from backend.bench import run_bench
+
+    return run_bench(args)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="rehab", description=__doc__)
+    sub = p.add_subparsers(dest="command", required=True)
+
+    s = sub.add_parser("serve", help="API + dashboard + a worker child (embedded default)")
+    s.add_argument("--host", default=None)
+    s.add_argument("--port", type=int, default=None)
+    s.add_argument("--no-worker", action="store_true", help="do not start a worker child")
+    s.set_defaults(func=cmd_serve)
+
+    a = sub.add_parser("api", help="the API only (scale-out)")
+    a.add_argument("--host", default=None)
+    a.add_argument("--port", type=int, default=None)
+    a.set_defaults(func=cmd_api)
+
+    w = sub.add_parser("worker", help="a Huey consumer running sessions")
+    w.add_argument("--threads", type=int, default=None, help="sessions at once")
+    w.set_defaults(func=cmd_worker)
+
+    m = sub.add_parser("migrate", help="apply database migrations")
+    m.add_argument("revision", nargs="?", default="head")
+    m.add_argument("--downgrade", metavar="REV", default=None, help="e.g. base or -1")
+    m.set_defaults(func=cmd_migrate)
+
+    u = sub.add_parser("create-user", help="create an account")
+    u.add_argument("--email", required=True)
+    u.add_argument("--password", required=True)
+    u.add_argument("--role", required=True, choices=["admin", "therapist", "researcher"])
+    u.set_defaults(func=cmd_create_user)
+
+    o = sub.add_parser("openapi", help="print the OpenAPI schema")
+    o.set_defaults(func=cmd_openapi)
+
+    b = sub.add_parser("bench", help="benchmarks, printed as JSON")
+    b.add_argument("suite", nargs="?", default="platform", choices=["platform"])
+    b.add_argument("--json", action="store_true", help="JSON on stdout (the only format)")
+    b.add_argument("--estop-samples", type=int, default=40)
+    b.add_argument("--skip-scaled", action="store_true")
+    b.set_defaults(func=cmd_bench)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args))
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

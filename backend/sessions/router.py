@@ -1,0 +1,184 @@
+"""Session routes: create, read, trials, events, control and the live telemetry socket."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Depends, WebSocket, WebSocketDisconnect, status
+from fastapi.concurrency import run_in_threadpool
+
+from backend.config import get_settings
+from backend.db import get_sessionmaker
+from backend.deps import Clinician, CurrentUser, SessionDep, authenticate_connection
+from backend.patients.router import PatientDep
+from backend.sessions import service
+from backend.sessions.models import ACTIVE_STATUSES, RehabSession
+from backend.sessions.schemas import (
+    ControlRequest,
+    EventList,
+    EventRead,
+    ProtocolCatalog,
+    ProtocolInfo,
+    SessionCreate,
+    SessionList,
+    SessionRead,
+    TrialList,
+    TrialRead,
+)
+from backend.worker import bus
+from sim.stations import PROTOCOLS
+
+router = APIRouter(tags=["sessions"])
+
+
+def valid_session(session_id: int, db: SessionDep, _user: CurrentUser) -> RehabSession:
+    return service.get_or_raise(db=db, session_id=session_id)
+
+
+SessionRowDep = Annotated[RehabSession, Depends(valid_session)]
+
+
+@router.get("/protocols", response_model=ProtocolCatalog)
+def list_protocols(_user: CurrentUser) -> ProtocolCatalog:
+    """Station kinds and the JSON schema (with defaults) of each one's protocol."""
+    return ProtocolCatalog(
+        data=[
+            ProtocolInfo(
+                kind=kind,
+                title=service.PROTOCOL_TITLES.get(kind, kind),
+                json_schema=model.model_json_schema(),
+                defaults=model().model_dump(mode="json"),
+            )
+            for kind, model in sorted(PROTOCOLS.items())
+        ]
+    )
+
+
+@router.post("/sessions", response_model=SessionRead, status_code=status.HTTP_201_CREATED)
+def create_session(body: SessionCreate, db: SessionDep, user: Clinician) -> SessionRead:
+    """Queue a session; a worker picks it up."""
+    from backend.worker.tasks import enqueue_session
+
+    row = service.create(db=db, body=body, created_by_id=user.id)
+    enqueue_session(row.id)
+    return service.session_read(row)
+
+
+@router.get("/sessions/{session_id}", response_model=SessionRead)
+def get_session(row: SessionRowDep) -> SessionRead:
+    """Status, progress and the viewer address of one session."""
+    return service.session_read(row)
+
+
+@router.get("/patients/{patient_id}/sessions", response_model=SessionList)
+def list_patient_sessions(patient: PatientDep, db: SessionDep) -> SessionList:
+    """A patient's sessions, newest first."""
+    rows, count = service.list_for_patient(db=db, patient_id=patient.id)
+    return SessionList(data=[service.session_read(r) for r in rows], count=count)
+
+
+@router.get("/sessions/{session_id}/trials", response_model=TrialList)
+def list_trials(row: SessionRowDep, db: SessionDep) -> TrialList:
+    """The session's finished trials, in order."""
+    rows = service.trials(db=db, session_id=row.id)
+    return TrialList(data=[TrialRead.model_validate(t) for t in rows], count=len(rows))
+
+
+@router.get("/sessions/{session_id}/events", response_model=EventList)
+def list_events(row: SessionRowDep, db: SessionDep) -> EventList:
+    """What happened in the session: starts, control commands, safety trips."""
+    rows = service.events(db=db, session_id=row.id)
+    return EventList(data=[EventRead.model_validate(e) for e in rows], count=len(rows))
+
+
+@router.post("/sessions/{session_id}/control", response_model=SessionRead)
+def control_session(
+    body: ControlRequest, row: SessionRowDep, db: SessionDep, user: Clinician
+) -> SessionRead:
+    """Pause, resume, stop, e-stop or reset a session."""
+    return service.session_read(
+        service.control(db=db, row=row, command=body.command, user_id=user.id)
+    )
+
+
+def _load(session_id: int) -> dict[str, Any] | None:
+    with get_sessionmaker()() as db:
+        row = db.get(RehabSession, session_id)
+        if row is None:
+            return None
+        return {
+            "status": row.status,
+            "trials_done": row.trials_done,
+            "control_address": row.control_address,
+        }
+
+
+@router.websocket("/sessions/{session_id}/live")
+async def live(websocket: WebSocket, session_id: int) -> None:
+    """Telemetry frames (trial, phase, error, commands) at 10-25 Hz, newest first."""
+    user = await run_in_threadpool(authenticate_connection, websocket)
+    if user is None:
+        await websocket.close(code=4401, reason="not logged in")
+        return
+    info = await run_in_threadpool(_load, session_id)
+    if info is None:
+        await websocket.close(code=4404, reason="session not found")
+        return
+    await websocket.accept()
+    settings = get_settings()
+    latest: dict[str, Any] = {}
+    fresh = asyncio.Event()
+
+    async def pump() -> None:
+        while True:
+            info = await run_in_threadpool(_load, session_id)
+            if info is None:
+                return
+            latest["status"] = {
+                "type": "status",
+                "status": info["status"],
+                "trials_done": info["trials_done"],
+            }
+            fresh.set()
+            if info["status"] not in ACTIVE_STATUSES:
+                return
+            if info["status"] != "queued" and (info["control_address"] or settings.redis_url):
+                async for frame in bus.telemetry(
+                    session_id=session_id,
+                    control_address=info["control_address"],
+                    redis_url=settings.redis_url,
+                ):
+                    if frame.get("type") == "idle":
+                        break
+                    latest["frame"] = frame
+                    fresh.set()
+            await asyncio.sleep(1.0)
+
+    pump_task = asyncio.create_task(pump())
+    try:
+        while True:
+            try:
+                await asyncio.wait_for(fresh.wait(), timeout=5.0)
+            except TimeoutError:
+                if pump_task.done():
+                    break
+                continue
+            fresh.clear()
+            for key in ("status", "frame"):
+                msg = latest.pop(key, None)
+                if msg is not None:
+                    await websocket.send_text(json.dumps(msg))
+            if pump_task.done() and not latest:
+                break
+            await asyncio.sleep(1 / 25)  # at most 25 messages per second per client
+    except (WebSocketDisconnect, RuntimeError):
+        pass
+    finally:
+        pump_task.cancel()
+        with contextlib.suppress(asyncio.CancelledError, Exception):
+            await pump_task
+        with contextlib.suppress(RuntimeError):
+            await websocket.close()

@@ -1,0 +1,99 @@
+"""Session, trial and control bodies."""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+Pacing = Literal["live", "batch"]
+Status = Literal[
+    "queued", "running", "paused", "estopped", "completed", "stopped", "interrupted", "failed"
+]
+Command = Literal["pause", "resume", "stop", "estop", "reset"]
+
+
+class SessionCreate(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    patient_id: int = Field(ge=1)
+    kind: str = Field(min_length=1, max_length=40, description="station kind, see /api/protocols")
+    pacing: Pacing = "live"
+    protocol: dict[str, Any] = Field(
+        default_factory=dict, description="validated by the kind's protocol schema"
+    )
+
+
+class SessionRead(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+    id: int
+    patient_id: int
+    kind: str
+    pacing: Pacing
+    protocol: dict[str, Any]
+    status: Status
+    trials_total: int
+    trials_done: int
+    current_trial: int | None
+    viewer_url: str | None
+    error_unit: str
+    created_at: datetime
+    started_at: datetime | None
+    finished_at: datetime | None
+    worker_id: str | None
+    lease_until: datetime | None
+    detail: str | None
+
+
+class SessionList(BaseModel):
+    data: list[SessionRead]
+    count: int
+
+
+class TrialRead(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+    id: int
+    session_id: int
+    index: int
+    rms_error: float
+    error_unit: str
+    joint_rms_error: dict[str, float]
+    metrics: dict[str, float]
+    duration_s: float
+    started_at: datetime
+    ended_at: datetime
+
+
+class TrialList(BaseModel):
+    data: list[TrialRead]
+    count: int
+
+
+class EventRead(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+    id: int
+    session_id: int
+    at: datetime
+    kind: str
+    detail: str
+
+
+class EventList(BaseModel):
+    data: list[EventRead]
+    count: int
+
+
+class ControlRequest(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    command: Command
+
+
+class ProtocolInfo(BaseModel):
+    kind: str
+    title: str
+    json_schema: dict[str, Any]
+    defaults: dict[str, Any]
+
+
+class ProtocolCatalog(BaseModel):
+    data: list[ProtocolInfo]

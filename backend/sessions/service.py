@@ -1,0 +1,190 @@
+"""Session logic: create, read, control. The running part lives in ``backend.worker``."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from fastapi import HTTPException, status
+from pydantic import BaseModel, ValidationError
+from sqlalchemy import func, select, update
+from sqlalchemy.orm import Session
+
+from backend.config import get_settings
+from backend.db import utcnow
+from backend.patients import service as patients
+from backend.sessions.models import ACTIVE_STATUSES, RehabSession, SessionEvent, Trial
+from backend.sessions.schemas import SessionCreate, SessionRead
+from backend.worker import bus
+from sim.stations import PROTOCOLS
+
+PROTOCOL_TITLES = {
+    "exo3d_fes": "3-D reaching with FES of anterior deltoid and triceps (paper 003, 3-D)",
+}
+
+
+def protocol_model(kind: str) -> type[BaseModel]:
+    try:
+        return PROTOCOLS[kind]
+    except KeyError:
+        raise HTTPException(
+            status.HTTP_422_UNPROCESSABLE_CONTENT,
+            [
+                {
+                    "loc": ["body", "kind"],
+                    "type": "enum",
+                    "msg": f"unknown station kind {kind!r}; known: {', '.join(sorted(PROTOCOLS))}",
+                }
+            ],
+        ) from None
+
+
+def validate_protocol(kind: str, protocol: dict[str, Any]) -> BaseModel:
+    model = protocol_model(kind)
+    try:
+        return model.model_validate(protocol)
+    except ValidationError as exc:
+        detail = [
+            {"loc": ["body", "protocol", *err["loc"]], "msg": err["msg"], "type": err["type"]}
+            for err in exc.errors(include_url=False, include_context=False, include_input=False)
+        ]
+        raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, detail) from None
+
+
+def session_read(row: RehabSession) -> SessionRead:
+    viewer = (
+        f"/viser/{row.id}/"
+        if row.viewer_address and row.status in ("running", "paused", "estopped")
+        else None
+    )
+    data = {c: getattr(row, c) for c in SessionRead.model_fields if c != "viewer_url"}
+    return SessionRead(**data, viewer_url=viewer)
+
+
+def get_or_raise(*, db: Session, session_id: int) -> RehabSession:
+    row = db.get(RehabSession, session_id)
+    if row is None:
+        raise HTTPException(status.HTTP_404_NOT_FOUND, f"session {session_id} not found")
+    return row
+
+
+def create(*, db: Session, body: SessionCreate, created_by_id: int) -> RehabSession:
+    patients.get_or_raise(db=db, patient_id=body.patient_id)
+    protocol = validate_protocol(body.kind, body.protocol)
+    row = RehabSession(
+        patient_id=body.patient_id,
+        kind=body.kind,
+        pacing=body.pacing,
+        protocol=protocol.model_dump(mode="json"),
+        trials_total=int(protocol.trials),
+        created_by_id=created_by_id,
+        status="queued",
+    )
+    db.add(row)
+    db.flush()
+    db.add(SessionEvent(session_id=row.id, kind="created", detail=f"{body.kind}, {body.pacing}"))
+    db.commit()
+    return row
+
+
+def list_for_patient(*, db: Session, patient_id: int) -> tuple[list[RehabSession], int]:
+    stmt = select(RehabSession).where(RehabSession.patient_id == patient_id)
+    rows = list(db.scalars(stmt.order_by(RehabSession.created_at.desc(), RehabSession.id.desc())))
+    return rows, len(rows)
+
+
+def trials(*, db: Session, session_id: int) -> list[Trial]:
+    return list(
+        db.scalars(select(Trial).where(Trial.session_id == session_id).order_by(Trial.index))
+    )
+
+
+def events(*, db: Session, session_id: int) -> list[SessionEvent]:
+    return list(
+        db.scalars(
+            select(SessionEvent)
+            .where(SessionEvent.session_id == session_id)
+            .order_by(SessionEvent.id)
+        )
+    )
+
+
+def count_trials(*, db: Session, session_id: int) -> int:
+    return (
+        db.scalar(select(func.count()).select_from(Trial).where(Trial.session_id == session_id))
+        or 0
+    )
+
+
+def _conflict(msg: str) -> HTTPException:
+    return HTTPException(status.HTTP_409_CONFLICT, msg)
+
+
+def _set_status_if(*, db: Session, row: RehabSession, expected: str, **values: Any) -> bool:
+    result = db.execute(
+        update(RehabSession)
+        .where(RehabSession.id == row.id, RehabSession.status == expected)
+        .values(**values)
+    )
+    db.commit()
+    db.refresh(row)
+    return bool(getattr(result, "rowcount", 0) == 1)
+
+
+def control(*, db: Session, row: RehabSession, command: str, user_id: int) -> RehabSession:
+    """Apply a control command; the running process decides for running sessions."""
+    from backend.worker.tasks import enqueue_session
+
+    if row.status == "queued":
+        if command == "stop" and _set_status_if(
+            db=db, row=row, expected="queued", status="stopped", finished_at=utcnow()
+        ):
+            db.add(SessionEvent(session_id=row.id, kind="stop", detail="stopped before it started"))
+            db.commit()
+            return row
+        if row.status == "queued":
+            raise _conflict(
+                f"cannot {command} a queued session: it has not started yet (only stop fits)"
+            )
+    if row.status == "interrupted":
+        if command == "resume" and _set_status_if(
+            db=db,
+            row=row,
+            expected="interrupted",
+            status="queued",
+            detail=None,
+            worker_id=None,
+            lease_until=None,
+        ):
+            db.add(
+                SessionEvent(
+                    session_id=row.id,
+                    kind="resume",
+                    detail=f"continues from trial {row.trials_done + 1}",
+                )
+            )
+            db.commit()
+            enqueue_session(row.id)
+            return row
+        if command == "stop" and _set_status_if(
+            db=db, row=row, expected="interrupted", status="stopped", finished_at=utcnow()
+        ):
+            return row
+        raise _conflict(f"cannot {command} an interrupted session (resume or stop fit)")
+    if row.status not in ACTIVE_STATUSES:
+        raise _conflict(f"cannot {command} a session that is {row.status}: it has ended")
+    settings = get_settings()
+    try:
+        ack = bus.send_control(
+            session_id=row.id,
+            control_address=row.control_address,
+            redis_url=settings.redis_url,
+            command=command,
+        )
+    except bus.BusError as exc:
+        raise HTTPException(
+            status.HTTP_503_SERVICE_UNAVAILABLE, f"session process not reachable: {exc}"
+        ) from exc
+    if not ack.get("ok"):
+        raise _conflict(str(ack.get("error", "command refused")))
+    db.refresh(row)
+    return row

@@ -1,0 +1,251 @@
+"""Control and telemetry between the API and session processes.
+
+Two transports with one interface:
+
+- embedded (no ``REHAB_REDIS_URL``): each session process listens on a private TCP
+  address (``rehab_session.control_address``) speaking line-delimited JSON;
+- scaled: Redis Streams. Control commands go to ``rehab:session:{id}:control`` and are
+  acknowledged on a per-request reply list; telemetry frames are ``XADD``-ed to
+  ``rehab:session:{id}:telemetry`` with ``MAXLEN ~ 200``.
+
+Telemetry is latest-frame-wins: a reader that falls behind skips to the newest
+frame, so a slow browser never slows the simulation.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import secrets
+import socket
+import socketserver
+import threading
+from collections.abc import AsyncIterator, Callable
+from typing import Any
+
+import redis
+import redis.asyncio as aioredis
+
+Ack = dict[str, Any]
+ControlHandler = Callable[[str], Ack]
+
+
+class BusError(RuntimeError):
+    """The session process could not be reached or did not answer in time."""
+
+
+def _control_key(session_id: int) -> str:
+    return f"rehab:session:{session_id}:control"
+
+
+def _telemetry_key(session_id: int) -> str:
+    return f"rehab:session:{session_id}:telemetry"
+
+
+# --------------------------------------------------------------------------- session side
+
+
+class SessionEndpoint:
+    """The session process's end of the bus."""
+
+    def __init__(self, session_id: int, redis_url: str | None, host: str) -> None:
+        self.session_id = session_id
+        self._redis_url = redis_url
+        self._host = host
+        self._latest: dict[str, Any] | None = None
+        self._seq = 0
+        self._cond = threading.Condition()
+        self._closed = threading.Event()
+        self._server: socketserver.ThreadingTCPServer | None = None
+        self._redis: redis.Redis | None = None
+        self._threads: list[threading.Thread] = []
+
+    def start(self, on_control: ControlHandler) -> str | None:
+        """Start listening; returns the TCP address in embedded mode, else None."""
+        if self._redis_url:
+            self._redis = redis.Redis.from_url(self._redis_url)
+            self._redis.delete(_control_key(self.session_id))
+            t = threading.Thread(target=self._redis_control_loop, args=(on_control,), daemon=True)
+            t.start()
+            self._threads.append(t)
+            return None
+        endpoint = self
+
+        class Handler(socketserver.StreamRequestHandler):
+            def handle(self) -> None:
+                line = self.rfile.readline(65536)
+                try:
+                    msg = json.loads(line)
+                except ValueError:
+                    return
+                if msg.get("op") == "control":
+                    ack = on_control(str(msg.get("command", "")))
+                    self.wfile.write(json.dumps(ack).encode() + b"\n")
+                elif msg.get("op") == "subscribe":
+                    endpoint._serve_subscriber(self.wfile)
+
+        class Server(socketserver.ThreadingTCPServer):
+            daemon_threads = True
+            allow_reuse_address = True
+
+        self._server = Server((self._host, 0), Handler)
+        t = threading.Thread(target=self._server.serve_forever, daemon=True)
+        t.start()
+        self._threads.append(t)
+        host, port = self._server.server_address[:2]
+        return f"{host}:{port}"
+
+    def _serve_subscriber(self, wfile: Any) -> None:
+        seen = -1
+        while not self._closed.is_set():
+            with self._cond:
+                if self._seq == seen and not self._closed.is_set():
+                    self._cond.wait(1.0)
+                frame, seen_now = self._latest, self._seq
+            if frame is None or seen_now == seen:
+                continue
+            seen = seen_now
+            try:
+                wfile.write(json.dumps(frame).encode() + b"\n")
+                wfile.flush()
+            except OSError:
+                return
+
+    def _redis_control_loop(self, on_control: ControlHandler) -> None:
+        assert self._redis is not None
+        last = "0-0"
+        key = _control_key(self.session_id)
+        while not self._closed.is_set():
+            try:
+                resp = self._redis.xread({key: last}, block=500, count=10)
+            except redis.RedisError:
+                if self._closed.wait(0.5):
+                    return
+                continue
+            for _stream, entries in resp or []:
+                for entry_id, fields in entries:
+                    last = entry_id.decode() if isinstance(entry_id, bytes) else entry_id
+                    command = fields.get(b"command", b"").decode()
+                    reply_to = fields.get(b"reply_to", b"").decode()
+                    ack = on_control(command)
+                    if reply_to:
+                        pipe = self._redis.pipeline()
+                        pipe.rpush(reply_to, json.dumps(ack))
+                        pipe.expire(reply_to, 30)
+                        pipe.execute()
+
+    def publish(self, frame: dict[str, Any]) -> None:
+        """Offer a telemetry frame; readers get the newest one."""
+        if self._redis is not None:
+            with contextlib.suppress(redis.RedisError):
+                self._redis.xadd(
+                    _telemetry_key(self.session_id),
+                    {"frame": json.dumps(frame)},
+                    maxlen=200,
+                    approximate=True,
+                )
+            return
+        with self._cond:
+            self._latest = frame
+            self._seq += 1
+            self._cond.notify_all()
+
+    def close(self) -> None:
+        self._closed.set()
+        with self._cond:
+            self._cond.notify_all()
+        if self._server is not None:
+            self._server.shutdown()
+            self._server.server_close()
+        if self._redis is not None:
+            with contextlib.suppress(redis.RedisError):
+                self._redis.expire(_telemetry_key(self.session_id), 60)
+            self._redis.close()
+
+
+# --------------------------------------------------------------------------- API side
+
+
+def send_control(
+    *,
+    session_id: int,
+    control_address: str | None,
+    redis_url: str | None,
+    command: str,
+    timeout_s: float = 5.0,
+) -> Ack:
+    """Deliver a control command to a running session process and wait for its ack."""
+    if redis_url:
+        client = redis.Redis.from_url(redis_url)
+        try:
+            reply_to = f"rehab:reply:{secrets.token_hex(8)}"
+            client.xadd(
+                _control_key(session_id),
+                {"command": command, "reply_to": reply_to},
+                maxlen=1000,
+                approximate=True,
+            )
+            got = client.blpop([reply_to], timeout=timeout_s)
+        except redis.RedisError as exc:
+            raise BusError(f"redis: {exc}") from exc
+        finally:
+            client.close()
+        if got is None:
+            raise BusError("the session process did not acknowledge in time")
+        return dict(json.loads(got[1]))
+    if not control_address:
+        raise BusError("the session process has no control address yet")
+    host, _, port = control_address.rpartition(":")
+    try:
+        with socket.create_connection((host, int(port)), timeout=timeout_s) as sock:
+            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            sock.sendall(json.dumps({"op": "control", "command": command}).encode() + b"\n")
+            data = sock.makefile("rb").readline(65536)
+    except OSError as exc:
+        raise BusError(f"session process unreachable: {exc}") from exc
+    if not data:
+        raise BusError("the session process closed the connection")
+    return dict(json.loads(data))
+
+
+async def telemetry(
+    *, session_id: int, control_address: str | None, redis_url: str | None
+) -> AsyncIterator[dict[str, Any]]:
+    """Yield the newest telemetry frames of a session until its process goes away."""
+    if redis_url:
+        client = aioredis.Redis.from_url(redis_url)
+        key = _telemetry_key(session_id)
+        last = "$"
+        try:
+            while True:
+                resp = await client.xread({key: last}, block=1000)
+                if not resp:
+                    yield {"type": "idle"}
+                    continue
+                entries = resp[0][1]
+                entry_id, fields = entries[-1]  # latest wins
+                last = entry_id.decode() if isinstance(entry_id, bytes) else entry_id
+                yield dict(json.loads(fields[b"frame"]))
+        finally:
+            await client.aclose()
+        return
+    if not control_address:
+        return
+    host, _, port = control_address.rpartition(":")
+    try:
+        reader, writer = await asyncio.open_connection(host, int(port), limit=1 << 20)
+    except OSError:
+        return
+    try:
+        writer.write(b'{"op": "subscribe"}\n')
+        await writer.drain()
+        while True:
+            line = await reader.readline()
+            if not line:
+                return
+            yield dict(json.loads(line))
+    finally:
+        writer.close()
+        with contextlib.suppress(OSError):
+            await writer.wait_closed()

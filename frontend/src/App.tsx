@@ -1,0 +1,33 @@
+import { Link, Navigate, Route, Routes } from "react-router-dom";
+import Layout from "./components/Layout";
+import LoginPage from "./pages/LoginPage";
+import PatientsPage from "./pages/PatientsPage";
+import PatientPage from "./pages/PatientPage";
+import SessionPage from "./pages/SessionPage";
+
+function NotFound() {
+  return (
+    <section>
+      <h1>Page not found</h1>
+      <p>
+        <Link to="/patients">Back to the patient list</Link>
+      </p>
+    </section>
+  );
+}
+
+export default function App() {
+  return (
+    <Routes>
+      <Route path="/login" element={<LoginPage />} />
+      <Route element={<Layout />}>
+        <Route index element={<PatientsPage />} />
+        <Route path="patients" element={<PatientsPage />} />
+        <Route path="patients/:id" element={<PatientPage />} />
+        <Route path="sessions/:id" element={<SessionPage />} />
+        <Route path="index.html" element={<Navigate to="/" replace />} />
+        <Route path="*" element={<NotFound />} />
+      </Route>
+    </Routes>
+  );
+}

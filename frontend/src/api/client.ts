@@ -1,0 +1,182 @@
+// The single place that talks HTTP to the backend. Components never import this
+// directly; they use the hooks in ./queries.ts.
+import createClient, { type Middleware } from "openapi-fetch";
+import type { components, paths } from "./schema";
+
+export type Schemas = components["schemas"];
+export type UserRead = Schemas["UserRead"];
+export type LoginRequest = Schemas["LoginRequest"];
+export type LoginResponse = Schemas["LoginResponse"];
+export type PatientRead = Schemas["PatientRead"];
+export type PatientList = Schemas["PatientList"];
+export type PatientCreate = Schemas["PatientCreate"];
+export type SessionRead = Schemas["SessionRead"];
+export type SessionList = Schemas["SessionList"];
+export type SessionCreate = Schemas["SessionCreate"];
+export type SessionStatus = SessionRead["status"];
+export type Pacing = SessionCreate["pacing"];
+export type ProtocolInfo = Schemas["ProtocolInfo"];
+export type ProtocolCatalog = Schemas["ProtocolCatalog"];
+export type TrialRead = Schemas["TrialRead"];
+export type TrialList = Schemas["TrialList"];
+export type EventRead = Schemas["EventRead"];
+export type EventList = Schemas["EventList"];
+export type ControlRequest = Schemas["ControlRequest"];
+export type ControlCommand = ControlRequest["command"];
+
+export const CSRF_COOKIE = "rehab_csrf";
+const UNSAFE_METHODS = new Set(["POST", "PUT", "PATCH", "DELETE"]);
+
+export function readCookie(name: string): string | null {
+  for (const part of document.cookie.split(";")) {
+    const eq = part.indexOf("=");
+    if (eq < 0) continue;
+    if (part.slice(0, eq).trim() === name) {
+      return decodeURIComponent(part.slice(eq + 1).trim());
+    }
+  }
+  return null;
+}
+
+/** Send the user to the login page, remembering where they were. */
+export function redirectToLogin(): void {
+  const here = window.location.pathname + window.location.search;
+  if (window.location.pathname === "/login") return;
+  window.location.assign(`/login?next=${encodeURIComponent(here)}`);
+}
+
+const authMiddleware: Middleware = {
+  onRequest({ request }) {
+    if (UNSAFE_METHODS.has(request.method.toUpperCase())) {
+      const token = readCookie(CSRF_COOKIE);
+      if (token) request.headers.set("X-CSRF-Token", token);
+    }
+    return request;
+  },
+  onResponse({ request, response }) {
+    // A failed login is a 401 too; the login form shows that one itself.
+    const isLogin = new URL(request.url, window.location.origin).pathname === "/api/auth/login";
+    if (response.status === 401 && !isLogin) redirectToLogin();
+    return response;
+  },
+};
+
+export const client = createClient<paths>({ baseUrl: "", credentials: "same-origin" });
+client.use(authMiddleware);
+
+/** Error thrown by every API helper; `messages` are human-readable lines from `detail`. */
+export class ApiError extends Error {
+  readonly status: number;
+  readonly messages: string[];
+  /** Field name -> messages, for 422 validation errors (last `loc` element). */
+  readonly fieldErrors: Record<string, string[]>;
+
+  constructor(status: number, body: unknown) {
+    const { messages, fieldErrors } = parseDetail(status, body);
+    super(messages.join("; "));
+    this.name = "ApiError";
+    this.status = status;
+    this.messages = messages;
+    this.fieldErrors = fieldErrors;
+  }
+}
+
+function parseDetail(
+  status: number,
+  body: unknown,
+): { messages: string[]; fieldErrors: Record<string, string[]> } {
+  const fieldErrors: Record<string, string[]> = {};
+  const detail =
+    body !== null && typeof body === "object" && "detail" in body
+      ? (body as { detail: unknown }).detail
+      : undefined;
+  if (typeof detail === "string" && detail) return { messages: [detail], fieldErrors };
+  if (Array.isArray(detail)) {
+    const messages: string[] = [];
+    for (const item of detail) {
+      if (item === null || typeof item !== "object") continue;
+      const loc = Array.isArray((item as { loc?: unknown }).loc)
+        ? ((item as { loc: unknown[] }).loc.filter((p) => p !== "body") as (string | number)[])
+        : [];
+      const msg = String((item as { msg?: unknown }).msg ?? "invalid value");
+      const field = loc.length ? String(loc[loc.length - 1]) : "";
+      messages.push(field ? `${loc.join(".")}: ${msg}` : msg);
+      if (field) (fieldErrors[field] ??= []).push(msg);
+    }
+    if (messages.length) return { messages, fieldErrors };
+  }
+  return { messages: [`Request failed (HTTP ${status})`], fieldErrors };
+}
+
+interface FetchResult<T> {
+  data?: T;
+  error?: unknown;
+  response: Response;
+}
+
+function unwrap<T>(result: FetchResult<T>): T {
+  if (!result.response.ok || result.error !== undefined) {
+    throw new ApiError(result.response.status, result.error);
+  }
+  return result.data as T;
+}
+
+// Endpoints with an id in the path: the generated spec may call the placeholder
+// {id}, {patient_id} or {session_id}. The id is put into the URL here, so these
+// calls go through the same openapi-fetch client (and middleware) whatever the
+// parameter is named; the result types come from the named component schemas.
+type LooseInit = { body?: unknown };
+type LooseCall = (url: string, init?: LooseInit) => Promise<FetchResult<unknown>>;
+const looseGet = client.GET as unknown as LooseCall;
+const loosePost = client.POST as unknown as LooseCall;
+const idUrl = (prefix: string, id: number, suffix = "") =>
+  `${prefix}/${encodeURIComponent(String(id))}${suffix}`;
+
+async function getById<T>(prefix: string, id: number, suffix = ""): Promise<T> {
+  return unwrap((await looseGet(idUrl(prefix, id, suffix))) as FetchResult<T>);
+}
+
+export const api = {
+  async login(body: LoginRequest): Promise<LoginResponse> {
+    return unwrap(await client.POST("/api/auth/login", { body }));
+  },
+  async logout(): Promise<void> {
+    const { response } = await client.POST("/api/auth/logout");
+    if (!response.ok && response.status !== 401) throw new ApiError(response.status, undefined);
+  },
+  async me(): Promise<UserRead> {
+    return unwrap(await client.GET("/api/auth/me"));
+  },
+  async listPatients(q: string, offset: number, limit = 50): Promise<PatientList> {
+    return unwrap(
+      await client.GET("/api/patients", {
+        params: { query: q ? { q, limit, offset } : { limit, offset } },
+      }),
+    );
+  },
+  async createPatient(body: PatientCreate): Promise<PatientRead> {
+    return unwrap(await client.POST("/api/patients", { body }));
+  },
+  getPatient: (id: number) => getById<PatientRead>("/api/patients", id),
+  patientSessions: (id: number) => getById<SessionList>("/api/patients", id, "/sessions"),
+  async protocols(): Promise<ProtocolCatalog> {
+    return unwrap(await client.GET("/api/protocols"));
+  },
+  async createSession(body: SessionCreate): Promise<SessionRead> {
+    return unwrap(await client.POST("/api/sessions", { body }));
+  },
+  getSession: (id: number) => getById<SessionRead>("/api/sessions", id),
+  sessionTrials: (id: number) => getById<TrialList>("/api/sessions", id, "/trials"),
+  sessionEvents: (id: number) => getById<EventList>("/api/sessions", id, "/events"),
+  async control(id: number, command: ControlCommand): Promise<SessionRead> {
+    const body: ControlRequest = { command };
+    const result = await loosePost(idUrl("/api/sessions", id, "/control"), { body });
+    return unwrap(result as FetchResult<SessionRead>);
+  },
+};
+
+/** ws:// or wss:// URL of a session's live stream on this origin. */
+export function liveSocketUrl(sessionId: number): string {
+  const proto = window.location.protocol === "https:" ? "wss:" : "ws:";
+  return `${proto}//${window.location.host}/api/sessions/${encodeURIComponent(String(sessionId))}/live`;
+}

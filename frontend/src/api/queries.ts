@@ -1,0 +1,285 @@
+// TanStack Query hooks: the only API surface the components use.
+import { useEffect, useRef, useState } from "react";
+import {
+  keepPreviousData,
+  useMutation,
+  useQuery,
+  useQueryClient,
+  type QueryClient,
+} from "@tanstack/react-query";
+import {
+  ApiError,
+  api,
+  liveSocketUrl,
+  type ControlCommand,
+  type LoginRequest,
+  type PatientCreate,
+  type SessionCreate,
+  type SessionRead,
+  type SessionStatus,
+} from "./client";
+
+export const ACTIVE_STATUSES: readonly SessionStatus[] = ["queued", "running", "paused", "estopped"];
+export const isActive = (status: SessionStatus | string | undefined): boolean =>
+  status !== undefined && (ACTIVE_STATUSES as readonly string[]).includes(status);
+
+const POLL_MS = 2000;
+
+export const keys = {
+  me: ["me"] as const,
+  patients: (q: string, offset: number) => ["patients", q, offset] as const,
+  patientsAll: ["patients"] as const,
+  patient: (id: number) => ["patient", id] as const,
+  patientSessions: (id: number) => ["patient", id, "sessions"] as const,
+  protocols: ["protocols"] as const,
+  session: (id: number) => ["session", id] as const,
+  trials: (id: number) => ["session", id, "trials"] as const,
+  events: (id: number) => ["session", id, "events"] as const,
+};
+
+function sessionIsActive(qc: QueryClient, id: number): boolean {
+  return isActive(qc.getQueryData<SessionRead>(keys.session(id))?.status);
+}
+
+// ---- auth -----------------------------------------------------------------
+
+export function useMe() {
+  return useQuery({
+    queryKey: keys.me,
+    queryFn: api.me,
+    retry: false,
+    staleTime: 60_000,
+  });
+}
+
+export function useLogin() {
+  const qc = useQueryClient();
+  return useMutation<Awaited<ReturnType<typeof api.login>>, ApiError, LoginRequest>({
+    mutationFn: api.login,
+    onSuccess: (res) => {
+      qc.clear();
+      qc.setQueryData(keys.me, res.user);
+    },
+  });
+}
+
+/** Logs out, then reloads on /login so no patient data stays in memory. */
+export function useLogout() {
+  return useMutation<void, ApiError, void>({
+    mutationFn: api.logout,
+    onSettled: () => window.location.assign("/login"),
+  });
+}
+
+// ---- patients ---------------------------------------------------------------
+
+export function usePatients(q: string, offset: number) {
+  return useQuery({
+    queryKey: keys.patients(q, offset),
+    queryFn: () => api.listPatients(q, offset),
+    placeholderData: keepPreviousData,
+  });
+}
+
+export function useCreatePatient() {
+  const qc = useQueryClient();
+  return useMutation<Awaited<ReturnType<typeof api.createPatient>>, ApiError, PatientCreate>({
+    mutationFn: api.createPatient,
+    onSuccess: (patient) => {
+      qc.setQueryData(keys.patient(patient.id), patient);
+      void qc.invalidateQueries({ queryKey: keys.patientsAll });
+    },
+  });
+}
+
+export function usePatient(id: number) {
+  return useQuery({
+    queryKey: keys.patient(id),
+    queryFn: () => api.getPatient(id),
+    enabled: Number.isFinite(id),
+  });
+}
+
+export function usePatientSessions(id: number) {
+  return useQuery({
+    queryKey: keys.patientSessions(id),
+    queryFn: () => api.patientSessions(id),
+    enabled: Number.isFinite(id),
+    refetchInterval: (query) =>
+      query.state.data?.data.some((s) => isActive(s.status)) ? POLL_MS * 2 : false,
+  });
+}
+
+// ---- protocols & sessions -----------------------------------------------------
+
+export function useProtocols() {
+  return useQuery({ queryKey: keys.protocols, queryFn: api.protocols, staleTime: 5 * 60_000 });
+}
+
+export function useCreateSession() {
+  const qc = useQueryClient();
+  return useMutation<SessionRead, ApiError, SessionCreate>({
+    mutationFn: api.createSession,
+    onSuccess: (session) => {
+      qc.setQueryData(keys.session(session.id), session);
+      void qc.invalidateQueries({ queryKey: keys.patientSessions(session.patient_id) });
+    },
+  });
+}
+
+export function useSession(id: number) {
+  return useQuery({
+    queryKey: keys.session(id),
+    queryFn: () => api.getSession(id),
+    enabled: Number.isFinite(id),
+    refetchInterval: (query) => (isActive(query.state.data?.status) ? POLL_MS : false),
+  });
+}
+
+export function useTrials(id: number) {
+  const qc = useQueryClient();
+  return useQuery({
+    queryKey: keys.trials(id),
+    queryFn: () => api.sessionTrials(id),
+    enabled: Number.isFinite(id),
+    refetchInterval: () => (sessionIsActive(qc, id) ? POLL_MS : false),
+  });
+}
+
+export function useSessionEvents(id: number) {
+  const qc = useQueryClient();
+  return useQuery({
+    queryKey: keys.events(id),
+    queryFn: () => api.sessionEvents(id),
+    enabled: Number.isFinite(id),
+    refetchInterval: () => (sessionIsActive(qc, id) ? POLL_MS : false),
+  });
+}
+
+export function useControl(id: number) {
+  const qc = useQueryClient();
+  return useMutation<SessionRead, ApiError, ControlCommand>({
+    mutationFn: (command) => api.control(id, command),
+    onSuccess: (session) => {
+      qc.setQueryData(keys.session(id), session);
+    },
+    onSettled: () => {
+      void qc.invalidateQueries({ queryKey: keys.session(id) });
+    },
+  });
+}
+
+// ---- live stream -------------------------------------------------------------------
+
+export interface LiveFrame {
+  type: "frame";
+  trial: number;
+  phase: string;
+  t: number;
+  error: number;
+  commands: Record<string, number>;
+  status: string;
+}
+
+export interface LiveStatus {
+  type: "status";
+  status: string;
+  trials_done: number;
+}
+
+export type LiveMessage = LiveFrame | LiveStatus;
+export type LiveConnection = "idle" | "connecting" | "open" | "closed";
+
+function parseLive(raw: unknown): LiveMessage | null {
+  if (typeof raw !== "string") return null;
+  try {
+    const msg = JSON.parse(raw) as { type?: unknown };
+    if (msg && (msg.type === "frame" || msg.type === "status")) return msg as LiveMessage;
+  } catch {
+    /* ignore malformed messages */
+  }
+  return null;
+}
+
+/**
+ * Subscribe to /api/sessions/{id}/live while `active`. Calls `onMessage` for each
+ * message, refreshes the session/trials/events queries on status changes, and
+ * reconnects with exponential backoff (0.5 s .. 10 s) when the socket closes while
+ * the session is still active.
+ */
+export function useLiveSession(
+  id: number,
+  active: boolean,
+  onMessage: (msg: LiveMessage) => void,
+): LiveConnection {
+  const qc = useQueryClient();
+  const [state, setState] = useState<LiveConnection>("idle");
+  const handler = useRef(onMessage);
+  useEffect(() => {
+    handler.current = onMessage;
+  }, [onMessage]);
+
+  useEffect(() => {
+    if (!active || !Number.isFinite(id)) {
+      setState("idle");
+      return;
+    }
+    let ws: WebSocket | null = null;
+    let timer: number | undefined;
+    let delay = 500;
+    let stopped = false;
+    let lastStatus: string | undefined;
+    let lastDone: number | undefined;
+
+    const refresh = () => {
+      void qc.invalidateQueries({ queryKey: keys.session(id) });
+      void qc.invalidateQueries({ queryKey: keys.trials(id) });
+      void qc.invalidateQueries({ queryKey: keys.events(id) });
+    };
+
+    const connect = () => {
+      if (stopped) return;
+      setState("connecting");
+      ws = new WebSocket(liveSocketUrl(id));
+      ws.onopen = () => {
+        delay = 500;
+        setState("open");
+      };
+      ws.onmessage = (ev: MessageEvent) => {
+        const msg = parseLive(ev.data);
+        if (!msg) return;
+        const done = msg.type === "status" ? msg.trials_done : lastDone;
+        if (msg.status !== lastStatus || done !== lastDone) {
+          if (lastStatus !== undefined || msg.type === "status") refresh();
+          lastStatus = msg.status;
+          lastDone = done;
+        }
+        handler.current(msg);
+      };
+      ws.onclose = (ev: CloseEvent) => {
+        ws = null;
+        if (stopped) return;
+        setState("closed");
+        refresh();
+        // 4401 not logged in / 4404 no such session: retrying will not help.
+        if (ev.code === 4401 || ev.code === 4404) return;
+        // The effect is torn down (and stops retrying) once the session is no
+        // longer active, so a plain retry here is enough.
+        timer = window.setTimeout(connect, delay);
+        delay = Math.min(delay * 2, 10_000);
+      };
+    };
+
+    connect();
+    return () => {
+      stopped = true;
+      window.clearTimeout(timer);
+      if (ws) {
+        ws.onclose = null;
+        ws.close();
+      }
+    };
+  }, [id, active, qc]);
+
+  return state;
+}

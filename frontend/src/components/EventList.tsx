@@ -1,0 +1,24 @@
+import type { EventRead } from "../api/client";
+import { fmtTime } from "../format";
+
+export default function EventList({ events }: { events: EventRead[] }) {
+  const newestFirst = [...events].sort((a, b) => (a.at < b.at ? 1 : a.at > b.at ? -1 : b.id - a.id));
+  return (
+    <section className="card" aria-labelledby="events-title">
+      <h2 id="events-title">Events</h2>
+      {newestFirst.length === 0 ? (
+        <p className="muted">No events yet.</p>
+      ) : (
+        <ol className="events" data-testid="event-list">
+          {newestFirst.map((e) => (
+            <li key={e.id} data-testid="event-row">
+              <time dateTime={e.at}>{fmtTime(e.at)}</time>
+              <span className={`event-kind event-${e.kind}`}>{e.kind}</span>
+              <span>{e.detail}</span>
+            </li>
+          ))}
+        </ol>
+      )}
+    </section>
+  );
+}

@@ -1,0 +1,90 @@
+import { useEffect, useRef } from "react";
+import uPlot from "uplot";
+
+export interface LineChartProps {
+  xs: number[];
+  ys: number[];
+  xLabel: string;
+  yLabel: string;
+  seriesLabel: string;
+  height: number;
+  color: string;
+  testId: string;
+  /** Draw points only (e.g. one value per trial). */
+  points?: boolean;
+  ariaLabel: string;
+  /** Fixed x range (e.g. 0.5 .. trials_total + 0.5); default: fit the data. */
+  xRange?: [number, number];
+  /** Whole-number x ticks only (trial numbers). */
+  integerX?: boolean;
+}
+
+/** A small uPlot line chart; `data-points` on the container = number of points drawn. */
+export default function LineChart(props: LineChartProps) {
+  const { xs, ys, height, testId, ariaLabel } = props;
+  const holder = useRef<HTMLDivElement>(null);
+  const plot = useRef<uPlot | null>(null);
+  const latest = useRef<uPlot.AlignedData>([xs, ys]);
+  latest.current = [xs, ys];
+  const opts = useRef(props);
+  const xRange = useRef(props.xRange);
+  xRange.current = props.xRange;
+
+  useEffect(() => {
+    const el = holder.current;
+    if (!el) return;
+    const { xLabel, yLabel, seriesLabel, color, points, integerX } = opts.current;
+    const options: uPlot.Options = {
+      width: Math.max(200, el.clientWidth),
+      height,
+      scales: {
+        x: {
+          time: false,
+          range: (_u, min, max) => xRange.current ?? [min, max],
+        },
+      },
+      legend: { show: true },
+      cursor: { drag: { x: false, y: false } },
+      axes: [
+        {
+          label: xLabel,
+          stroke: "#1f2933",
+          grid: { stroke: "#e4e7eb" },
+          ...(integerX ? { incrs: [1, 2, 5, 10, 20, 50, 100] } : {}),
+        },
+        { label: yLabel, stroke: "#1f2933", grid: { stroke: "#e4e7eb" }, size: 60 },
+      ],
+      series: [
+        { label: xLabel },
+        {
+          label: seriesLabel,
+          stroke: color,
+          width: 2,
+          points: points ? { show: true, size: 7, fill: color } : { show: false },
+        },
+      ],
+    };
+    const u = new uPlot(options, latest.current, el);
+    plot.current = u;
+    const ro = new ResizeObserver(() => {
+      u.setSize({ width: Math.max(200, el.clientWidth), height });
+    });
+    ro.observe(el);
+    return () => {
+      ro.disconnect();
+      u.destroy();
+      plot.current = null;
+    };
+  }, [height]);
+
+  const [lo, hi] = props.xRange ?? [Number.NaN, Number.NaN];
+  useEffect(() => {
+    plot.current?.setData([xs, ys]);
+  }, [xs, ys, lo, hi]);
+
+  return (
+    <figure className="chart" aria-label={ariaLabel}>
+      <div ref={holder} data-testid={testId} data-points={xs.length} />
+    </figure>
+  );
+}

@@ -1,0 +1,150 @@
+import { useCallback, useState, type ReactNode } from "react";
+import type { TrialRead } from "../api/client";
+import { useLiveSession, type LiveFrame, type LiveMessage } from "../api/queries";
+import { fmtNum } from "../format";
+import LineChart from "./LineChart";
+
+const MAX_POINTS = 600;
+
+interface Trace {
+  trial: number | null;
+  xs: number[];
+  ys: number[];
+}
+
+const EMPTY: Trace = { trial: null, xs: [], ys: [] };
+
+function appendFrame(trace: Trace, f: LiveFrame): Trace {
+  if (!Number.isFinite(f.t) || !Number.isFinite(f.error)) return trace;
+  const last = trace.xs[trace.xs.length - 1];
+  // New trial (or restarted stream): start a fresh trace.
+  if (trace.trial !== f.trial || (last !== undefined && f.t < last)) {
+    return { trial: f.trial, xs: [f.t], ys: [f.error] };
+  }
+  if (last !== undefined && f.t === last) return trace;
+  const xs = trace.xs.length >= MAX_POINTS ? trace.xs.slice(1 - MAX_POINTS) : trace.xs.slice();
+  const ys = trace.ys.length >= MAX_POINTS ? trace.ys.slice(1 - MAX_POINTS) : trace.ys.slice();
+  xs.push(f.t);
+  ys.push(f.error);
+  return { trial: f.trial, xs, ys };
+}
+
+function Readout({ frame, unit }: { frame: LiveFrame | null; unit: string }) {
+  if (!frame) return <p className="muted">Waiting for live data…</p>;
+  const commands = Object.entries(frame.commands ?? {});
+  return (
+    <div data-testid="live-readout">
+      <dl className="facts compact">
+        <div>
+          <dt>Trial</dt>
+          <dd data-testid="live-trial">{frame.trial + 1}</dd>
+        </div>
+        <div>
+          <dt>Phase</dt>
+          <dd data-testid="live-phase">{frame.phase}</dd>
+        </div>
+        <div>
+          <dt>Time</dt>
+          <dd>{fmtNum(frame.t, 2)} s</dd>
+        </div>
+        <div>
+          <dt>Error</dt>
+          <dd data-testid="live-error">
+            {fmtNum(frame.error, 4)} {unit}
+          </dd>
+        </div>
+      </dl>
+      {commands.length > 0 && (
+        <table className="table compact" data-testid="live-commands">
+          <caption>Commands</caption>
+          <tbody>
+            {commands.map(([k, v]) => (
+              <tr key={k}>
+                <th scope="row">{k}</th>
+                <td className="num">{fmtNum(v, 3)}</td>
+              </tr>
+            ))}
+          </tbody>
+        </table>
+      )}
+    </div>
+  );
+}
+
+export default function LivePanel({
+  sessionId,
+  active,
+  unit,
+  trials,
+  trialsTotal,
+  viewer,
+}: {
+  sessionId: number;
+  active: boolean;
+  unit: string;
+  trials: TrialRead[];
+  trialsTotal: number;
+  /** The 3-D view, laid out next to the readout. */
+  viewer: ReactNode;
+}) {
+  const [trace, setTrace] = useState<Trace>(EMPTY);
+  const [frame, setFrame] = useState<LiveFrame | null>(null);
+  const onMessage = useCallback((msg: LiveMessage) => {
+    if (msg.type !== "frame") return;
+    setFrame(msg);
+    setTrace((old) => appendFrame(old, msg));
+  }, []);
+  const conn = useLiveSession(sessionId, active, onMessage);
+
+  const sorted = [...trials].sort((a, b) => a.index - b.index);
+  const rmsXs = sorted.map((t) => t.index + 1);
+  const rmsYs = sorted.map((t) => t.rms_error);
+
+  return (
+    <>
+      <div className="live-row">
+        {viewer}
+        <section className="card readout" aria-labelledby="live-title">
+        <h2 id="live-title">
+          Live {" "}
+          <span className={`conn conn-${conn}`} data-testid="live-connection">
+            {active ? conn : "off"}
+          </span>
+        </h2>
+        <Readout frame={frame} unit={unit} />
+        </section>
+      </div>
+      <section className="card charts" aria-labelledby="charts-title">
+        <h2 id="charts-title">
+          Tracking error{trace.trial !== null ? ` — trial ${trace.trial + 1}` : ""}
+        </h2>
+        <LineChart
+          testId="error-chart"
+          ariaLabel="Tracking error over time in the current trial"
+          xs={trace.xs}
+          ys={trace.ys}
+          xLabel="t (s)"
+          yLabel={`error (${unit})`}
+          seriesLabel="error"
+          color="#0b5cad"
+          height={220}
+        />
+        <h3>RMS error per trial</h3>
+        <LineChart
+          testId="rms-chart"
+          ariaLabel="RMS tracking error of each finished trial"
+          xs={rmsXs}
+          ys={rmsYs}
+          xLabel="trial"
+          yLabel={`RMS (${unit})`}
+          seriesLabel="RMS"
+          color="#b3261e"
+          height={140}
+          points
+          integerX
+          xRange={[0.5, Math.max(trialsTotal, rmsXs.length, 1) + 0.5]}
+        />
+      </section>
+    </>
+  );
+}

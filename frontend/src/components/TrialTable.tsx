@@ -1,0 +1,61 @@
+import type { TrialRead } from "../api/client";
+import { fmtNum } from "../format";
+
+export default function TrialTable({ trials, total }: { trials: TrialRead[]; total: number }) {
+  const sorted = [...trials].sort((a, b) => a.index - b.index);
+  const joints = [...new Set(sorted.flatMap((t) => Object.keys(t.joint_rms_error ?? {})))];
+  const metrics = [...new Set(sorted.flatMap((t) => Object.keys(t.metrics ?? {})))];
+  return (
+    <section className="card" aria-labelledby="trials-title">
+      <h2 id="trials-title">
+        Trials ({sorted.length} / {total})
+      </h2>
+      {sorted.length === 0 ? (
+        <p className="muted">No trial finished yet.</p>
+      ) : (
+        <div className="scroll-x">
+          <table className="table" data-testid="trial-table">
+            <thead>
+              <tr>
+                <th scope="col">Trial</th>
+                <th scope="col" className="num">RMS error</th>
+                <th scope="col" className="num">Duration</th>
+                {joints.map((j) => (
+                  <th scope="col" className="num" key={`j-${j}`}>
+                    {j}
+                  </th>
+                ))}
+                {metrics.map((m) => (
+                  <th scope="col" key={`m-${m}`} className="num metric">
+                    {m}
+                  </th>
+                ))}
+              </tr>
+            </thead>
+            <tbody>
+              {sorted.map((t) => (
+                <tr key={t.id} data-testid="trial-row">
+                  <td>{t.index + 1}</td>
+                  <td className="num">
+                    {fmtNum(t.rms_error, 4)} {t.error_unit}
+                  </td>
+                  <td className="num">{fmtNum(t.duration_s, 2)} s</td>
+                  {joints.map((j) => (
+                    <td className="num" key={`j-${j}`}>
+                      {fmtNum(t.joint_rms_error?.[j], 4)}
+                    </td>
+                  ))}
+                  {metrics.map((m) => (
+                    <td className="num metric" key={`m-${m}`}>
+                      {fmtNum(t.metrics?.[m], 3)}
+                    </td>
+                  ))}
+                </tr>
+              ))}
+            </tbody>
+          </table>
+        </div>
+      )}
+    </section>
+  );
+}

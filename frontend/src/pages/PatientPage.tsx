@@ -1,0 +1,73 @@
+import { Link, useParams } from "react-router-dom";
+import { usePatient, usePatientSessions } from "../api/queries";
+import SessionsTable from "../components/SessionsTable";
+import StartSessionForm from "../components/StartSessionForm";
+import { fmtDateTime, parseId } from "../format";
+
+export default function PatientPage() {
+  const id = parseId(useParams().id);
+  const patient = usePatient(id);
+  const sessions = usePatientSessions(id);
+
+  if (!Number.isFinite(id)) return <p className="error">Invalid patient id.</p>;
+  if (patient.isPending) return <p className="page-status">Loading patient…</p>;
+  if (patient.isError) {
+    return (
+      <section>
+        <p role="alert" className="error">
+          Could not load patient: {patient.error.message}
+        </p>
+        <Link to="/patients">Back to the patient list</Link>
+      </section>
+    );
+  }
+  const p = patient.data;
+  return (
+    <div className="stack">
+      <p>
+        <Link to="/patients">← Patients</Link>
+      </p>
+      <section className="card" aria-labelledby="patient-title">
+        <h1 id="patient-title" data-testid="patient-code-heading">
+          Patient {p.code}
+        </h1>
+        <dl className="facts" data-testid="patient-demographics">
+          <div>
+            <dt>Affected side</dt>
+            <dd>{p.affected_side}</dd>
+          </div>
+          <div>
+            <dt>Birth year</dt>
+            <dd>{p.birth_year ?? "—"}</dd>
+          </div>
+          <div>
+            <dt>Stroke date</dt>
+            <dd>{p.stroke_date ?? "—"}</dd>
+          </div>
+          <div>
+            <dt>Upper arm</dt>
+            <dd>{p.upper_arm_length_m.toFixed(3)} m</dd>
+          </div>
+          <div>
+            <dt>Forearm</dt>
+            <dd>{p.forearm_length_m.toFixed(3)} m</dd>
+          </div>
+          <div>
+            <dt>Registered</dt>
+            <dd>{fmtDateTime(p.created_at)}</dd>
+          </div>
+        </dl>
+      </section>
+      <section className="card" aria-labelledby="sessions-title">
+        <h2 id="sessions-title">Sessions</h2>
+        {sessions.isError && (
+          <p role="alert" className="error">
+            Could not load sessions: {sessions.error.message}
+          </p>
+        )}
+        {sessions.data && <SessionsTable sessions={sessions.data.data} />}
+      </section>
+      <StartSessionForm patientId={p.id} />
+    </div>
+  );
+}

@@ -1,0 +1,286 @@
+"""A 5-DOF human arm in a spring-unweighing exoskeleton (paper 003, eq. (11)).
+
+Built with :class:`mujoco.MjSpec` from the patient's anthropometrics. World frame:
+x forward, y to the patient's left, z up; a right (affected) arm with the
+glenohumeral centre at :data:`SHOULDER_POS`.
+
+Anthropomorphic coordinates q_u = [a, b, c, d, e] (paper 003, Fig. 15(c)):
+
+``a``  plane of elevation / horizontal abduction: rotation about the vertical
+       through the shoulder; 0 = elevation plane straight ahead, positive
+       towards the affected (right, -y) side.
+``b``  elevation in that plane, about the anterior deltoid axis (shoulder
+       flexion); 0 = arm hanging, positive raises the arm. Stimulated: anterior
+       deltoid.
+``c``  humeral axial rotation about the upper arm's long axis; positive =
+       internal rotation of the right arm.
+``d``  forearm pronation/supination about the forearm's long axis; positive =
+       pronation (palm turning down when reaching).
+``e``  elbow flexion; 0 = straight arm, positive flexes. Stimulated: triceps
+       (extension, negative torque).
+
+a, b, c form an intrinsic z-y'-z'' sequence (like ISB's plane of elevation,
+elevation, axial rotation) in the body ``upper_arm``; e is in ``forearm``, d in
+``hand``. MuJoCo orders qpos by the tree, so ``qpos = [a, b, c, e, d]``: use
+:func:`joint_qpos_indices` rather than assuming the order.
+
+The exoskeleton's springs are modelled as a gravity-compensating generalized
+force of ``support_fraction`` times the arm's gravity torque, i.e.
+``K_u(q) = -support_fraction * G_u(q)`` in eq. (11). It is implemented with
+MuJoCo's body ``gravcomp`` (an upward force ``support_fraction * m_i * g`` at
+every segment's COM, which maps through the COM Jacobians to exactly that
+fraction of the gravity torque on every joint, computed in C every step).
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import numpy.typing as npt
+
+from sim.patient import (
+    FOREARM_GYRATION_FRACTION,
+    HAND_GYRATION_FRACTION,
+    JOINT_NAMES,
+    UPPER_ARM_GYRATION_FRACTION,
+    ArmAnthropometrics,
+)
+
+__all__ = [
+    "FES_ACTUATORS",
+    "HOME_POSE",
+    "JOINT_RANGES",
+    "SHOULDER_POS",
+    "VOLUNTARY_ACTUATORS",
+    "build_arm5",
+    "joint_qpos_indices",
+    "joint_dof_indices",
+    "set_voluntary_impedance",
+]
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.intp]
+
+SHOULDER_POS = (0.0, -0.18, 1.25)
+TIMESTEP_S = 0.0025  # 10 physics steps per 40 Hz control period
+JOINT_DAMPING = 0.5  # Nm s/rad (MyoSuite myoElbow)
+#: Reflected inertia of the exoskeleton segments at each joint, kg m^2 (default).
+EXO_ARMATURE = 0.02
+
+#: Joint ranges, rad, order a..e.
+JOINT_RANGES: dict[str, tuple[float, float]] = {
+    "a": (-0.6, 1.6),
+    "b": (-0.2, 2.4),
+    "c": (-1.2, 1.2),
+    "d": (-1.5, 1.5),
+    "e": (0.0, 2.27),  # 0-130 deg
+}
+#: Start of every trial: upper arm slightly raised, elbow at ~90 deg, hand near the body.
+HOME_POSE: dict[str, float] = {"a": 0.0, "b": 0.35, "c": 0.0, "d": 0.0, "e": 1.6}
+
+#: Stimulation actuators: name -> (joint, gear). ctrl is the muscle torque, Nm >= 0.
+FES_ACTUATORS: dict[str, tuple[str, float]] = {
+    "fes_deltoid": ("b", 1.0),  # anterior deltoid: shoulder flexion
+    "fes_triceps": ("e", -1.0),  # triceps: elbow extension
+}
+FES_TORQUE_LIMIT_NM = 20.0
+VOLUNTARY_DRIVE_LIMIT_NM = 500.0
+#: Voluntary actuators: name -> (joint, max |torque| Nm). Each is a general
+#: actuator with force ``ctrl - K q - D q'``: ``ctrl`` (the "drive", Nm) is the
+#: patient's descending command, updated at the control rate, and the affine
+#: bias is the patient's segmental (muscle + reflex) stiffness ``K`` and damping
+#: ``D``, evaluated every physics step. ``set_voluntary_impedance`` sets them.
+#: With K = D = 0 the actuator is a plain torque motor.
+VOLUNTARY_ACTUATORS: dict[str, tuple[str, float]] = {
+    "vol_a": ("a", 25.0),
+    "vol_b": ("b", 25.0),
+    "vol_c": ("c", 15.0),
+    "vol_d": ("d", 4.0),
+    "vol_e": ("e", 15.0),
+}
+
+_JOINT_AXES: dict[str, tuple[float, float, float]] = {
+    "a": (0.0, 0.0, -1.0),
+    "b": (0.0, -1.0, 0.0),
+    "c": (0.0, 0.0, 1.0),
+    "d": (0.0, 0.0, 1.0),
+    "e": (0.0, -1.0, 0.0),
+}
+
+
+def _segment_inertia(mass: float, length: float, gyration: float) -> list[float]:
+    transverse = mass * (gyration * length) ** 2
+    axial = 0.1 * transverse
+    return [transverse, transverse, axial]
+
+
+def _add_joint(body: mujoco.MjsBody, name: str) -> None:
+    joint = body.add_joint()
+    joint.name = name
+    joint.type = mujoco.mjtJoint.mjJNT_HINGE
+    joint.axis = _JOINT_AXES[name]
+    joint.limited = mujoco.mjtLimited.mjLIMITED_TRUE
+    joint.range = JOINT_RANGES[name]
+    joint.damping = [JOINT_DAMPING, 0.0, 0.0]
+    joint.armature = EXO_ARMATURE
+
+
+def _add_capsule(body: mujoco.MjsBody, name: str, length: float, radius: float) -> None:
+    geom = body.add_geom()
+    geom.name = name
+    geom.type = mujoco.mjtGeom.mjGEOM_CAPSULE
+    geom.fromto = [0.0, 0.0, 0.0, 0.0, 0.0, -length]
+    geom.size = [radius, 0.0, 0.0]
+    geom.contype = 0
+    geom.conaffinity = 0
+    geom.rgba = [0.85, 0.7, 0.6, 1.0]
+
+
+def build_arm5(arm: ArmAnthropometrics, support_fraction: float = 0.5) -> mujoco.MjModel:
+    """Compile the 5-DOF arm of paper 003 eq. (11) for one patient.
+
+    Parameters
+    ----------
+    arm : ArmAnthropometrics
+        Segment lengths and body mass; segment masses, COMs and inertias follow
+        Winter / de Leva (see :mod:`sim.patient`).
+    support_fraction : float
+        Fraction (0-1) of the arm's gravity torque carried by the exoskeleton's
+        springs (the unweighing term ``K_u`` of eq. (11)).
+
+    Returns
+    -------
+    mujoco.MjModel
+        Bodies ``thorax`` (static), ``upper_arm``, ``forearm``, ``hand`` (its
+        origin is the hand centre, the tracked point); joints ``a``-``e`` with
+        ranges, damping and armature; motors ``fes_deltoid`` (b), ``fes_triceps``
+        (e, extension), ``vol_a``-``vol_e`` (voluntary torque); keyframe ``home``.
+    """
+    if not 0.0 <= support_fraction <= 1.0:
+        raise ValueError(f"support_fraction must lie in [0, 1], got {support_fraction!r}")
+    spec = mujoco.MjSpec()
+    spec.modelname = "arm5_exo"
+    spec.compiler.degree = False  # every angle here is in radians
+    spec.option.timestep = TIMESTEP_S
+    spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    spec.option.gravity = [0.0, 0.0, -9.81]
+
+    world = spec.worldbody
+    light = world.add_light()
+    light.pos = [0.0, 0.0, 3.0]
+
+    thorax = world.add_body()
+    thorax.name = "thorax"
+    thorax.pos = [0.0, 0.0, 1.05]
+    trunk = thorax.add_geom()
+    trunk.name = "trunk"
+    trunk.type = mujoco.mjtGeom.mjGEOM_CAPSULE
+    trunk.fromto = [0.0, 0.0, -0.3, 0.0, 0.0, 0.15]
+    trunk.size = [0.12, 0.0, 0.0]
+    trunk.contype = 0
+    trunk.conaffinity = 0
+    trunk.rgba = [0.5, 0.55, 0.65, 1.0]
+
+    lu, lf = arm.upper_arm_length_m, arm.forearm_length_m
+    upper = world.add_body()
+    upper.name = "upper_arm"
+    upper.pos = list(SHOULDER_POS)
+    upper.explicitinertial = True
+    upper.mass = arm.upper_arm_mass_kg
+    upper.ipos = [0.0, 0.0, -arm.upper_arm_com_m]
+    upper.inertia = _segment_inertia(upper.mass, lu, UPPER_ARM_GYRATION_FRACTION)
+    upper.gravcomp = support_fraction
+    for name in ("a", "b", "c"):
+        _add_joint(upper, name)
+    _add_capsule(upper, "upper_arm_geom", lu, 0.045)
+
+    fore = upper.add_body()
+    fore.name = "forearm"
+    fore.pos = [0.0, 0.0, -lu]
+    fore.explicitinertial = True
+    fore.mass = arm.forearm_mass_kg
+    fore.ipos = [0.0, 0.0, -arm.forearm_com_m]
+    fore.inertia = _segment_inertia(fore.mass, lf, FOREARM_GYRATION_FRACTION)
+    fore.gravcomp = support_fraction
+    _add_joint(fore, "e")
+    _add_capsule(fore, "forearm_geom", lf, 0.035)
+
+    hand = fore.add_body()
+    hand.name = "hand"
+    hand.pos = [0.0, 0.0, -(lf + arm.hand_centre_m)]
+    hand.explicitinertial = True
+    hand.mass = arm.hand_mass_kg
+    hand.ipos = [0.0, 0.0, 0.0]
+    hand.inertia = _segment_inertia(hand.mass, arm.hand_length_m, HAND_GYRATION_FRACTION)
+    hand.gravcomp = support_fraction
+    _add_joint(hand, "d")
+    sphere = hand.add_geom()
+    sphere.name = "hand_geom"
+    sphere.type = mujoco.mjtGeom.mjGEOM_SPHERE
+    sphere.size = [0.25 * arm.hand_length_m, 0.0, 0.0]
+    sphere.contype = 0
+    sphere.conaffinity = 0
+    sphere.rgba = [0.9, 0.75, 0.65, 1.0]
+    site = hand.add_site()
+    site.name = "hand_centre"
+
+    for name, (joint, gear) in FES_ACTUATORS.items():
+        act = spec.add_actuator()
+        act.name = name
+        act.target = joint
+        act.trntype = mujoco.mjtTrn.mjTRN_JOINT
+        act.gear = [gear, 0.0, 0.0, 0.0, 0.0, 0.0]
+        act.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
+        act.ctrlrange = [0.0, FES_TORQUE_LIMIT_NM]
+        act.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
+        act.forcerange = [0.0, FES_TORQUE_LIMIT_NM]
+    for name, (joint, limit) in VOLUNTARY_ACTUATORS.items():
+        # force = ctrl - K q - D q' (affine bias); K, D are the patient's
+        # stiffness and damping, set per trial (zero here), so ctrl is the
+        # voluntary torque itself until a patient model sets them.
+        act = spec.add_actuator()
+        act.name = name
+        act.target = joint
+        act.trntype = mujoco.mjtTrn.mjTRN_JOINT
+        act.gaintype = mujoco.mjtGain.mjGAIN_FIXED
+        act.biastype = mujoco.mjtBias.mjBIAS_AFFINE
+        act.gainprm[0] = 1.0
+        act.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
+        act.ctrlrange = [-VOLUNTARY_DRIVE_LIMIT_NM, VOLUNTARY_DRIVE_LIMIT_NM]
+        act.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
+        act.forcerange = [-limit, limit]
+
+    # qpos follows the tree: [a, b, c, e, d].
+    tree_order = ("a", "b", "c", "e", "d")
+    key = spec.add_key()
+    key.name = "home"
+    key.qpos = [HOME_POSE[j] for j in tree_order]
+
+    model = spec.compile()
+    return model
+
+
+def joint_qpos_indices(model: mujoco.MjModel) -> IntArray:
+    """qpos addresses of joints a..e, in that order."""
+    return np.array([model.jnt_qposadr[model.joint(j).id] for j in JOINT_NAMES], dtype=np.intp)
+
+
+def joint_dof_indices(model: mujoco.MjModel) -> IntArray:
+    """qvel / qfrc addresses of joints a..e, in that order."""
+    return np.array([model.jnt_dofadr[model.joint(j).id] for j in JOINT_NAMES], dtype=np.intp)
+
+
+def set_voluntary_impedance(
+    model: mujoco.MjModel, stiffness: npt.ArrayLike, damping: npt.ArrayLike
+) -> None:
+    """Set the stiffness (Nm/rad) and damping (Nm s/rad) of ``vol_a``..``vol_e``."""
+    k = np.asarray(stiffness, dtype=np.float64)
+    d = np.asarray(damping, dtype=np.float64)
+    if k.shape != (5,) or d.shape != (5,):
+        raise ValueError("stiffness and damping must have shape (5,)")
+    if not (np.all(k >= 0) and np.all(d >= 0)):
+        raise ValueError("stiffness and damping must be >= 0 (and not NaN)")
+    for i, name in enumerate(VOLUNTARY_ACTUATORS):
+        aid = model.actuator(name).id
+        model.actuator_biasprm[aid, 1] = -k[i]
+        model.actuator_biasprm[aid, 2] = -d[i]

@@ -1,0 +1,28 @@
+"""Station kinds and their protocols: ``make_station(kind, protocol, arm, seed)``."""
+
+from __future__ import annotations
+
+from pydantic import BaseModel
+
+from sim.patient import ArmAnthropometrics
+from sim.protocol import Exo3dFesProtocol
+from sim.station import Station
+
+__all__ = ["PROTOCOLS", "make_station"]
+
+PROTOCOLS: dict[str, type[BaseModel]] = {"exo3d_fes": Exo3dFesProtocol}
+
+
+def make_station(kind: str, protocol: BaseModel, arm: ArmAnthropometrics, seed: int) -> Station:
+    """Build a station of ``kind`` for ``protocol`` (validated against ``PROTOCOLS[kind]``)."""
+    if kind not in PROTOCOLS:
+        raise ValueError(f"unknown station kind {kind!r}; known: {sorted(PROTOCOLS)}")
+    expected = PROTOCOLS[kind]
+    if not isinstance(protocol, expected):
+        protocol = expected.model_validate(protocol.model_dump())
+    if kind == "exo3d_fes":
+        from sim.stations.exo3d_fes import Exo3dFesStation
+
+        assert isinstance(protocol, Exo3dFesProtocol)
+        return Exo3dFesStation(protocol, arm, seed)
+    raise AssertionError(f"unhandled station kind {kind!r}")  # pragma: no cover

@@ -1,0 +1,112 @@
+"""Sessions run for real in a worker: batch completes with falling error, a killed
+session process ends `interrupted` with its trials and resumes, e-stop holds."""
+
+from __future__ import annotations
+
+import os
+import signal
+
+import httpx
+import pytest
+
+from tests.conftest import Server, wait_for
+
+
+def create_patient(c: httpx.Client, code: str) -> int:
+    r = c.post("/api/patients", json={"code": code, "affected_side": "left"})
+    assert r.status_code == 201, r.text
+    return int(r.json()["id"])
+
+
+def start_session(c: httpx.Client, patient_id: int, pacing: str, **protocol: object) -> int:
+    r = c.post("/api/sessions", json={"patient_id": patient_id, "kind": "exo3d_fes",
+                                      "pacing": pacing, "protocol": protocol})
+    assert r.status_code == 201, r.text
+    return int(r.json()["id"])
+
+
+def session(c: httpx.Client, sid: int) -> dict:  # type: ignore[type-arg]
+    return dict(c.get(f"/api/sessions/{sid}").json())
+
+
+def test_batch_session_of_five_trials_completes_with_falling_error(server: Server) -> None:
+    c = server.client()
+    sid = start_session(c, create_patient(c, "W-BATCH"), "batch", trials=5)
+    done = wait_for(lambda: session(c, sid)["status"] in ("completed", "failed")
+                    and session(c, sid), what="session end")
+    assert done["status"] == "completed", done
+    trials = c.get(f"/api/sessions/{sid}/trials").json()
+    assert trials["count"] == 5
+    assert [t["index"] for t in trials["data"]] == [0, 1, 2, 3, 4]
+    errors = [t["rms_error"] for t in trials["data"]]
+    assert errors[-1] < 0.8 * errors[0], errors
+    assert all(t["error_unit"] == "rad" for t in trials["data"])
+    assert set(trials["data"][0]["joint_rms_error"]) >= {"b", "e"}
+    kinds = [e["kind"] for e in c.get(f"/api/sessions/{sid}/events").json()["data"]]
+    assert kinds[0] == "created" and "started" in kinds and kinds[-1] == "completed"
+
+
+def test_killed_session_process_is_interrupted_keeps_trials_and_resumes(server: Server) -> None:
+    c = server.client()
+    sid = start_session(c, create_patient(c, "W-KILL"), "live", trials=4, movement_s=2.0,
+                        padding_s=0.5, rest_s=0.0)
+    s = wait_for(lambda: (x := session(c, sid))["trials_done"] >= 1 and x, timeout=120,
+                 what="first trial")
+    from backend.db import make_engine
+    from sqlalchemy import text
+
+    engine = make_engine(f"sqlite:///{server.data_dir / 'rehab.db'}")
+    with engine.connect() as conn:
+        pid = conn.execute(text("SELECT process_pid FROM rehab_session WHERE id = :i"),
+                           {"i": sid}).scalar_one()
+    engine.dispose()
+    assert s["status"] == "running" and pid
+    os.kill(int(pid), signal.SIGKILL)
+    s = wait_for(lambda: (x := session(c, sid))["status"] == "interrupted" and x,
+                 timeout=30, what="interrupted")
+    kept = s["trials_done"]
+    assert kept >= 1
+    assert c.get(f"/api/sessions/{sid}/trials").json()["count"] == kept
+    r = c.post(f"/api/sessions/{sid}/control", json={"command": "resume"})
+    assert r.status_code == 200 and r.json()["status"] == "queued"
+    s = wait_for(lambda: (x := session(c, sid))["status"] == "completed" and x, timeout=180,
+                 what="completed after resume")
+    trials = c.get(f"/api/sessions/{sid}/trials").json()["data"]
+    assert [t["index"] for t in trials] == [0, 1, 2, 3]
+
+
+def test_estop_zeroes_commands_holds_until_reset_and_reset_does_not_restart(
+    server: Server,
+) -> None:
+    c = server.client()
+    sid = start_session(c, create_patient(c, "W-ESTOP"), "live", trials=2, movement_s=3.0)
+    wait_for(lambda: session(c, sid)["viewer_url"], timeout=60, what="session process up")
+    r = c.post(f"/api/sessions/{sid}/control", json={"command": "estop"})
+    assert r.status_code == 200 and r.json()["status"] == "estopped", r.text
+    # holds: pause and resume do not fit; the state stays estopped
+    assert c.post(f"/api/sessions/{sid}/control", json={"command": "resume"}).status_code == 409
+    assert session(c, sid)["status"] == "estopped"
+    r = c.post(f"/api/sessions/{sid}/control", json={"command": "reset"})
+    assert r.status_code == 200 and r.json()["status"] == "paused"
+    assert session(c, sid)["status"] == "paused"  # reset never restarts motion by itself
+    r = c.post(f"/api/sessions/{sid}/control", json={"command": "stop"})
+    assert r.status_code == 200 and r.json()["status"] == "stopped"
+    kinds = [e["kind"] for e in c.get(f"/api/sessions/{sid}/events").json()["data"]]
+    assert "estop" in kinds and "reset" in kinds
+    assert kinds[-1] == "stopped"
+
+
+def test_viewer_proxy_refuses_without_login_and_serves_with_one(server: Server) -> None:
+    c = server.client()
+    sid = start_session(c, create_patient(c, "W-VIEW"), "live", trials=1, movement_s=10.0)
+    url = wait_for(lambda: session(c, sid)["viewer_url"], timeout=60, what="viewer")
+    assert httpx.get(server.base_url + url).status_code == 401
+    r = c.get(url)
+    assert r.status_code == 200 and "<html" in r.text.lower()
+    c.post(f"/api/sessions/{sid}/control", json={"command": "stop"})
+
+
+@pytest.mark.parametrize("bad", ["fly", ""])
+def test_unknown_control_command_is_422(server: Server, bad: str) -> None:
+    c = server.client()
+    assert c.post("/api/sessions/1/control", json={"command": bad}).status_code == 422
