@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import io
 import zipfile
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -42,7 +43,8 @@ def encode(samples: dict[str, npt.NDArray[np.floating]]) -> bytes:
     """
     _validate(samples)
     buf = io.BytesIO()
-    np.savez_compressed(buf, **{k: np.asarray(v) for k, v in samples.items()})
+    arrays: dict[str, Any] = {k: np.asarray(v) for k, v in samples.items()}
+    np.savez_compressed(buf, **arrays)
     return buf.getvalue()
 
 

@@ -19,10 +19,11 @@ from __future__ import annotations
 
 import abc
 from dataclasses import dataclass, field
+
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["BodyPose", "SafetyEvent", "Station", "TrialResult", "Tick"]
+__all__ = ["BodyPose", "SafetyEvent", "Station", "Tick", "TrialResult"]
 
 FloatArray = npt.NDArray[np.float64]
 

@@ -159,8 +159,8 @@ def reach_reference(
     end_q = inverse_kinematics(model, end_point, q_rest)
 
     duration = movement_s + 2.0 * padding_s
-    n = int(round(duration / control_period_s)) + 1
-    t = np.arange(n) * control_period_s
+    n = round(duration / control_period_s) + 1
+    t = np.arange(n, dtype=np.float64) * control_period_s
     s = (t - padding_s) / movement_s
     ramp = cubic_ramp(s)
     ramp_rate = np.where((s > 0) & (s < 1), 6.0 * s * (1.0 - s) / movement_s, 0.0)

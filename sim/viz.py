@@ -58,7 +58,7 @@ def error_colour(error_m: float, good_m: float = 0.01, bad_m: float = 0.05) -> t
         if np.isfinite(error_m)
         else 1.0
     )
-    return (int(round(40 + 215 * x)), int(round(200 - 160 * x)), 60)
+    return (round(40 + 215 * x), round(200 - 160 * x), 60)
 
 
 class SceneStreamer:
@@ -78,14 +78,14 @@ class SceneStreamer:
         self.server = server
         self.station = station
         self.model = model
-        self._frames: dict[str, viser.FrameHandle] = {}
+        self.frames: dict[str, viser.FrameHandle] = {}
         self._hand_geoms: list[viser.MeshHandle | viser.IcosphereHandle] = []
         self._hand_colour: tuple[int, int, int] | None = None
         scene = server.scene
         for b in range(1, model.nbody):
             name = model.body(b).name or f"body{b}"
             frame = scene.add_frame(f"/arm/{name}", show_axes=False)
-            self._frames[name] = frame
+            self.frames[name] = frame
             for g in range(model.ngeom):
                 if model.geom_bodyid[g] != b:
                     continue
@@ -126,7 +126,7 @@ class SceneStreamer:
         colour = error_colour(float(np.linalg.norm(hand.position - ref))) if hand else None
         with self.server.atomic():
             for pose in poses:
-                frame = self._frames.get(pose.name)
+                frame = self.frames.get(pose.name)
                 if frame is not None:
                     frame.position = pose.position
                     frame.wxyz = pose.wxyz

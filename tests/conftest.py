@@ -21,7 +21,9 @@ import httpx
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-PG_ADMIN_URL = os.environ.get("REHAB_TEST_PG_URL", "postgresql+psycopg://postgres@127.0.0.1:5432/test")
+PG_ADMIN_URL = os.environ.get(
+    "REHAB_TEST_PG_URL", "postgresql+psycopg://postgres@127.0.0.1:5432/test"
+)
 REDIS_URL = os.environ.get("REHAB_TEST_REDIS_URL", "redis://127.0.0.1:6379/0")
 ADMIN_EMAIL = "admin@example.org"
 ADMIN_PASSWORD = "admin-password-123"
@@ -73,9 +75,12 @@ def pg_database() -> Iterator[str]:
         yield PG_ADMIN_URL.rsplit("/", 1)[0] + f"/{name}"
     finally:
         with admin.connect() as conn:
-            conn.execute(sa.text(
-                "SELECT pg_terminate_backend(pid) FROM pg_stat_activity WHERE datname = :n"
-            ), {"n": name})
+            conn.execute(
+                sa.text(
+                    "SELECT pg_terminate_backend(pid) FROM pg_stat_activity WHERE datname = :n"
+                ),
+                {"n": name},
+            )
             conn.execute(sa.text(f'DROP DATABASE IF EXISTS "{name}"'))
         admin.dispose()
 
@@ -138,15 +143,25 @@ class Server:
 
 
 def start_server(
-    data_dir: Path, *, database_url: str | None = None, redis_url: str | None = None,
-    workers: int = 1, extra_env: dict[str, str] | None = None,
+    data_dir: Path,
+    *,
+    database_url: str | None = None,
+    redis_url: str | None = None,
+    workers: int = 1,
+    extra_env: dict[str, str] | None = None,
 ) -> tuple[Server, list[subprocess.Popen[bytes]]]:
     """Start `rehab api` and `workers` separate `rehab worker` processes; wait for health."""
     data_dir.mkdir(parents=True, exist_ok=True)
     port = free_port()
     env = {k: v for k, v in os.environ.items() if not k.startswith("REHAB_")}
-    env.update({"REHAB_DATA_DIR": str(data_dir), "REHAB_ENV": "test", "REHAB_LEASE_S": "4",
-                "PYTHONUNBUFFERED": "1"})
+    env.update(
+        {
+            "REHAB_DATA_DIR": str(data_dir),
+            "REHAB_ENV": "test",
+            "REHAB_LEASE_S": "4",
+            "PYTHONUNBUFFERED": "1",
+        }
+    )
     if database_url:
         env["REHAB_DATABASE_URL"] = database_url
     if redis_url:
@@ -155,21 +170,41 @@ def start_server(
     py = [sys.executable, "-m", "backend.cli"]
     subprocess.run([*py, "migrate"], env=env, check=True, cwd=ROOT, capture_output=True)
     subprocess.run(
-        [*py, "create-user", "--email", ADMIN_EMAIL, "--password", ADMIN_PASSWORD,
-         "--role", "admin"], env=env, check=True, cwd=ROOT, capture_output=True,
+        [
+            *py,
+            "create-user",
+            "--email",
+            ADMIN_EMAIL,
+            "--password",
+            ADMIN_PASSWORD,
+            "--role",
+            "admin",
+        ],
+        env=env,
+        check=True,
+        cwd=ROOT,
+        capture_output=True,
     )
     log = data_dir / "api.log"
     api = subprocess.Popen(
-        [*py, "api", "--port", str(port)], env=env, cwd=ROOT,
-        stdout=log.open("wb"), stderr=subprocess.STDOUT,
+        [*py, "api", "--port", str(port)],
+        env=env,
+        cwd=ROOT,
+        stdout=log.open("wb"),
+        stderr=subprocess.STDOUT,
     )
     procs = []
     for i in range(workers):
         wenv = dict(env, REHAB_WORKER_ID=f"test-worker-{i}")
-        procs.append(subprocess.Popen(
-            [*py, "worker"], env=wenv, cwd=ROOT,
-            stdout=(data_dir / f"worker{i}.log").open("wb"), stderr=subprocess.STDOUT,
-        ))
+        procs.append(
+            subprocess.Popen(
+                [*py, "worker"],
+                env=wenv,
+                cwd=ROOT,
+                stdout=(data_dir / f"worker{i}.log").open("wb"),
+                stderr=subprocess.STDOUT,
+            )
+        )
     base = f"http://127.0.0.1:{port}"
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline:

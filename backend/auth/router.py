@@ -20,11 +20,19 @@ def login(body: LoginRequest, response: Response, db: SessionDep) -> LoginRespon
         raise HTTPException(status.HTTP_401_UNAUTHORIZED, "wrong email or password")
     settings = get_settings()
     issued = service.issue_token(db=db, user=user, ttl_s=settings.token_ttl_s)
-    common = {"max_age": settings.token_ttl_s, "secure": settings.cookie_secure, "path": "/"}
-    response.set_cookie(
-        SESSION_COOKIE, issued.access_token, httponly=True, samesite="strict", **common
-    )
-    response.set_cookie(CSRF_COOKIE, issued.csrf_token, httponly=False, samesite="strict", **common)
+    for name, value, httponly in (
+        (SESSION_COOKIE, issued.access_token, True),
+        (CSRF_COOKIE, issued.csrf_token, False),  # read by the dashboard, echoed as a header
+    ):
+        response.set_cookie(
+            name,
+            value,
+            max_age=settings.token_ttl_s,
+            secure=settings.cookie_secure,
+            path="/",
+            httponly=httponly,
+            samesite="strict",
+        )
     return LoginResponse(access_token=issued.access_token, user=UserRead.model_validate(user))
 
 

@@ -75,7 +75,7 @@ def create(*, db: Session, body: SessionCreate, created_by_id: int) -> RehabSess
         kind=body.kind,
         pacing=body.pacing,
         protocol=protocol.model_dump(mode="json"),
-        trials_total=int(protocol.trials),
+        trials_total=int(protocol.model_dump()["trials"]),
         created_by_id=created_by_id,
         status="queued",
     )

@@ -93,8 +93,8 @@ class SessionEndpoint:
         t = threading.Thread(target=self._server.serve_forever, daemon=True)
         t.start()
         self._threads.append(t)
-        host, port = self._server.server_address[:2]
-        return f"{host}:{port}"
+        port = int(self._server.server_address[1])
+        return f"{self._host}:{port}"
 
     def _serve_subscriber(self, wfile: Any) -> None:
         seen = -1
@@ -123,7 +123,8 @@ class SessionEndpoint:
                 if self._closed.wait(0.5):
                     return
                 continue
-            for _stream, entries in resp or []:
+            streams: list[Any] = list(resp or [])  # type: ignore[arg-type]
+            for _stream, entries in streams:
                 for entry_id, fields in entries:
                     last = entry_id.decode() if isinstance(entry_id, bytes) else entry_id
                     command = fields.get(b"command", b"").decode()
@@ -219,11 +220,11 @@ async def telemetry(
         last = "$"
         try:
             while True:
-                resp = await client.xread({key: last}, block=1000)
+                resp: Any = await client.xread({key: last}, block=1000)
                 if not resp:
                     yield {"type": "idle"}
                     continue
-                entries = resp[0][1]
+                entries = next(iter(resp))[1]
                 entry_id, fields = entries[-1]  # latest wins
                 last = entry_id.decode() if isinstance(entry_id, bytes) else entry_id
                 yield dict(json.loads(fields[b"frame"]))

@@ -39,13 +39,15 @@ log = logging.getLogger(__name__)
 def encode_state(state: dict[str, Any]) -> bytes:
     """Controller memory (arrays of any shape) as compressed ``.npz`` bytes."""
     buf = io.BytesIO()
-    np.savez_compressed(buf, **{k: np.asarray(v) for k, v in state.items()})
+    arrays: dict[str, Any] = {k: np.asarray(v) for k, v in state.items()}
+    np.savez_compressed(buf, allow_pickle=False, **arrays)
     return buf.getvalue()
 
 
 def decode_state(blob: bytes) -> dict[str, Any]:
     with np.load(io.BytesIO(blob), allow_pickle=False) as npz:
         return {k: npz[k] for k in npz.files}
+
 
 TELEMETRY_HZ = 20.0
 BATCH_VIEW_HZ = 10.0
@@ -130,6 +132,7 @@ class SessionRun:
     def _start_viewer(self) -> str | None:
         try:
             import viser
+
             from sim.viz import SceneStreamer
 
             self.viewer = viser.ViserServer(

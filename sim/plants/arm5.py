@@ -53,8 +53,8 @@ __all__ = [
     "SHOULDER_POS",
     "VOLUNTARY_ACTUATORS",
     "build_arm5",
-    "joint_qpos_indices",
     "joint_dof_indices",
+    "joint_qpos_indices",
     "set_voluntary_impedance",
 ]
 

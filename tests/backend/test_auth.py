@@ -47,8 +47,15 @@ def test_login_with_unknown_field_is_refused(app_client: TestClient) -> None:
 
 def test_every_api_route_but_login_and_health_needs_a_login(app_client: TestClient) -> None:
     app_client.cookies.clear()
-    for path in ["/api/auth/me", "/api/patients", "/api/patients/1", "/api/sessions/1",
-                 "/api/sessions/1/trials", "/api/protocols", "/viser/1/"]:
+    for path in [
+        "/api/auth/me",
+        "/api/patients",
+        "/api/patients/1",
+        "/api/sessions/1",
+        "/api/sessions/1/trials",
+        "/api/protocols",
+        "/viser/1/",
+    ]:
         assert app_client.get(path).status_code == 401, path
     assert app_client.post("/api/patients", json={}).status_code == 401
     assert app_client.post("/api/sessions/1/control", json={"command": "estop"}).status_code == 401
@@ -105,9 +112,14 @@ def test_create_user_cli_rejects_bad_role_and_short_password(
 
     with pytest.raises(SystemExit):
         main(["create-user", "--email", "a@b.c", "--password", "longenough1", "--role", "god"])
-    assert main(["create-user", "--email", "a@b.c", "--password", "short", "--role",
-                 "therapist"]) == 2
+    assert (
+        main(["create-user", "--email", "a@b.c", "--password", "short", "--role", "therapist"]) == 2
+    )
     assert "at least 8" in capsys.readouterr().err
-    assert main(["create-user", "--email", "t@b.c", "--password", "longenough1", "--role",
-                 "therapist"]) == 0
+    assert (
+        main(
+            ["create-user", "--email", "t@b.c", "--password", "longenough1", "--role", "therapist"]
+        )
+        == 0
+    )
     login(app_client, "t@b.c", "longenough1")

@@ -19,10 +19,17 @@ def admin(app_client: TestClient) -> TestClient:
 
 
 def make_patient(client: TestClient, code: str = "P-001") -> dict:  # type: ignore[type-arg]
-    r = client.post("/api/patients", json={
-        "code": code, "affected_side": "right", "birth_year": 1958,
-        "stroke_date": "2024-03-01", "upper_arm_length_m": 0.31, "forearm_length_m": 0.26,
-    })
+    r = client.post(
+        "/api/patients",
+        json={
+            "code": code,
+            "affected_side": "right",
+            "birth_year": 1958,
+            "stroke_date": "2024-03-01",
+            "upper_arm_length_m": 0.31,
+            "forearm_length_m": 0.26,
+        },
+    )
     assert r.status_code == 201, r.text
     return dict(r.json())
 
@@ -47,9 +54,17 @@ def test_patient_code_must_be_unique(admin: TestClient) -> None:
 
 @pytest.mark.parametrize(
     ("field", "value"),
-    [("affected_side", "middle"), ("upper_arm_length_m", -0.3), ("upper_arm_length_m", 5),
-     ("forearm_length_m", "long"), ("birth_year", 1492), ("code", ""), ("code", "x" * 41),
-     ("site_id", 3), ("stroke_date", "2999-01-01")],
+    [
+        ("affected_side", "middle"),
+        ("upper_arm_length_m", -0.3),
+        ("upper_arm_length_m", 5),
+        ("forearm_length_m", "long"),
+        ("birth_year", 1492),
+        ("code", ""),
+        ("code", "x" * 41),
+        ("site_id", 3),
+        ("stroke_date", "2999-01-01"),
+    ],
 )
 def test_bad_patient_input_is_a_422_naming_the_field(
     admin: TestClient, field: str, value: object
@@ -65,8 +80,9 @@ def test_nan_and_infinity_are_refused(admin: TestClient) -> None:
     for bad in (math.nan, math.inf):
         r = admin.post(
             "/api/patients",
-            content=f'{{"code": "N", "affected_side": "left", "forearm_length_m": {bad}}}'
-            .replace("nan", "NaN").replace("inf", "Infinity"),
+            content=f'{{"code": "N", "affected_side": "left", "forearm_length_m": {bad}}}'.replace(
+                "nan", "NaN"
+            ).replace("inf", "Infinity"),
             headers={"content-type": "application/json"},
         )
         assert r.status_code == 422
@@ -91,9 +107,15 @@ def test_protocol_catalog_lists_exo3d_fes_with_defaults(admin: TestClient) -> No
 
 def test_session_is_created_queued_and_listed_for_its_patient(admin: TestClient) -> None:
     p = make_patient(admin)
-    r = admin.post("/api/sessions", json={
-        "patient_id": p["id"], "kind": "exo3d_fes", "pacing": "batch", "protocol": {"trials": 3},
-    })
+    r = admin.post(
+        "/api/sessions",
+        json={
+            "patient_id": p["id"],
+            "kind": "exo3d_fes",
+            "pacing": "batch",
+            "protocol": {"trials": 3},
+        },
+    )
     assert r.status_code == 201, r.text
     s = r.json()
     assert s["status"] == "queued" and s["trials_total"] == 3 and s["trials_done"] == 0
@@ -105,16 +127,24 @@ def test_session_is_created_queued_and_listed_for_its_patient(admin: TestClient)
 
 @pytest.mark.parametrize(
     ("protocol", "field"),
-    [({"trials": 0}, "trials"), ({"trials": 10_000}, "trials"), ({"trials": "five"}, "trials"),
-     ({"bogus": 1}, "bogus"), ({"max_pulse_width_us": 400}, "max_pulse_width_us"),
-     ({"reach_fraction": 2.0}, "reach_fraction")],
+    [
+        ({"trials": 0}, "trials"),
+        ({"trials": 10_000}, "trials"),
+        ({"trials": "five"}, "trials"),
+        ({"bogus": 1}, "bogus"),
+        ({"max_pulse_width_us": 400}, "max_pulse_width_us"),
+        ({"reach_fraction": 2.0}, "reach_fraction"),
+    ],
 )
 def test_bad_protocol_is_a_422_naming_the_field(
-    admin: TestClient, protocol: dict, field: str  # type: ignore[type-arg]
+    admin: TestClient,
+    protocol: dict,
+    field: str,  # type: ignore[type-arg]
 ) -> None:
     p = make_patient(admin)
-    r = admin.post("/api/sessions", json={"patient_id": p["id"], "kind": "exo3d_fes",
-                                         "protocol": protocol})
+    r = admin.post(
+        "/api/sessions", json={"patient_id": p["id"], "kind": "exo3d_fes", "protocol": protocol}
+    )
     assert r.status_code == 422
     locs = [e["loc"] for e in r.json()["detail"]]
     assert any(loc[:2] == ["body", "protocol"] and field in loc for loc in locs), locs
@@ -124,8 +154,9 @@ def test_unknown_kind_and_pacing_are_422(admin: TestClient) -> None:
     p = make_patient(admin)
     r = admin.post("/api/sessions", json={"patient_id": p["id"], "kind": "teleport"})
     assert r.status_code == 422 and "teleport" in str(r.json()["detail"])
-    r = admin.post("/api/sessions", json={"patient_id": p["id"], "kind": "exo3d_fes",
-                                         "pacing": "warp"})
+    r = admin.post(
+        "/api/sessions", json={"patient_id": p["id"], "kind": "exo3d_fes", "pacing": "warp"}
+    )
     assert r.status_code == 422
 
 
@@ -155,9 +186,21 @@ def test_researcher_can_read_but_not_create_or_control(admin: TestClient) -> Non
     admin.cookies.clear()
     auth = {"Authorization": f"Bearer {token}"}
     assert admin.get(f"/api/patients/{p['id']}", headers=auth).status_code == 200
-    assert admin.post("/api/patients", json={"code": "R1", "affected_side": "left"},
-                      headers=auth).status_code == 403
-    assert admin.post("/api/sessions", json={"patient_id": p["id"], "kind": "exo3d_fes"},
-                      headers=auth).status_code == 403
-    assert admin.post(f"/api/sessions/{s['id']}/control", json={"command": "stop"},
-                      headers=auth).status_code == 403
+    assert (
+        admin.post(
+            "/api/patients", json={"code": "R1", "affected_side": "left"}, headers=auth
+        ).status_code
+        == 403
+    )
+    assert (
+        admin.post(
+            "/api/sessions", json={"patient_id": p["id"], "kind": "exo3d_fes"}, headers=auth
+        ).status_code
+        == 403
+    )
+    assert (
+        admin.post(
+            f"/api/sessions/{s['id']}/control", json={"command": "stop"}, headers=auth
+        ).status_code
+        == 403
+    )

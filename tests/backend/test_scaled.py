@@ -12,6 +12,7 @@ import pytest
 import redis
 from websockets.sync.client import connect
 
+from tests.backend.test_worker import create_patient, session, start_session
 from tests.conftest import (
     REDIS_URL,
     Server,
@@ -21,7 +22,6 @@ from tests.conftest import (
     stop_processes,
     wait_for,
 )
-from tests.backend.test_worker import create_patient, session, start_session
 
 
 @pytest.fixture(scope="module")
@@ -42,8 +42,11 @@ def scaled(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
     redis_url = REDIS_URL.rsplit("/", 1)[0] + f"/{random.randint(1, 15)}"
     redis.Redis.from_url(redis_url).flushdb()
     srv, workers = start_server(
-        Path(tmp_path_factory.mktemp("scaled")), database_url=db_url, redis_url=redis_url,
-        workers=2, extra_env={"REHAB_WORKER_THREADS": "1"},
+        Path(tmp_path_factory.mktemp("scaled")),
+        database_url=db_url,
+        redis_url=redis_url,
+        workers=2,
+        extra_env={"REHAB_WORKER_THREADS": "1"},
     )
     try:
         yield srv
@@ -51,9 +54,12 @@ def scaled(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
         stop_processes([*workers, srv.proc])
         redis.Redis.from_url(redis_url).flushdb()
         with admin.connect() as conn:
-            conn.execute(sa.text(
-                "SELECT pg_terminate_backend(pid) FROM pg_stat_activity WHERE datname = :n"
-            ), {"n": name})
+            conn.execute(
+                sa.text(
+                    "SELECT pg_terminate_backend(pid) FROM pg_stat_activity WHERE datname = :n"
+                ),
+                {"n": name},
+            )
             conn.execute(sa.text(f'DROP DATABASE IF EXISTS "{name}"'))
         admin.dispose()
 
@@ -64,8 +70,12 @@ def test_two_sessions_at_once_on_two_workers_both_complete(scaled: Server) -> No
     a = start_session(c, pid, "batch", trials=3)
     b = start_session(c, pid, "batch", trials=3, task="side")
     both = wait_for(
-        lambda: all(session(c, s)["status"] not in ("queued", "running") for s in (a, b))
-        and [session(c, s) for s in (a, b)], timeout=240, what="both sessions finished",
+        lambda: (
+            all(session(c, s)["status"] not in ("queued", "running") for s in (a, b))
+            and [session(c, s) for s in (a, b)]
+        ),
+        timeout=240,
+        what="both sessions finished",
     )
     assert [s["status"] for s in both] == ["completed", "completed"], both
     assert both[0]["worker_id"] != both[1]["worker_id"]  # one session per worker thread
@@ -82,8 +92,9 @@ def test_live_telemetry_and_estop_over_redis(scaled: Server) -> None:
     token = c.headers["Authorization"].split()[1]
     ws_url = scaled.base_url.replace("http", "ws") + f"/api/sessions/{sid}/live"
     frames = []
-    with connect(ws_url, additional_headers={"Authorization": f"Bearer {token}"},
-                 open_timeout=10) as ws:
+    with connect(
+        ws_url, additional_headers={"Authorization": f"Bearer {token}"}, open_timeout=10
+    ) as ws:
         while len(frames) < 10:
             msg = json.loads(ws.recv(timeout=10))
             if msg["type"] == "frame":
@@ -91,5 +102,7 @@ def test_live_telemetry_and_estop_over_redis(scaled: Server) -> None:
     assert len({f["t"] for f in frames}) > 5  # time moves
     r = c.post(f"/api/sessions/{sid}/control", json={"command": "estop"})
     assert r.status_code == 200 and r.json()["status"] == "estopped", r.text
-    assert c.post(f"/api/sessions/{sid}/control", json={"command": "stop"}).json()["status"] \
+    assert (
+        c.post(f"/api/sessions/{sid}/control", json={"command": "stop"}).json()["status"]
         == "stopped"
+    )

@@ -19,8 +19,15 @@ def create_patient(c: httpx.Client, code: str) -> int:
 
 
 def start_session(c: httpx.Client, patient_id: int, pacing: str, **protocol: object) -> int:
-    r = c.post("/api/sessions", json={"patient_id": patient_id, "kind": "exo3d_fes",
-                                      "pacing": pacing, "protocol": protocol})
+    r = c.post(
+        "/api/sessions",
+        json={
+            "patient_id": patient_id,
+            "kind": "exo3d_fes",
+            "pacing": pacing,
+            "protocol": protocol,
+        },
+    )
     assert r.status_code == 201, r.text
     return int(r.json()["id"])
 
@@ -32,8 +39,10 @@ def session(c: httpx.Client, sid: int) -> dict:  # type: ignore[type-arg]
 def test_batch_session_of_five_trials_completes_with_falling_error(server: Server) -> None:
     c = server.client()
     sid = start_session(c, create_patient(c, "W-BATCH"), "batch", trials=5)
-    done = wait_for(lambda: session(c, sid)["status"] in ("completed", "failed")
-                    and session(c, sid), what="session end")
+    done = wait_for(
+        lambda: session(c, sid)["status"] in ("completed", "failed") and session(c, sid),
+        what="session end",
+    )
     assert done["status"] == "completed", done
     trials = c.get(f"/api/sessions/{sid}/trials").json()
     assert trials["count"] == 5
@@ -48,29 +57,39 @@ def test_batch_session_of_five_trials_completes_with_falling_error(server: Serve
 
 def test_killed_session_process_is_interrupted_keeps_trials_and_resumes(server: Server) -> None:
     c = server.client()
-    sid = start_session(c, create_patient(c, "W-KILL"), "live", trials=4, movement_s=2.0,
-                        padding_s=0.5, rest_s=0.0)
-    s = wait_for(lambda: (x := session(c, sid))["trials_done"] >= 1 and x, timeout=120,
-                 what="first trial")
-    from backend.db import make_engine
+    sid = start_session(
+        c, create_patient(c, "W-KILL"), "live", trials=4, movement_s=2.0, padding_s=0.5, rest_s=0.0
+    )
+    s = wait_for(
+        lambda: (x := session(c, sid))["trials_done"] >= 1 and x, timeout=120, what="first trial"
+    )
     from sqlalchemy import text
+
+    from backend.db import make_engine
 
     engine = make_engine(f"sqlite:///{server.data_dir / 'rehab.db'}")
     with engine.connect() as conn:
-        pid = conn.execute(text("SELECT process_pid FROM rehab_session WHERE id = :i"),
-                           {"i": sid}).scalar_one()
+        pid = conn.execute(
+            text("SELECT process_pid FROM rehab_session WHERE id = :i"), {"i": sid}
+        ).scalar_one()
     engine.dispose()
     assert s["status"] == "running" and pid
     os.kill(int(pid), signal.SIGKILL)
-    s = wait_for(lambda: (x := session(c, sid))["status"] == "interrupted" and x,
-                 timeout=30, what="interrupted")
+    s = wait_for(
+        lambda: (x := session(c, sid))["status"] == "interrupted" and x,
+        timeout=30,
+        what="interrupted",
+    )
     kept = s["trials_done"]
     assert kept >= 1
     assert c.get(f"/api/sessions/{sid}/trials").json()["count"] == kept
     r = c.post(f"/api/sessions/{sid}/control", json={"command": "resume"})
     assert r.status_code == 200 and r.json()["status"] == "queued"
-    s = wait_for(lambda: (x := session(c, sid))["status"] == "completed" and x, timeout=180,
-                 what="completed after resume")
+    s = wait_for(
+        lambda: (x := session(c, sid))["status"] == "completed" and x,
+        timeout=180,
+        what="completed after resume",
+    )
     trials = c.get(f"/api/sessions/{sid}/trials").json()["data"]
     assert [t["index"] for t in trials] == [0, 1, 2, 3]
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 
@@ -26,7 +28,7 @@ def test_phase_lead_converges_on_a_pure_delay_plant() -> None:
         norms.append(float(np.sqrt(np.mean(e[delay:-delay] ** 2))))
         u = ilc.update(u, e)
     assert norms[-1] < 1e-3 * norms[0]
-    assert all(b <= a + 1e-12 for a, b in zip(norms, norms[1:], strict=False))
+    assert all(b <= a + 1e-12 for a, b in itertools.pairwise(norms))
 
 
 @pytest.mark.parametrize("gain", [-0.1, float("nan")])
