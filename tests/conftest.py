@@ -10,17 +10,14 @@ from __future__ import annotations
 import os
 import secrets
 import socket
-import subprocess
-import sys
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass
 from pathlib import Path
 
-import httpx
 import pytest
 
-ROOT = Path(__file__).resolve().parent.parent
+from backend.launch import Deployment, start
+
 PG_ADMIN_URL = os.environ.get(
     "REHAB_TEST_PG_URL", "postgresql+psycopg://postgres@127.0.0.1:5432/test"
 )
@@ -53,12 +50,6 @@ def postgres_available() -> bool:
 
 def redis_available() -> bool:
     return _port_open("127.0.0.1", 6379)
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 @pytest.fixture
@@ -126,20 +117,7 @@ def app_client(
         fn.cache_clear()
 
 
-@dataclass
-class Server:
-    base_url: str
-    data_dir: Path
-    env: dict[str, str]
-    proc: subprocess.Popen[bytes]
-    log: Path
-
-    def client(self, email: str = ADMIN_EMAIL, password: str = ADMIN_PASSWORD) -> httpx.Client:
-        c = httpx.Client(base_url=self.base_url, timeout=30)
-        r = c.post("/api/auth/login", json={"email": email, "password": password})
-        r.raise_for_status()
-        c.headers["Authorization"] = f"Bearer {r.json()['access_token']}"
-        return c
+Server = Deployment
 
 
 def start_server(
@@ -149,97 +127,26 @@ def start_server(
     redis_url: str | None = None,
     workers: int = 1,
     extra_env: dict[str, str] | None = None,
-) -> tuple[Server, list[subprocess.Popen[bytes]]]:
-    """Start `rehab api` and `workers` separate `rehab worker` processes; wait for health."""
-    data_dir.mkdir(parents=True, exist_ok=True)
-    port = free_port()
-    env = {k: v for k, v in os.environ.items() if not k.startswith("REHAB_")}
-    env.update(
-        {
-            "REHAB_DATA_DIR": str(data_dir),
-            "REHAB_ENV": "test",
-            "REHAB_LEASE_S": "4",
-            "PYTHONUNBUFFERED": "1",
-        }
+) -> Deployment:
+    """`rehab api` + `workers` x `rehab worker` with the test admin account."""
+    return start(
+        data_dir,
+        admin=(ADMIN_EMAIL, ADMIN_PASSWORD),
+        database_url=database_url,
+        redis_url=redis_url,
+        workers=workers,
+        extra_env=extra_env,
     )
-    if database_url:
-        env["REHAB_DATABASE_URL"] = database_url
-    if redis_url:
-        env["REHAB_REDIS_URL"] = redis_url
-    env.update(extra_env or {})
-    py = [sys.executable, "-m", "backend.cli"]
-    subprocess.run([*py, "migrate"], env=env, check=True, cwd=ROOT, capture_output=True)
-    subprocess.run(
-        [
-            *py,
-            "create-user",
-            "--email",
-            ADMIN_EMAIL,
-            "--password",
-            ADMIN_PASSWORD,
-            "--role",
-            "admin",
-        ],
-        env=env,
-        check=True,
-        cwd=ROOT,
-        capture_output=True,
-    )
-    log = data_dir / "api.log"
-    api = subprocess.Popen(
-        [*py, "api", "--port", str(port)],
-        env=env,
-        cwd=ROOT,
-        stdout=log.open("wb"),
-        stderr=subprocess.STDOUT,
-    )
-    procs = []
-    for i in range(workers):
-        wenv = dict(env, REHAB_WORKER_ID=f"test-worker-{i}")
-        procs.append(
-            subprocess.Popen(
-                [*py, "worker"],
-                env=wenv,
-                cwd=ROOT,
-                stdout=(data_dir / f"worker{i}.log").open("wb"),
-                stderr=subprocess.STDOUT,
-            )
-        )
-    base = f"http://127.0.0.1:{port}"
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline:
-        try:
-            if httpx.get(f"{base}/api/health", timeout=2).status_code == 200:
-                break
-        except httpx.HTTPError:
-            pass
-        if api.poll() is not None:
-            raise RuntimeError(f"API exited: {log.read_text()[-3000:]}")
-        time.sleep(0.3)
-    else:
-        raise RuntimeError(f"API did not become healthy: {log.read_text()[-3000:]}")
-    return Server(base, data_dir, env, api, log), procs
-
-
-def stop_processes(procs: list[subprocess.Popen[bytes]]) -> None:
-    for p in procs:
-        if p.poll() is None:
-            p.terminate()
-    for p in procs:
-        try:
-            p.wait(15)
-        except subprocess.TimeoutExpired:
-            p.kill()
 
 
 @pytest.fixture(scope="module")
 def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
     """A real embedded-mode deployment: `rehab api` + one `rehab worker`, SQLite."""
-    srv, workers = start_server(tmp_path_factory.mktemp("server"))
+    srv = start_server(tmp_path_factory.mktemp("server"))
     try:
         yield srv
     finally:
-        stop_processes([*workers, srv.proc])
+        srv.stop()
 
 
 def wait_for(fn, timeout: float = 120.0, interval: float = 0.3, what: str = "condition"):  # type: ignore[no-untyped-def]

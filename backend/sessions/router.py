@@ -7,7 +7,7 @@ import contextlib
 import json
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Depends, WebSocket, WebSocketDisconnect, status
+from fastapi import APIRouter, Depends, Response, WebSocket, WebSocketDisconnect, status
 from fastapi.concurrency import run_in_threadpool
 
 from backend.config import get_settings
@@ -96,12 +96,17 @@ def list_events(row: SessionRowDep, db: SessionDep) -> EventList:
 
 @router.post("/sessions/{session_id}/control", response_model=SessionRead)
 def control_session(
-    body: ControlRequest, row: SessionRowDep, db: SessionDep, user: Clinician
+    body: ControlRequest, row: SessionRowDep, db: SessionDep, user: Clinician, response: Response
 ) -> SessionRead:
-    """Pause, resume, stop, e-stop or reset a session."""
-    return service.session_read(
-        service.control(db=db, row=row, command=body.command, user_id=user.id)
-    )
+    """Pause, resume, stop, e-stop or reset a session.
+
+    After an e-stop, header ``X-Commands-Zeroed-At`` gives the Unix time at which the
+    session process had zeroed every stimulation and motor command.
+    """
+    row, ack = service.control(db=db, row=row, command=body.command, user_id=user.id)
+    if "zeroed_at" in ack:
+        response.headers["X-Commands-Zeroed-At"] = repr(float(ack["zeroed_at"]))
+    return service.session_read(row)
 
 
 def _load(session_id: int) -> dict[str, Any] | None:

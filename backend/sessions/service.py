@@ -130,8 +130,14 @@ def _set_status_if(*, db: Session, row: RehabSession, expected: str, **values: A
     return bool(getattr(result, "rowcount", 0) == 1)
 
 
-def control(*, db: Session, row: RehabSession, command: str, user_id: int) -> RehabSession:
-    """Apply a control command; the running process decides for running sessions."""
+def control(
+    *, db: Session, row: RehabSession, command: str, user_id: int
+) -> tuple[RehabSession, bus.Ack]:
+    """Apply a control command; the running process decides for running sessions.
+
+    Returns the session and the session process's acknowledgement (empty when no
+    process was involved); an e-stop's ack carries ``zeroed_at`` (Unix time).
+    """
     from backend.worker.tasks import enqueue_session
 
     if row.status == "queued":
@@ -140,7 +146,7 @@ def control(*, db: Session, row: RehabSession, command: str, user_id: int) -> Re
         ):
             db.add(SessionEvent(session_id=row.id, kind="stop", detail="stopped before it started"))
             db.commit()
-            return row
+            return row, {}
         if row.status == "queued":
             raise _conflict(
                 f"cannot {command} a queued session: it has not started yet (only stop fits)"
@@ -164,11 +170,11 @@ def control(*, db: Session, row: RehabSession, command: str, user_id: int) -> Re
             )
             db.commit()
             enqueue_session(row.id)
-            return row
+            return row, {}
         if command == "stop" and _set_status_if(
             db=db, row=row, expected="interrupted", status="stopped", finished_at=utcnow()
         ):
-            return row
+            return row, {}
         raise _conflict(f"cannot {command} an interrupted session (resume or stop fit)")
     if row.status not in ACTIVE_STATUSES:
         raise _conflict(f"cannot {command} a session that is {row.status}: it has ended")
@@ -187,4 +193,4 @@ def control(*, db: Session, row: RehabSession, command: str, user_id: int) -> Re
     if not ack.get("ok"):
         raise _conflict(str(ack.get("error", "command refused")))
     db.refresh(row)
-    return row
+    return row, ack

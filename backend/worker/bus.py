@@ -60,6 +60,7 @@ class SessionEndpoint:
         self._server: socketserver.ThreadingTCPServer | None = None
         self._redis: redis.Redis | None = None
         self._threads: list[threading.Thread] = []
+        self._inflight = 0  # control commands being handled; close() waits for their acks
 
     def start(self, on_control: ControlHandler) -> str | None:
         """Start listening; returns the TCP address in embedded mode, else None."""
@@ -80,8 +81,13 @@ class SessionEndpoint:
                 except ValueError:
                     return
                 if msg.get("op") == "control":
-                    ack = on_control(str(msg.get("command", "")))
-                    self.wfile.write(json.dumps(ack).encode() + b"\n")
+                    endpoint._begin_command()
+                    try:
+                        ack = on_control(str(msg.get("command", "")))
+                        self.wfile.write(json.dumps(ack).encode() + b"\n")
+                        self.wfile.flush()
+                    finally:
+                        endpoint._end_command()
                 elif msg.get("op") == "subscribe":
                     endpoint._serve_subscriber(self.wfile)
 
@@ -123,18 +129,33 @@ class SessionEndpoint:
                 if self._closed.wait(0.5):
                     return
                 continue
+            except ValueError:  # the client was closed under us while shutting down
+                return
             streams: list[Any] = list(resp or [])  # type: ignore[arg-type]
             for _stream, entries in streams:
                 for entry_id, fields in entries:
                     last = entry_id.decode() if isinstance(entry_id, bytes) else entry_id
                     command = fields.get(b"command", b"").decode()
                     reply_to = fields.get(b"reply_to", b"").decode()
-                    ack = on_control(command)
-                    if reply_to:
-                        pipe = self._redis.pipeline()
-                        pipe.rpush(reply_to, json.dumps(ack))
-                        pipe.expire(reply_to, 30)
-                        pipe.execute()
+                    self._begin_command()
+                    try:
+                        ack = on_control(command)
+                        if reply_to:
+                            pipe = self._redis.pipeline()
+                            pipe.rpush(reply_to, json.dumps(ack))
+                            pipe.expire(reply_to, 30)
+                            pipe.execute()
+                    finally:
+                        self._end_command()
+
+    def _begin_command(self) -> None:
+        with self._cond:
+            self._inflight += 1
+
+    def _end_command(self) -> None:
+        with self._cond:
+            self._inflight -= 1
+            self._cond.notify_all()
 
     def publish(self, frame: dict[str, Any]) -> None:
         """Offer a telemetry frame; readers get the newest one."""
@@ -152,13 +173,19 @@ class SessionEndpoint:
             self._seq += 1
             self._cond.notify_all()
 
-    def close(self) -> None:
+    def close(self, ack_timeout_s: float = 5.0) -> None:
+        """Stop listening, after the acks of commands in flight have been sent."""
+        with self._cond:
+            self._cond.wait_for(lambda: self._inflight == 0, ack_timeout_s)
         self._closed.set()
         with self._cond:
             self._cond.notify_all()
         if self._server is not None:
             self._server.shutdown()
             self._server.server_close()
+        for t in self._threads:
+            if t is not threading.current_thread():
+                t.join(timeout=2.0)
         if self._redis is not None:
             with contextlib.suppress(redis.RedisError):
                 self._redis.expire(_telemetry_key(self.session_id), 60)

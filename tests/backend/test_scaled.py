@@ -19,7 +19,6 @@ from tests.conftest import (
     redis_available,
     require,
     start_server,
-    stop_processes,
     wait_for,
 )
 
@@ -41,7 +40,7 @@ def scaled(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
     db_url = PG_ADMIN_URL.rsplit("/", 1)[0] + f"/{name}"
     redis_url = REDIS_URL.rsplit("/", 1)[0] + f"/{random.randint(1, 15)}"
     redis.Redis.from_url(redis_url).flushdb()
-    srv, workers = start_server(
+    srv = start_server(
         Path(tmp_path_factory.mktemp("scaled")),
         database_url=db_url,
         redis_url=redis_url,
@@ -51,7 +50,7 @@ def scaled(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
     try:
         yield srv
     finally:
-        stop_processes([*workers, srv.proc])
+        srv.stop()
         redis.Redis.from_url(redis_url).flushdb()
         with admin.connect() as conn:
             conn.execute(

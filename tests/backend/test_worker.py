@@ -129,3 +129,35 @@ def test_viewer_proxy_refuses_without_login_and_serves_with_one(server: Server) 
 def test_unknown_control_command_is_422(server: Server, bad: str) -> None:
     c = server.client()
     assert c.post("/api/sessions/1/control", json={"command": bad}).status_code == 422
+
+
+def test_live_socket_needs_login_and_streams_frames_at_10_to_25_hz(server: Server) -> None:
+    import json
+    import time
+
+    from websockets.exceptions import InvalidStatus
+    from websockets.sync.client import connect
+
+    c = server.client()
+    sid = start_session(c, create_patient(c, "W-LIVE"), "live", trials=1, movement_s=20.0)
+    wait_for(lambda: session(c, sid)["current_trial"] is not None, timeout=60, what="running")
+    url = server.base_url.replace("http", "ws") + f"/api/sessions/{sid}/live"
+    with pytest.raises(InvalidStatus) as refused:  # the handshake itself is refused
+        connect(url, open_timeout=10)
+    assert refused.value.response.status_code == 403
+    token = c.headers["Authorization"].split()[1]
+    frames = []
+    with connect(url, additional_headers={"Authorization": f"Bearer {token}"}) as ws:
+        start = time.monotonic()
+        while time.monotonic() - start < 3.0:
+            msg = json.loads(ws.recv(timeout=10))
+            if msg["type"] == "frame":
+                frames.append(msg)
+        elapsed = time.monotonic() - start
+    rate = len(frames) / elapsed
+    assert 8 <= rate <= 26, rate
+    f = frames[-1]
+    assert f["trial"] == 0 and f["phase"] in ("wait", "move", "hold")
+    assert set(f["commands"]) >= {"pw_deltoid_us", "pw_triceps_us"}
+    assert frames[-1]["t"] > frames[0]["t"]
+    c.post(f"/api/sessions/{sid}/control", json={"command": "stop"})

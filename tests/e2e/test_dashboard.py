@@ -11,12 +11,19 @@ from typing import Any
 
 import pytest
 
-from tests.conftest import ADMIN_EMAIL, ADMIN_PASSWORD, ROOT, Server, require
+from backend.launch import ROOT
+from tests.conftest import ADMIN_EMAIL, ADMIN_PASSWORD, Server, require
 
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_FLAGS = [
-    "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-    "--disable-background-networking", "--disable-component-update", "--disable-sync",
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
     "--enable-unsafe-swiftshader",
 ]
 
@@ -26,13 +33,19 @@ pytestmark = pytest.mark.e2e
 @pytest.fixture(scope="module")
 def browser() -> Iterator[Any]:
     require("chromium", os.path.exists(CHROMIUM), f"{CHROMIUM} is not installed")
-    require("dashboard", (ROOT / "backend/static/index.html").exists(),
-            "the dashboard is not built (make ui)")
+    require(
+        "dashboard",
+        (ROOT / "backend/static/index.html").exists(),
+        "the dashboard is not built (make ui)",
+    )
     from playwright.sync_api import sync_playwright
 
     with sync_playwright() as pw, tempfile.TemporaryDirectory() as profile:
         ctx = pw.chromium.launch_persistent_context(
-            profile, executable_path=CHROMIUM, headless=True, args=CHROMIUM_FLAGS,
+            profile,
+            executable_path=CHROMIUM,
+            headless=True,
+            args=CHROMIUM_FLAGS,
             viewport={"width": 1400, "height": 1000},
         )
         try:
@@ -70,8 +83,9 @@ def test_live_session_view_chart_and_estop(server: Server, browser: Any, tmp_pat
     canvas.wait_for(state="visible", timeout=90_000)
     box = canvas.bounding_box()
     assert box is not None and box["width"] > 100 and box["height"] > 100
-    shot = page.get_by_test_id("viewer-frame").screenshot(timeout=90_000,
-                                                          path=str(tmp_path / "viewer.png"))
+    shot = page.get_by_test_id("viewer-frame").screenshot(
+        timeout=90_000, path=str(tmp_path / "viewer.png")
+    )
     assert len(set(shot[::97])) > 20  # not a blank image
 
     # the live error chart moves
