@@ -130,7 +130,32 @@ def measure(dep: Deployment, n_estop: int, suffix: str, metrics: dict[str, Any])
     }
 
 
+def run_fidelity(args: argparse.Namespace) -> int:
+    from sim import fidelity
+
+    if not args.station:
+        print(
+            f"rehab bench fidelity: give --station (one of: {', '.join(fidelity.STATIONS)})",
+            file=sys.stderr,
+        )
+        return 2
+    try:
+        metrics = fidelity.run(args.station)
+    except ValueError as exc:
+        print(f"rehab bench fidelity: {exc}", file=sys.stderr)
+        return 2
+    print(
+        json.dumps(
+            {"benchmark": f"fidelity.{args.station}", "machine": machine(), "metrics": metrics},
+            indent=2,
+        )
+    )
+    return 0
+
+
 def run_bench(args: argparse.Namespace) -> int:
+    if args.suite == "fidelity":
+        return run_fidelity(args)
     from sim.patient import ArmAnthropometrics
     from sim.protocol import Exo3dFesProtocol
     from sim.stations import make_station

@@ -180,7 +180,14 @@ def build_parser() -> argparse.ArgumentParser:
     o.set_defaults(func=cmd_openapi)
 
     b = sub.add_parser("bench", help="benchmarks, printed as JSON")
-    b.add_argument("suite", nargs="?", default="platform", choices=["platform"])
+    b.add_argument(
+        "suite",
+        nargs="?",
+        default="platform",
+        choices=["platform", "fidelity"],
+        help="platform: speed and e-stop latency; fidelity: a station vs its paper",
+    )
+    b.add_argument("--station", default=None, help="with `fidelity`: the station kind")
     b.add_argument("--json", action="store_true", help="JSON on stdout (the only format)")
     b.add_argument("--estop-samples", type=int, default=40)
     b.add_argument("--skip-scaled", action="store_true")

@@ -58,6 +58,8 @@ class TrialResult:
     metrics: dict[str, float]  # every other scalar metric, names with unit suffixes
     samples: dict[str, FloatArray]  # columns documented in ``Station.sample_schema``
     duration_s: float
+    #: what the trial was, e.g. "assisted", "unassisted", "identification"
+    label: str = "assisted"
 
 
 @dataclass(frozen=True)

@@ -57,6 +57,7 @@ class Trial(Base):
         ForeignKey("rehab_session.id", ondelete="CASCADE"), index=True
     )
     index: Mapped[int]
+    label: Mapped[str] = mapped_column(String(40), default="assisted", server_default="assisted")
     rms_error: Mapped[float]
     error_unit: Mapped[str] = mapped_column(String(20))
     joint_rms_error: Mapped[dict[str, float]] = mapped_column(JSON)

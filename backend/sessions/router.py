@@ -7,7 +7,7 @@ import contextlib
 import json
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Depends, Response, WebSocket, WebSocketDisconnect, status
+from fastapi import APIRouter, Depends, Query, Response, WebSocket, WebSocketDisconnect, status
 from fastapi.concurrency import run_in_threadpool
 
 from backend.config import get_settings
@@ -27,6 +27,7 @@ from backend.sessions.schemas import (
     SessionRead,
     TrialList,
     TrialRead,
+    TrialSamples,
 )
 from backend.worker import bus
 from sim.stations import PROTOCOLS
@@ -85,6 +86,18 @@ def list_trials(row: SessionRowDep, db: SessionDep) -> TrialList:
     """The session's finished trials, in order."""
     rows = service.trials(db=db, session_id=row.id)
     return TrialList(data=[TrialRead.model_validate(t) for t in rows], count=len(rows))
+
+
+@router.get("/sessions/{session_id}/trials/{index}/samples", response_model=TrialSamples)
+def get_trial_samples(
+    row: SessionRowDep,
+    db: SessionDep,
+    index: int,
+    max_points: Annotated[int, Query(ge=10, le=100_000)] = 2000,
+) -> TrialSamples:
+    """One trial's per-sample time series (columns and units in ``schema``)."""
+    trial = service.get_trial_or_raise(db=db, session_id=row.id, index=index)
+    return service.trial_samples(trial=trial, max_points=max_points)
 
 
 @router.get("/sessions/{session_id}/events", response_model=EventList)

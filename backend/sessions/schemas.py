@@ -55,6 +55,7 @@ class TrialRead(BaseModel):
     id: int
     session_id: int
     index: int
+    label: str
     rms_error: float
     error_unit: str
     joint_rms_error: dict[str, float]
@@ -62,6 +63,19 @@ class TrialRead(BaseModel):
     duration_s: float
     started_at: datetime
     ended_at: datetime
+
+
+class TrialSamples(BaseModel):
+    """One trial's time series: ``columns[name][i]`` is sample ``i`` of column ``name``."""
+
+    trial_id: int
+    index: int
+    schema_: dict[str, list[str]] = Field(alias="schema", description="name -> [unit, meaning]")
+    n_samples: int
+    stride: int = Field(description="every stride-th stored sample is returned")
+    columns: dict[str, list[float]]
+
+    model_config = ConfigDict(populate_by_name=True, serialize_by_alias=True)
 
 
 class TrialList(BaseModel):

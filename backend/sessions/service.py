@@ -13,8 +13,9 @@ from backend.config import get_settings
 from backend.db import utcnow
 from backend.patients import service as patients
 from backend.sessions.models import ACTIVE_STATUSES, RehabSession, SessionEvent, Trial
-from backend.sessions.schemas import SessionCreate, SessionRead
+from backend.sessions.schemas import SessionCreate, SessionRead, TrialSamples
 from backend.worker import bus
+from sim import samples as sample_codec
 from sim.stations import PROTOCOLS
 
 PROTOCOL_TITLES = {
@@ -95,6 +96,28 @@ def list_for_patient(*, db: Session, patient_id: int) -> tuple[list[RehabSession
 def trials(*, db: Session, session_id: int) -> list[Trial]:
     return list(
         db.scalars(select(Trial).where(Trial.session_id == session_id).order_by(Trial.index))
+    )
+
+
+def get_trial_or_raise(*, db: Session, session_id: int, index: int) -> Trial:
+    trial = db.scalar(select(Trial).where(Trial.session_id == session_id, Trial.index == index))
+    if trial is None:
+        raise HTTPException(status.HTTP_404_NOT_FOUND, f"session {session_id} has no trial {index}")
+    return trial
+
+
+def trial_samples(*, trial: Trial, max_points: int) -> TrialSamples:
+    """The stored time series, every ``stride``-th sample so at most ``max_points`` come back."""
+    columns = sample_codec.decode(trial.samples)
+    n = len(next(iter(columns.values()))) if columns else 0
+    stride = max(1, -(-n // max_points))
+    return TrialSamples(
+        trial_id=trial.id,
+        index=trial.index,
+        schema_=trial.sample_schema,
+        n_samples=n,
+        stride=stride,
+        columns={k: [float(x) for x in v[::stride]] for k, v in columns.items()},
     )
 
 

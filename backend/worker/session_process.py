@@ -372,6 +372,7 @@ class SessionRun:
                 Trial(
                     session_id=self.session_id,
                     index=result.index,
+                    label=result.label,
                     rms_error=float(result.rms_error),
                     error_unit=self.station.error_unit,
                     joint_rms_error={k: float(v) for k, v in result.joint_rms_error.items()},

@@ -232,6 +232,26 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/sessions/{session_id}/trials/{index}/samples": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Get Trial Samples
+         * @description One trial's per-sample time series (columns and units in ``schema``).
+         */
+        get: operations["get_trial_samples_api_sessions__session_id__trials__index__samples_get"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
     "/api/sessions/{session_id}/events": {
         parameters: {
             query?: never;
@@ -264,6 +284,9 @@ export interface paths {
         /**
          * Control Session
          * @description Pause, resume, stop, e-stop or reset a session.
+         *
+         *     After an e-stop, header ``X-Commands-Zeroed-At`` gives the Unix time at which the
+         *     session process had zeroed every stimulation and motor command.
          */
         post: operations["control_session_api_sessions__session_id__control_post"];
         delete?: never;
@@ -516,6 +539,8 @@ export interface components {
             session_id: number;
             /** Index */
             index: number;
+            /** Label */
+            label: string;
             /** Rms Error */
             rms_error: number;
             /** Error Unit */
@@ -540,6 +565,34 @@ export interface components {
              * Format: date-time
              */
             ended_at: string;
+        };
+        /**
+         * TrialSamples
+         * @description One trial's time series: ``columns[name][i]`` is sample ``i`` of column ``name``.
+         */
+        TrialSamples: {
+            /** Trial Id */
+            trial_id: number;
+            /** Index */
+            index: number;
+            /**
+             * Schema
+             * @description name -> [unit, meaning]
+             */
+            schema: {
+                [key: string]: string[];
+            };
+            /** N Samples */
+            n_samples: number;
+            /**
+             * Stride
+             * @description every stride-th stored sample is returned
+             */
+            stride: number;
+            /** Columns */
+            columns: {
+                [key: string]: number[];
+            };
         };
         /** UserRead */
         UserRead: {
@@ -938,6 +991,40 @@ export interface operations {
                 };
                 content: {
                     "application/json": components["schemas"]["TrialList"];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    get_trial_samples_api_sessions__session_id__trials__index__samples_get: {
+        parameters: {
+            query?: {
+                max_points?: number;
+            };
+            header?: never;
+            path: {
+                index: number;
+                session_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["TrialSamples"];
                 };
             };
             /** @description Validation Error */

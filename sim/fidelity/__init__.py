@@ -1,0 +1,27 @@
+"""Reproduction benchmarks: each station's figures beside the published ones.
+
+``run(station)`` imports ``sim.fidelity.<station>`` and calls its
+``run() -> dict[str, dict]``, which returns metrics in the benchmark format of
+ARCHITECTURE.md: ``{"NAME": {"value": ..., "unit": ..., "sd": ..., "paper": ...}}``.
+A station registers itself by adding its module name to ``STATIONS``.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+__all__ = ["STATIONS", "run"]
+
+#: station kinds with a fidelity benchmark (module ``sim.fidelity.<kind>``)
+STATIONS: list[str] = []
+
+
+def run(station: str, **options: Any) -> dict[str, dict[str, Any]]:
+    """Run the fidelity benchmark of ``station`` and return its metrics."""
+    if station not in STATIONS:
+        known = ", ".join(STATIONS) or "none yet"
+        raise ValueError(f"no fidelity benchmark for station {station!r} (known: {known})")
+    module = importlib.import_module(f"sim.fidelity.{station}")
+    metrics: dict[str, dict[str, Any]] = module.run(**options)
+    return metrics
