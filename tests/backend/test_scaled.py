@@ -12,7 +12,12 @@ import pytest
 import redis
 from websockets.sync.client import connect
 
-from tests.backend.test_worker import create_patient, session, start_session
+from tests.backend.test_worker import (
+    create_patient,
+    kill_session_process_then_resume,
+    session,
+    start_session,
+)
 from tests.conftest import (
     REDIS_URL,
     Server,
@@ -105,3 +110,7 @@ def test_live_telemetry_and_estop_over_redis(scaled: Server) -> None:
         c.post(f"/api/sessions/{sid}/control", json={"command": "stop"}).json()["status"]
         == "stopped"
     )
+
+
+def test_killed_session_process_on_postgres_is_interrupted_and_resumes(scaled: Server) -> None:
+    kill_session_process_then_resume(scaled, scaled.env["REHAB_DATABASE_URL"], "S-KILL")

@@ -55,19 +55,20 @@ def test_batch_session_of_five_trials_completes_with_falling_error(server: Serve
     assert kinds[0] == "created" and "started" in kinds and kinds[-1] == "completed"
 
 
-def test_killed_session_process_is_interrupted_keeps_trials_and_resumes(server: Server) -> None:
-    c = server.client()
-    sid = start_session(
-        c, create_patient(c, "W-KILL"), "live", trials=4, movement_s=2.0, padding_s=0.5, rest_s=0.0
-    )
-    s = wait_for(
-        lambda: (x := session(c, sid))["trials_done"] >= 1 and x, timeout=120, what="first trial"
-    )
+def kill_session_process_then_resume(server: Server, database_url: str, code: str) -> None:
+    """Kill -9 a running session process: `interrupted`, trials kept, resume finishes."""
     from sqlalchemy import text
 
     from backend.db import make_engine
 
-    engine = make_engine(f"sqlite:///{server.data_dir / 'rehab.db'}")
+    c = server.client()
+    sid = start_session(
+        c, create_patient(c, code), "live", trials=4, movement_s=2.0, padding_s=0.5, rest_s=0.0
+    )
+    s = wait_for(
+        lambda: (x := session(c, sid))["trials_done"] >= 1 and x, timeout=120, what="first trial"
+    )
+    engine = make_engine(database_url)
     with engine.connect() as conn:
         pid = conn.execute(
             text("SELECT process_pid FROM rehab_session WHERE id = :i"), {"i": sid}
@@ -92,6 +93,10 @@ def test_killed_session_process_is_interrupted_keeps_trials_and_resumes(server: 
     )
     trials = c.get(f"/api/sessions/{sid}/trials").json()["data"]
     assert [t["index"] for t in trials] == [0, 1, 2, 3]
+
+
+def test_killed_session_process_is_interrupted_keeps_trials_and_resumes(server: Server) -> None:
+    kill_session_process_then_resume(server, f"sqlite:///{server.data_dir / 'rehab.db'}", "W-KILL")
 
 
 def test_estop_zeroes_commands_holds_until_reset_and_reset_does_not_restart(
