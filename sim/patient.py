@@ -14,14 +14,26 @@ deltoid) and e (triceps) are weakened by the impairment.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import asdict, dataclass, replace
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
+from sim.muscle import (
+    FatigueModel,
+    ForceLengthVelocity,
+    HammersteinMuscle,
+    PassiveJoint,
+    SpasticReflex,
+)
+
 __all__ = [
     "JOINT_NAMES",
     "ArmAnthropometrics",
+    "PlanarPatient",
+    "RecoveryState",
     "VirtualPatient",
 ]
 
@@ -251,3 +263,232 @@ class VirtualPatient:
         """Joint angles as the exoskeleton's resolvers report them (with noise), rad."""
         noise = self.sensor_noise_rad * self._rng.standard_normal(q.shape)
         return np.asarray(q + noise, dtype=np.float64)
+
+
+# ----------------------------------------------------------------- planar patient
+
+
+@dataclass(frozen=True)
+class RecoveryState:
+    """Motor recovery of a virtual patient across trials and sessions (pure, JSON-able).
+
+    Two-state adaptation (Smith et al. 2006) driven by an error-based practice
+    signal with retention (Emken, Benitez & Reinkensmeyer 2007), minus
+    "slacking" when the assistance does the work (Casadio & Sanguineti 2012):
+
+    .. math::
+
+        d_i = s_i - \\kappa (1 - s_i), \\quad
+        x^f_{i+1} = A_f x^f_i + B_f d_i, \\quad
+        x^s_{i+1} = A_s x^s_i + B_s d_i
+
+    with :math:`s_i` the voluntary share of the elbow torque on trial i. The
+    voluntary capacity is :math:`\\min(1, \\max(0, (1 - \\text{impairment})
+    + \\rho\\, \\text{impairment}\\, (x^f + x^s)))`: at most the fraction
+    :math:`\\rho` of the lost capacity can come back. Between sessions the fast
+    state is forgotten and the slow one retained.
+
+    Defaults: :math:`A_f = 0.92`, :math:`B_f = 0.03`, :math:`A_s = 0.996`,
+    :math:`B_s = 0.004` (Smith 2006), :math:`\\kappa = 0.3`, :math:`\\rho = 0.6`
+    (defaults, not published values).
+    """
+
+    fast: float = 0.0
+    slow: float = 0.0
+    trials: int = 0
+    sessions: int = 0
+    a_fast: float = 0.92
+    b_fast: float = 0.03
+    a_slow: float = 0.996
+    b_slow: float = 0.004
+    slacking: float = 0.3
+    recoverable: float = 0.6
+
+    def capacity(self, impairment: float) -> float:
+        """Voluntary capacity of the elbow extensors, 0-1."""
+        if not 0.0 <= impairment <= 1.0:
+            raise ValueError(f"impairment must lie in [0, 1], got {impairment!r}")
+        gain = self.recoverable * impairment * (self.fast + self.slow)
+        return float(min(1.0, max(0.0, 1.0 - impairment + gain)))
+
+    def after_trial(self, voluntary_share: float) -> RecoveryState:
+        """The state after one trial with the given voluntary share (0-1) of the torque."""
+        if not 0.0 <= voluntary_share <= 1.0:
+            raise ValueError(f"voluntary_share must lie in [0, 1], got {voluntary_share!r}")
+        drive = voluntary_share - self.slacking * (1.0 - voluntary_share)
+        return replace(
+            self,
+            fast=self.a_fast * self.fast + self.b_fast * drive,
+            slow=self.a_slow * self.slow + self.b_slow * drive,
+            trials=self.trials + 1,
+        )
+
+    def next_session(self) -> RecoveryState:
+        """Overnight: the fast process is forgotten, the slow one retained."""
+        return replace(self, fast=0.0, sessions=self.sessions + 1)
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any] | None) -> RecoveryState:
+        """Inverse of :meth:`as_dict`; ``None`` or ``{}`` is a new patient."""
+        if not data:
+            return cls()
+        known = {k: data[k] for k in cls.__dataclass_fields__ if k in data}
+        state = cls(**known)
+        for name in ("fast", "slow"):
+            if not np.isfinite(getattr(state, name)):
+                raise ValueError(f"recovery state {name} must be finite")
+        return state
+
+
+class PlanarPatient:
+    """Virtual patient of the planar FES station (paper 003, planar).
+
+    The "true" triceps the controller never sees: a Hammerstein muscle
+    (:class:`~sim.muscle.HammersteinMuscle`) whose IRC and LAD are drawn around
+    the defaults, with the angle/velocity factor :math:`F_m`, Riener-Veltink
+    fatigue, passive elbow torque and a spastic flexor reflex. Voluntary elbow
+    torque tracks the moving spot with a reaction delay:
+
+    .. math::
+
+        \\tau_v(t) = c\\, \\eta\\, g_k \\left[K_v(\\vartheta^*(t - T_v) - \\vartheta)
+                     + D_v(\\dot\\vartheta^*(t - T_v) - \\dot\\vartheta)\\right] + n_k(t)
+
+    (flexion positive) with capacity :math:`c` (impairment and
+    :class:`RecoveryState`), participation :math:`\\eta`, a per-trial gain
+    :math:`g_k \\sim \\max(0, \\mathcal N(1, \\sigma_g^2))` and a low-pass noise
+    torque :math:`n_k`. The bracket repeats from trial to trial (ILC can learn
+    it); :math:`g_k` and :math:`n_k` do not.
+
+    Parameters
+    ----------
+    arm : ArmAnthropometrics
+        The patient's arm.
+    impairment : float
+        0 (unimpaired: no spasticity, normal tone, full capacity) to 1.
+    seed : int
+        Seed: the true muscle parameters and all trial randomness.
+    participation : float
+        How much the patient tries to follow the spot, 0-1.
+    recovery : RecoveryState, optional
+        Recovery so far (from earlier sessions).
+    """
+
+    #: voluntary tracking gains and reaction delay (defaults)
+    KV_NM_PER_RAD = 8.0
+    DV_NM_S_PER_RAD = 1.0
+    REACTION_S = 0.3
+    MAX_VOLUNTARY_NM = 6.0
+
+    def __init__(
+        self,
+        arm: ArmAnthropometrics,
+        impairment: float = 0.5,
+        seed: int = 0,
+        *,
+        participation: float = 1.0,
+        recovery: RecoveryState | None = None,
+        sensor_noise_rad: float = 0.002,
+        trial_variation: float = 0.1,
+        noise_torque_nm: float = 0.05,
+    ) -> None:
+        if not 0.0 <= impairment <= 1.0:
+            raise ValueError(f"impairment must lie in [0, 1], got {impairment!r}")
+        if not 0.0 <= participation <= 1.0:
+            raise ValueError(f"participation must lie in [0, 1], got {participation!r}")
+        for name, value in (
+            ("sensor_noise_rad", sensor_noise_rad),
+            ("trial_variation", trial_variation),
+            ("noise_torque_nm", noise_torque_nm),
+        ):
+            if not value >= 0:
+                raise ValueError(f"{name} must be >= 0, got {value!r}")
+        self.arm = arm
+        self.impairment = float(impairment)
+        self.participation = float(participation)
+        self.seed = int(seed)
+        self.recovery = recovery if recovery is not None else RecoveryState()
+        self.sensor_noise_rad = float(sensor_noise_rad)
+        self.trial_variation = float(trial_variation)
+        self.noise_torque_nm = float(noise_torque_nm)
+        rng = np.random.default_rng([self.seed, 7])
+        self.true_params = {
+            "peak_torque_nm": float(rng.uniform(5.0, 8.0) * (1.0 - 0.3 * impairment)),
+            "threshold_us": float(rng.uniform(30.0, 70.0)),
+            "saturation_us": float(rng.uniform(200.0, 260.0)),
+            "natural_frequency_rad_s": float(rng.uniform(2.2, 3.4)),
+            "delay_s": float(rng.uniform(0.01, 0.03)),
+        }
+        self.fm = ForceLengthVelocity(optimal_angle_rad=float(rng.uniform(1.3, 1.9)))
+        self.triceps = HammersteinMuscle(
+            self.true_params["peak_torque_nm"],
+            threshold_us=self.true_params["threshold_us"],
+            saturation_us=self.true_params["saturation_us"],
+            natural_frequency_rad_s=self.true_params["natural_frequency_rad_s"],
+            delay_s=self.true_params["delay_s"],
+            force_length_velocity=self.fm,
+            fatigue=FatigueModel(),
+        )
+        self.passive = PassiveJoint(stiffness_nm_per_rad=0.3 + 2.0 * impairment)
+        self.reflex = SpasticReflex(
+            gain_nm_s_per_rad=3.0 * impairment, threshold_rad_s=0.3 - 0.2 * impairment
+        )
+        self._rng = np.random.default_rng([self.seed, 0])
+        self._gain = 1.0
+        self._noise = 0.0
+
+    @property
+    def capacity(self) -> float:
+        """Voluntary capacity now (impairment and recovery), 0-1."""
+        return self.recovery.capacity(self.impairment)
+
+    def true_muscle(self) -> HammersteinMuscle:
+        """A fresh copy of the true triceps Hammerstein model (IRC + LAD, no F_m or fatigue)."""
+        return HammersteinMuscle.from_params(self.true_params)
+
+    def begin_trial(self, index: int) -> None:
+        """Draw trial ``index``'s effort variation; randomness depends on (seed, index) only."""
+        self._rng = np.random.default_rng([self.seed, 1, int(index)])
+        self._gain = max(0.0, 1.0 + self.trial_variation * float(self._rng.standard_normal()))
+        self._noise = 0.0
+        self.reflex.reset()
+        self.triceps.reset()
+
+    def voluntary_torque(
+        self,
+        elbow: float,
+        elbow_rate: float,
+        target: float,
+        target_rate: float,
+        dt: float,
+        *,
+        attempting: bool = True,
+    ) -> float:
+        """Voluntary elbow torque (flexion +), Nm, towards the delayed target."""
+        a = math.exp(-dt / 0.5)
+        self._noise = a * self._noise + math.sqrt(1 - a * a) * self.noise_torque_nm * float(
+            self._rng.standard_normal()
+        )
+        if not attempting:
+            return self._noise
+        scale = self.capacity * self.participation * self._gain
+        tau = scale * (
+            self.KV_NM_PER_RAD * (target - elbow)
+            + self.DV_NM_S_PER_RAD * (target_rate - elbow_rate)
+        )
+        limit = self.MAX_VOLUNTARY_NM * self.capacity
+        return float(np.clip(tau, -limit, limit)) + self._noise
+
+    def involuntary_torque(self, elbow: float, elbow_rate: float, dt: float) -> float:
+        """Passive (eq. 5, F_s) and spastic flexor reflex torque on the elbow (flexion +), Nm."""
+        # extension (elbow_rate < 0) stretches the flexors; the reflex flexes back
+        reflex = -self.reflex.step(-elbow_rate, dt)
+        return self.passive(elbow, elbow_rate) + reflex
+
+    def measure(self, q: FloatArray) -> FloatArray:
+        """Joint angles as the robot's encoders report them (with noise), rad."""
+        noise = self.sensor_noise_rad * self._rng.standard_normal(np.shape(q))
+        return np.asarray(np.asarray(q) + noise, dtype=np.float64)

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator
 
-__all__ = ["Exo3dFesProtocol"]
+__all__ = ["Exo3dFesProtocol", "PlanarFesProtocol", "PlanarTask"]
 
 
 class Exo3dFesProtocol(BaseModel):
@@ -66,3 +66,102 @@ class Exo3dFesProtocol(BaseModel):
     )
     rest_s: float = Field(2.0, ge=0.0, le=120.0, description="Rest between trials, s.")
     seed: int = Field(0, ge=0, description="Seed of the virtual patient's randomness.")
+
+
+class PlanarTask(BaseModel):
+    """One planar reaching task of paper 003: the reference line and the speed."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
+
+    angle_deg: Literal[20, 40] = Field(
+        20, description="Inclination of the reference line from the y axis, deg (20 or 40)."
+    )
+    speed: Literal["slow", "fast"] = Field(
+        "slow", description="slow: 5 s wait + 7.5 s movement; fast: 5 s wait + 5 s movement."
+    )
+
+
+class PlanarFesProtocol(BaseModel):
+    """Protocol of the ``planar_fes`` station (paper 003, planar system).
+
+    A session runs: an isometric identification trial when needed, unassisted
+    tracking of the four standard tasks, ``trials`` assisted ILC trials on
+    ``tasks`` (in blocks, in the order given), and the four unassisted tasks again.
+    """
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
+
+    trials: int = Field(
+        6, ge=1, le=100, description="Number of assisted (FES + ILC) trials in the session."
+    )
+    tasks: list[PlanarTask] = Field(
+        default_factory=lambda: [PlanarTask()],
+        min_length=1,
+        max_length=4,
+        description="Tasks trained with assistance, each a block of the assisted trials.",
+    )
+    ilc_law: Literal["phase_lead", "adjoint", "norm_optimal"] = Field(
+        "phase_lead",
+        description="ILC update: phase-lead (eq. 9), adjoint (eq. 10) or norm-optimal (S7-S10).",
+    )
+    ilc_gain: float = Field(
+        0.2,
+        gt=0.0,
+        le=2.0,
+        description="Learning gain: L of eq. 9 or K of eq. 10 (unused by norm-optimal).",
+    )
+    ilc_lead_samples: int = Field(
+        35, ge=0, le=200, description="Phase lead lambda of eq. 9, samples at 40 Hz."
+    )
+    norm_optimal_q: float = Field(
+        30.0, gt=0.0, le=1e4, description="Norm-optimal error weight Q (R = 1), 1/rad^2."
+    )
+    assist_as_needed: bool = Field(
+        True,
+        description="Scale the ILC gain by the observed error and fade assistance below target.",
+    )
+    target_error_mm: float = Field(
+        10.0, gt=0.0, le=100.0, description="Tracking error the assistance aims for, mm."
+    )
+    unassisted_tracking: bool = Field(
+        True, description="Unassisted tracking of the four standard tasks at start and end."
+    )
+    identification: Literal["auto", "always", "never"] = Field(
+        "auto",
+        description="Isometric muscle identification first: when no recent model, always, never.",
+    )
+    identification_max_age_days: int = Field(
+        7, ge=0, le=365, description="A stored muscle model older than this is refitted, days."
+    )
+    kp: float = Field(10.0, ge=0.0, le=100.0, description="PD feedback K_p, Nm/rad.")
+    kd: float = Field(2.0, ge=0.0, le=20.0, description="PD feedback K_d, Nm s/rad.")
+    max_pulse_width_us: float = Field(
+        300.0,
+        gt=0.0,
+        le=300.0,
+        description="Patient's maximum stimulation pulse width, us (never above 300).",
+    )
+    impairment: float = Field(
+        0.5, ge=0.0, le=1.0, description="Virtual patient's impairment of elbow extension, 0-1."
+    )
+    participation: float = Field(
+        1.0, ge=0.0, le=1.0, description="How much the virtual patient tries to follow, 0-1."
+    )
+    rest_s: float = Field(10.0, ge=0.0, le=300.0, description="Rest between trials, s.")
+    seed: int = Field(0, ge=0, description="Seed of the virtual patient's randomness.")
+
+    @field_validator("tasks")
+    @classmethod
+    def _tasks_fit_trials(cls, tasks: list[PlanarTask], info: ValidationInfo) -> list[PlanarTask]:
+        trials = info.data.get("trials")
+        if trials is not None and len(tasks) > trials:
+            raise ValueError(f"{len(tasks)} tasks need at least as many assisted trials ({trials})")
+        if len(set(tasks)) != len(tasks):
+            raise ValueError("tasks must not repeat")
+        return tasks
+
+    @property
+    def planned_trials(self) -> int:
+        """Trials the session runs at most (identification counted unless ``never``)."""
+        ident = 0 if self.identification == "never" else 1
+        return ident + self.trials + (8 if self.unassisted_tracking else 0)

@@ -12,6 +12,23 @@ and, from any thread, ``station.estop()`` which must zero every stimulation and
 motor command at once (the plant's ``ctrl`` is cleared in the call itself and
 stays cleared by the safety supervisor until ``reset_estop()``).
 
+Optional hooks (defaults on :class:`Station`; a station overrides what it uses):
+
+- ``make_station(..., context=...)``: what the application knows about the
+  patient beyond the arm, e.g. ``{"muscle_model": {"params": {...},
+  "age_days": 3.0}, "recovery": {...}}``; stations ignore keys they do not use.
+- :attr:`Station.planned_trials`: how many trials the station will run this
+  session when that is not the protocol's ``trials`` (e.g. identification and
+  unassisted trials around the assisted ones); the session process uses it for
+  ``trials_total`` once the station is built.
+- :attr:`Station.identified_model`: set after an identification trial
+  (``TrialResult.label == "identification"``) to the fitted model, a JSON-able
+  dict with at least ``muscle``, ``params`` and ``vaf_percent``; the session
+  process stores it for the patient.
+- :attr:`Station.recovery_state`: the virtual patient's recovery (JSON-able),
+  stored per patient and kind after each trial and passed back as
+  ``context["recovery"]`` to the next session.
+
 Nothing here knows about the web application.
 """
 
@@ -19,6 +36,7 @@ from __future__ import annotations
 
 import abc
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -77,6 +95,22 @@ class Station(abc.ABC):
     error_unit: str
     #: column name -> (unit, description); the schema of ``TrialResult.samples``
     sample_schema: dict[str, tuple[str, str]]
+
+    # ---- optional hooks (see the module docstring) ----
+    @property
+    def planned_trials(self) -> int | None:
+        """Trials this session will run, or ``None`` for the protocol's ``trials``."""
+        return None
+
+    @property
+    def identified_model(self) -> dict[str, Any] | None:
+        """The model fitted by the last identification trial, for the application to store."""
+        return None
+
+    @property
+    def recovery_state(self) -> dict[str, Any] | None:
+        """The virtual patient's recovery now (JSON-able), for the next session."""
+        return None
 
     @abc.abstractmethod
     def begin_trial(self, index: int) -> None: ...

@@ -1,0 +1,221 @@
+"""Station planar_fes: plan and labels, identification fits the true muscle, ILC lowers
+the error, e-stop zeroes stimulation, state round trip, and no input, disturbance or
+model error ever makes the applied pulse width exceed the patient's maximum."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from sim.control.linearizing import LinearizingController
+from sim.muscle import HammersteinMuscle
+from sim.patient import ArmAnthropometrics, RecoveryState
+from sim.plants.planar_arm import PlanarArmKinematics
+from sim.protocol import PlanarFesProtocol
+from sim.safety import SafetyLimits, SafetySupervisor
+from sim.stations import make_station
+from sim.stations.planar_fes import PlanarFesStation, planar_reference, run_trial
+
+ARM = ArmAnthropometrics()
+MODEL = {
+    "params": {
+        "peak_torque_nm": 6.0,
+        "threshold_us": 45.0,
+        "saturation_us": 240.0,
+        "natural_frequency_rad_s": 2.8,
+        "delay_s": 0.02,
+    },
+    "age_days": 1.0,
+}
+
+
+def test_reference_runs_from_55_to_95_percent_of_the_arm_after_a_5_s_wait() -> None:
+    kin = PlanarArmKinematics(ARM)
+    ref = planar_reference(kin, 20, 7.5)
+    r = np.linalg.norm(ref.hand, axis=1)
+    assert ref.t[-1] == pytest.approx(12.475)
+    assert r[0] == pytest.approx(0.55 * kin.length_m) and r[-1] == pytest.approx(
+        0.95 * kin.length_m
+    )
+    assert np.all(r[ref.t < 5.0] == r[0])
+    np.testing.assert_allclose(kin.hand(ref.shoulder, ref.elbow), ref.hand, atol=1e-9)
+    angle = np.degrees(np.arctan2(-ref.hand[-1, 0], ref.hand[-1, 1]))
+    assert angle == pytest.approx(20.0)
+
+
+def test_plan_identifies_only_without_a_recent_model_and_counts_trials() -> None:
+    protocol = PlanarFesProtocol(
+        trials=4, tasks=[{"angle_deg": 20}, {"angle_deg": 40, "speed": "fast"}]
+    )
+    fresh = make_station("planar_fes", protocol, ARM, 0)
+    labels = [p.label for p in fresh.plan]  # type: ignore[attr-defined]
+    assert labels == ["identification"] + ["unassisted"] * 4 + ["assisted"] * 4 + ["unassisted"] * 4
+    assert fresh.planned_trials == 13 == protocol.planned_trials
+    known = make_station("planar_fes", protocol, ARM, 0, context={"muscle_model": MODEL})
+    assert known.planned_trials == 12
+    old = make_station(
+        "planar_fes", protocol, ARM, 0, context={"muscle_model": {**MODEL, "age_days": 30.0}}
+    )
+    assert old.planned_trials == 13
+    tasks = [(p.angle_deg, p.speed) for p in known.plan if p.label == "assisted"]  # type: ignore[attr-defined]
+    assert tasks == [(20, "slow"), (20, "slow"), (40, "fast"), (40, "fast")]
+
+
+def test_identification_trial_fits_the_true_muscle_and_is_exposed() -> None:
+    protocol = PlanarFesProtocol(trials=1, unassisted_tracking=False, identification="always")
+    station = PlanarFesStation(protocol, ARM, seed=3)
+    result, _ = run_trial(station, 0)
+    assert result.label == "identification"
+    model = station.identified_model
+    assert model is not None and model["muscle"] == "triceps" and model["vaf_percent"] > 90.0
+    true = station.patient.true_params
+    assert model["params"]["threshold_us"] == pytest.approx(true["threshold_us"], abs=15.0)
+    assert station.muscle_params == model["params"]  # the controller now uses the fit
+
+
+def test_assisted_ilc_lowers_the_error_and_unassisted_trials_have_no_fes() -> None:
+    protocol = PlanarFesProtocol(
+        trials=5,
+        ilc_law="adjoint",
+        assist_as_needed=False,
+        identification="never",
+        impairment=0.0,
+        participation=0.2,
+        unassisted_tracking=True,
+    )
+    station = PlanarFesStation(protocol, ARM, seed=1, context={"muscle_model": MODEL})
+    results = [run_trial(station, k)[0] for k in range(station.planned_trials)]
+    assisted = [r for r in results if r.label == "assisted"]
+    unassisted = [r for r in results if r.label == "unassisted"]
+    assert len(assisted) == 5 and len(unassisted) == 8
+    assert assisted[-1].rms_error < 0.6 * assisted[0].rms_error
+    assert all(r.metrics["peak_pulse_width_us"] == 0.0 for r in unassisted)
+    assert all(r.samples["pw_triceps_us"].max() > 0 for r in assisted)
+    assert {r.metrics["unassisted_block"] for r in unassisted} == {0.0, 1.0}
+    assert 0.0 <= assisted[-1].metrics["voluntary_share"] <= 1.0
+    assert station.recovery_state["trials"] == 13
+
+
+def test_estop_zeroes_stimulation_at_once_and_skips_learning() -> None:
+    protocol = PlanarFesProtocol(trials=2, unassisted_tracking=False, identification="never")
+    station = PlanarFesStation(protocol, ARM, seed=0, context={"muscle_model": MODEL})
+    station.begin_trial(0)
+    for _ in range(300):
+        station.tick()
+    before = station.get_state()["ilc_v_a20_slow"].copy()
+    station.estop()
+    assert station.commands_zeroed() and station.estopped
+    while not station.trial_finished:
+        assert station.tick().commands["pw_triceps_us"] == 0.0
+    result = station.end_trial()
+    assert result.metrics["ilc_updated"] == 0.0
+    np.testing.assert_array_equal(station.get_state()["ilc_v_a20_slow"], before)
+
+
+def test_state_round_trip_keeps_plan_model_and_ilc_memory() -> None:
+    protocol = PlanarFesProtocol(trials=2, unassisted_tracking=False, identification="always")
+    first = PlanarFesStation(protocol, ARM, seed=2)
+    run_trial(first, 0)
+    run_trial(first, 1)
+    state = first.get_state()
+    # resumed with the model stored meanwhile: the plan must not shift
+    second = PlanarFesStation(protocol, ARM, seed=2, context={"muscle_model": MODEL})
+    second.set_state(state)
+    assert [p.label for p in second.plan] == [p.label for p in first.plan]
+    assert second.muscle_params == pytest.approx(first.muscle_params)
+    np.testing.assert_array_equal(second.get_state()["ilc_v_a20_slow"], state["ilc_v_a20_slow"])
+
+
+def test_recovery_rises_with_voluntary_practice_and_slackens_under_assistance() -> None:
+    state = RecoveryState()
+    engaged = state
+    slack = state
+    for _ in range(50):
+        engaged = engaged.after_trial(0.8)
+        slack = slack.after_trial(0.0)
+    assert engaged.capacity(0.6) > state.capacity(0.6) > slack.capacity(0.6)
+    carried = RecoveryState.from_dict(engaged.as_dict()).next_session()
+    assert carried.fast == 0.0 and carried.slow == engaged.slow and carried.sessions == 1
+    assert RecoveryState().capacity(0.0) == 1.0
+
+
+def test_protocol_refuses_more_tasks_than_trials_naming_the_field() -> None:
+    from pydantic import ValidationError
+
+    with pytest.raises(ValidationError) as info:
+        PlanarFesProtocol(trials=1, tasks=[{"angle_deg": 20}, {"angle_deg": 40}])
+    assert info.value.errors()[0]["loc"] == ("tasks",)
+    with pytest.raises(ValidationError):
+        PlanarFesProtocol(tasks=[{"angle_deg": 30}])
+
+
+muscle_params = st.fixed_dictionaries(
+    {
+        "peak_torque_nm": st.floats(0.2, 40.0),
+        "threshold_us": st.floats(0.0, 150.0),
+        "saturation_us": st.floats(160.0, 300.0),
+        "natural_frequency_rad_s": st.floats(0.6, 30.0),
+        "delay_s": st.floats(0.0, 0.08),
+    }
+)
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    params=muscle_params,
+    limit=st.floats(1.0, 300.0),
+    demand=st.one_of(st.floats(-1e6, 1e6), st.sampled_from([np.nan, np.inf, -np.inf])),
+    elbow=st.floats(-10.0, 10.0),
+    rate=st.floats(-100.0, 100.0),
+)
+def test_linearizer_and_supervisor_never_exceed_the_maximum(
+    params: dict[str, float], limit: float, demand: float, elbow: float, rate: float
+) -> None:
+    lin = LinearizingController(HammersteinMuscle.from_params(params))
+    supervisor = SafetySupervisor(SafetyLimits(max_pulse_width_us=limit))
+    wanted = lin.pulse_width(demand, elbow, rate)
+    out, _ = supervisor.filter({"pw_triceps_us": wanted})
+    assert 0.0 <= out["pw_triceps_us"] <= limit
+
+
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    params=muscle_params,
+    limit=st.floats(5.0, 300.0),
+    shift=st.floats(-50.0, 50.0),
+    impairment=st.floats(0.0, 1.0),
+    participation=st.floats(0.0, 1.0),
+    seed=st.integers(0, 2**16),
+    kick=st.floats(-20.0, 20.0),
+)
+def test_no_input_disturbance_or_model_error_exceeds_the_patient_maximum(
+    params: dict[str, float],
+    limit: float,
+    shift: float,
+    impairment: float,
+    participation: float,
+    seed: int,
+    kick: float,
+) -> None:
+    protocol = PlanarFesProtocol(
+        trials=1,
+        unassisted_tracking=False,
+        identification="never",
+        max_pulse_width_us=limit,
+        impairment=impairment,
+        participation=participation,
+        seed=seed,
+    )
+    station = PlanarFesStation(
+        protocol, ARM, seed=1, context={"muscle_model": {"params": params, "age_days": 0.0}}
+    )
+    station.begin_trial(0)
+    # an arbitrary learned input (even a wild one) and a disturbance kick on the elbow
+    station._v["a20_slow"] = station._v["a20_slow"] + shift * np.sin(np.arange(station._n))
+    station.data.qvel[1] = kick
+    for _ in range(60):
+        tick = station.tick()
+        assert 0.0 <= tick.commands["pw_triceps_us"] <= limit
+    assert station._cols["pw_triceps_us"].max() <= limit
