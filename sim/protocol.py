@@ -6,7 +6,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator
 
-__all__ = ["Exo3dFesProtocol", "PlanarFesProtocol", "PlanarTask"]
+__all__ = ["Exo3dFesProtocol", "PlanarFesProtocol", "PlanarHybridProtocol", "PlanarTask"]
 
 
 class Exo3dFesProtocol(BaseModel):
@@ -165,3 +165,63 @@ class PlanarFesProtocol(BaseModel):
         """Trials the session runs at most (identification counted unless ``never``)."""
         ident = 0 if self.identification == "never" else 1
         return ident + self.trials + (8 if self.unassisted_tracking else 0)
+
+
+class PlanarHybridProtocol(BaseModel):
+    """Protocol of the ``planar_hybrid`` station (paper 001, five-bar robot, hybrid control)."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
+
+    trials: int = Field(5, ge=1, le=100, description="Number of trials in the session.")
+    trajectory: Literal["straight", "left_oblique", "right_oblique", "circle", "figure_eight"] = (
+        Field(
+            "left_oblique",
+            description=(
+                "Planned path (paper 001, Fig. 6): straight forward 28 cm, left or right "
+                "oblique 45 deg 21.2 cm, circle 28 cm across, figure eight of two 14 x 28 cm "
+                "ellipses."
+            ),
+        )
+    )
+    direction: Literal["cw", "ccw"] = Field(
+        "ccw", description="Way round the circle or figure eight, seen from above."
+    )
+    mode: Literal["robot_alone", "passive", "active"] = Field(
+        "active",
+        description=(
+            "robot_alone: nothing held; passive: relaxed subject guided along the path; "
+            "active: the subject moves at their own speed against or with the load."
+        ),
+    )
+    load_n: float = Field(
+        10.0, ge=0.0, le=40.0, description="Tangential load in active mode, N (paper: 10 N)."
+    )
+    load_kind: Literal["resist", "assist"] = Field(
+        "resist", description="Whether the tangential load resists or assists the movement."
+    )
+    controller: Literal["fuzzy", "pi"] = Field(
+        "fuzzy",
+        description="Hybrid fuzzy controller of paper 001, or the conventional PI baseline.",
+    )
+    speed_m_s: float = Field(
+        0.10,
+        ge=0.02,
+        le=0.30,
+        description=(
+            "Subject's preferred speed (active) or the guided speed (passive, robot alone), m/s."
+        ),
+    )
+    spasticity: float = Field(
+        0.0, ge=0.0, le=1.0, description="Velocity-dependent stretch reflex of the arm, 0-1."
+    )
+    max_path_deviation_cm: float = Field(
+        3.0, gt=0.0, le=10.0, description="Protective stop beyond this distance from the path, cm."
+    )
+    max_speed_m_s: float = Field(
+        0.5, gt=0.0, le=1.0, description="Protective stop above this hand speed, m/s."
+    )
+    max_force_n: float = Field(
+        80.0, gt=0.0, le=150.0, description="Protective stop above this interaction force, N."
+    )
+    rest_s: float = Field(2.0, ge=0.0, le=120.0, description="Rest between trials, s.")
+    seed: int = Field(0, ge=0, description="Seed of the virtual subject's randomness.")

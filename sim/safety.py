@@ -17,7 +17,13 @@ import numpy.typing as npt
 
 from sim.station import SafetyEvent
 
-__all__ = ["ABSOLUTE_MAX_PULSE_WIDTH_US", "SafetyLimits", "SafetySupervisor"]
+__all__ = [
+    "ABSOLUTE_MAX_PULSE_WIDTH_US",
+    "MotionLimits",
+    "SafetyLimits",
+    "SafetySupervisor",
+    "check_motion",
+]
 
 #: No configuration can raise stimulation above this.
 ABSOLUTE_MAX_PULSE_WIDTH_US = 300.0
@@ -88,6 +94,14 @@ class SafetySupervisor:
             if not self._latched.is_set():
                 self._cause = "estop"
                 self._pending.append(SafetyEvent("estop", detail, float(t)))
+            self._latched.set()
+
+    def trip(self, cause: str, detail: str, t: float = 0.0) -> None:
+        """Protective stop for ``cause``: latch as :meth:`estop` does, with that cause."""
+        with self._lock:
+            if not self._latched.is_set():
+                self._cause = cause
+                self._pending.append(SafetyEvent(cause, detail, float(t)))
             self._latched.set()
 
     def reset(self) -> None:
@@ -162,3 +176,72 @@ class SafetySupervisor:
                     self._clipping.discard(name)
                 out[name] = safe
             return out, events
+
+
+@dataclass(frozen=True)
+class MotionLimits:
+    """Limits on the movement of a robot's end point (paper 001, Sec. II-F).
+
+    Parameters
+    ----------
+    workspace_min_m, workspace_max_m : (float, float)
+        Corners of the allowed end-point box in the robot plane, m.
+    max_path_deviation_m : float
+        Largest distance from the planned path, m.
+    max_speed_m_s : float
+        Largest end-point speed, m/s.
+    max_force_n : float
+        Largest interaction force magnitude at the wrist, N.
+    """
+
+    workspace_min_m: tuple[float, float] = (-0.5, -1.0)
+    workspace_max_m: tuple[float, float] = (0.5, -0.2)
+    max_path_deviation_m: float = 0.03
+    max_speed_m_s: float = 0.5
+    max_force_n: float = 80.0
+
+    def __post_init__(self) -> None:
+        for name in ("max_path_deviation_m", "max_speed_m_s", "max_force_n"):
+            value = getattr(self, name)
+            if not value > 0:
+                raise ValueError(f"{name} must be > 0, got {value!r}")
+        lo, hi = self.workspace_min_m, self.workspace_max_m
+        if not (lo[0] < hi[0] and lo[1] < hi[1]):
+            raise ValueError(f"workspace_min_m {lo} must lie below workspace_max_m {hi}")
+
+
+def check_motion(
+    limits: MotionLimits,
+    *,
+    position: tuple[float, float],
+    path_deviation_m: float,
+    speed_m_s: float,
+    force_n: float,
+) -> tuple[str, str] | None:
+    """The first limit exceeded as ``(cause, detail)``, or ``None``.
+
+    Causes: ``"workspace"``, ``"path_deviation"``, ``"speed"``, ``"force"``. A NaN
+    in any input trips too (every comparison is written so that NaN fails it).
+    """
+    x, y = position
+    lo, hi = limits.workspace_min_m, limits.workspace_max_m
+    if not (lo[0] <= x <= hi[0] and lo[1] <= y <= hi[1]):
+        return "workspace", f"end point ({x:.3f}, {y:.3f}) m left the workspace: protective stop"
+    if not abs(path_deviation_m) <= limits.max_path_deviation_m:
+        return (
+            "path_deviation",
+            f"{100 * abs(path_deviation_m):.1f} cm from the path, limit "
+            f"{100 * limits.max_path_deviation_m:.1f} cm: protective stop",
+        )
+    if not speed_m_s <= limits.max_speed_m_s:
+        return (
+            "speed",
+            f"end-point speed {speed_m_s:.2f} m/s above {limits.max_speed_m_s:.2f} m/s: "
+            "protective stop",
+        )
+    if not force_n <= limits.max_force_n:
+        return (
+            "force",
+            f"interaction force {force_n:.1f} N above {limits.max_force_n:.1f} N: protective stop",
+        )
+    return None

@@ -93,6 +93,10 @@ class SceneStreamer:
         self.reference = scene.add_icosphere(
             "/reference", radius=0.03, color=(60, 120, 255), opacity=0.6
         )
+        # optional station hook for static extras (e.g. a planned path polyline)
+        add_items = getattr(station, "add_scene_items", None)
+        if callable(add_items):
+            add_items(scene)
         self.update()
 
     def _add_geom(self, path: str, g: int, *, is_hand: bool) -> None:

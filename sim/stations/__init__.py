@@ -7,7 +7,7 @@ from typing import Any
 from pydantic import BaseModel
 
 from sim.patient import ArmAnthropometrics
-from sim.protocol import Exo3dFesProtocol, PlanarFesProtocol
+from sim.protocol import Exo3dFesProtocol, PlanarFesProtocol, PlanarHybridProtocol
 from sim.station import Station
 
 __all__ = ["PROTOCOLS", "make_station"]
@@ -15,6 +15,7 @@ __all__ = ["PROTOCOLS", "make_station"]
 PROTOCOLS: dict[str, type[BaseModel]] = {
     "exo3d_fes": Exo3dFesProtocol,
     "planar_fes": PlanarFesProtocol,
+    "planar_hybrid": PlanarHybridProtocol,
 }
 
 
@@ -41,6 +42,11 @@ def make_station(
 
         assert isinstance(protocol, Exo3dFesProtocol)
         return Exo3dFesStation(protocol, arm, seed)
+    if kind == "planar_hybrid":
+        from sim.stations.planar_hybrid import PlanarHybridStation
+
+        assert isinstance(protocol, PlanarHybridProtocol)
+        return PlanarHybridStation(protocol, arm, seed)
     if kind == "planar_fes":
         from sim.stations.planar_fes import PlanarFesStation
 

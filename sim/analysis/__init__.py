@@ -1,0 +1,1 @@
+"""Offline analyses of the controllers (step responses, describing functions)."""

@@ -1,0 +1,244 @@
+"""Hybrid position/force control of the five-bar robot (paper 001, Sec. II-B/C, Fig. 2(b)).
+
+At each 50 Hz period, with the path's nearest point, unit tangent ``t`` and
+normal ``n`` (:meth:`sim.paths.PlanarPath.nearest`), the selection matrices
+``S_T = t t^T`` and ``I - S_T = n n^T`` split the task:
+
+* normal direction (position): the end-point error ``dX_N = (I - S_T)(x_d - x)``
+  becomes an equivalent force ``dF_N = K_s dX_N`` (eq. 5) and a joint torque
+  ``tau_N = J^T dF_N`` with the Jacobian of eq. (6). ``tau_N`` and its change
+  per period are the fuzzy position controller's error and error change
+  (Fig. 3, eq. 7), joint by joint;
+* tangential direction (force): the force error ``dF_T = S_T (F_d - F)`` gives
+  ``tau_T = J^T dF_T``; a conventional PI (``K_P = 0.6``, ``K_I = 0.06``) with
+  the fuzzy PI tuner (eq. 8) turns it into ``tau_F``; the desired force itself
+  is fed forward through ``J^T``;
+* friction compensation adds eq. (4) with the nominal ``b_f``, ``tau_c`` (the
+  Coulomb sign smoothed over a small speed band).
+
+The baseline (``controller="pi"``) replaces the fuzzy position controller by a
+conventional PI on ``tau_N`` with the same gains as the force loop, and turns
+the tuner off.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+import numpy.typing as npt
+
+from sim.control.fuzzy import FuzzyController, FuzzyPITuner, position_controller
+from sim.paths import PlanarPath
+from sim.plants.five_bar import MAX_JOINT_TORQUE_NM, FiveBarParams
+
+__all__ = ["HybridController", "HybridGains", "HybridOutput"]
+
+FloatArray = npt.NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class HybridGains:
+    """Gains of the hybrid controller (*defaults* chosen for this plant at 50 Hz).
+
+    Parameters
+    ----------
+    k_s : float
+        Stiffness turning the normal position error into a force, N/m (eq. 5).
+    position_error_scale, position_change_scale : float
+        Scaling of ``tau_N`` (1/Nm) and of its change per period onto the fuzzy
+        universe whose centres are -2..2.
+    position_output_nm : float
+        Joint torque per unit of the fuzzy output, Nm.
+    kp, ki : float
+        Conventional PI gains of the force loop (paper 001: 0.6, 0.06; ``ki``
+        per period) and of the PI baseline's position loop.
+    force_error_scale, force_change_scale : float
+        Scaling of ``tau_T`` and its change for the fuzzy PI tuner.
+    friction_b_f, friction_tau_c : float
+        Nominal friction used for compensation, eq. (4).
+    friction_speed_band : float
+        Joint speed over which the Coulomb compensation ramps in, rad/s.
+    """
+
+    k_s: float = 1000.0
+    position_error_scale: float = 0.6
+    position_change_scale: float = 0.7
+    position_output_nm: float = 4.0
+    kp: float = 0.6
+    ki: float = 0.06
+    force_error_scale: float = 1.0
+    force_change_scale: float = 4.0
+    friction_b_f: float = 0.5
+    friction_tau_c: float = 0.8
+    friction_speed_band: float = 0.005
+
+    def __post_init__(self) -> None:
+        for name, value in self.__dict__.items():
+            values = value if isinstance(value, tuple) else (value,)
+            if not all(v >= 0 for v in values):
+                raise ValueError(f"{name} must be >= 0, got {value!r}")
+
+
+@dataclass
+class HybridOutput:
+    """One period's torques and what the controller saw (for logging and metrics)."""
+
+    tau: FloatArray  # (2,) joint torques, Nm
+    index: int  # nearest path node
+    lateral_m: float  # signed normal error of the end point, m
+    force_t_n: float  # measured force along the tangent (robot on hand), N
+    force_n_n: float  # measured force along the normal, N
+    desired_t_n: float  # desired tangential force, N
+    tangent: FloatArray = field(default_factory=lambda: np.zeros(2))
+
+
+class HybridController:
+    """The hybrid position/force controller of paper 001 (or its PI baseline).
+
+    Parameters
+    ----------
+    path : PlanarPath
+        The planned path (4000 arc-length segments).
+    robot : FiveBarParams
+        Link lengths for the Jacobian of eq. (6).
+    controller : {"fuzzy", "pi"}
+        Fuzzy position controller + fuzzy PI tuner, or conventional PI in both.
+    gains : HybridGains, optional
+    period_s : float
+        Control period, s (paper 001: 50 Hz).
+    """
+
+    def __init__(
+        self,
+        path: PlanarPath,
+        robot: FiveBarParams,
+        controller: Literal["fuzzy", "pi"] = "fuzzy",
+        gains: HybridGains | None = None,
+        period_s: float = 0.02,
+    ) -> None:
+        if not period_s > 0:
+            raise ValueError(f"period_s must be > 0, got {period_s!r}")
+        self.period_s = float(period_s)
+        if controller not in ("fuzzy", "pi"):
+            raise ValueError(f"controller must be 'fuzzy' or 'pi', got {controller!r}")
+        self.path = path
+        self.robot = robot
+        self.controller = controller
+        self.gains = gains if gains is not None else HybridGains()
+        g = self.gains
+        self._flc: FuzzyController = position_controller()
+        fuzzy = controller == "fuzzy"
+        self._tuners = [
+            FuzzyPITuner(
+                g.kp,
+                g.ki,
+                error_scale=g.force_error_scale,
+                change_scale=g.force_change_scale,
+                enabled=fuzzy,
+            )
+            for _ in range(2)
+        ]
+        self.reset()
+
+    def reset(self, index: int = 0) -> None:
+        """Clear the memories (integrals, previous errors) before a trial."""
+        for tuner in self._tuners:
+            tuner.reset()
+        self._last_tau_n = [0.0, 0.0]
+        self._pos_integral = [0.0, 0.0]
+        self.index = int(index)
+
+    def step(
+        self,
+        theta: tuple[float, float],
+        dtheta: tuple[float, float],
+        force: tuple[float, float],
+        desired_t_n: float,
+        *,
+        force_loop: bool = True,
+    ) -> HybridOutput:
+        """One control period.
+
+        Parameters
+        ----------
+        theta, dtheta : (float, float)
+            Motor joint angles (rad) and speeds (rad/s) from the encoders.
+        force : (float, float)
+            Force the robot applies on the wrist, robot plane, N (F/T sensor).
+        desired_t_n : float
+            Desired force along the direction of travel, N (negative resists).
+        force_loop : bool
+            False feeds the desired force forward without the PI/tuner loop
+            (used when nothing holds the clamp, e.g. the robot alone).
+        """
+        r = self.robot
+        g = self.gains
+        th1, th2 = theta
+        s1, c1 = math.sin(th1), math.cos(th1)
+        s2, c2 = math.sin(th2), math.cos(th2)
+        # end point and Jacobian of eq. (6) (sin(theta2 + pi) = -sin theta2)
+        x = r.l1 * c1 - r.l4 * c2
+        y = r.l1 * s1 - r.l4 * s2
+        j11, j12, j21, j22 = -r.l1 * s1, r.l4 * s2, r.l1 * c1, -r.l4 * c2
+        near = self.path.nearest((x, y), self.index)
+        self.index = near.index
+        tx, ty = float(near.tangent[0]), float(near.tangent[1])
+        nx, ny = float(near.normal[0]), float(near.normal[1])
+
+        # normal direction: eq. (5) then J^T
+        fn = -g.k_s * near.lateral  # dF_N = K_s dX_N along n
+        tau_n = (j11 * nx * fn + j21 * ny * fn, j12 * nx * fn + j22 * ny * fn)
+        tau_p = [0.0, 0.0]
+        for k in range(2):
+            change = tau_n[k] - self._last_tau_n[k]
+            self._last_tau_n[k] = tau_n[k]
+            if self.controller == "fuzzy":
+                u = self._flc(g.position_error_scale * tau_n[k], g.position_change_scale * change)
+                tau_p[k] = g.position_output_nm * u
+            else:
+                self._pos_integral[k] += g.ki * tau_n[k] * self.period_s
+                tau_p[k] = g.kp * tau_n[k] + self._pos_integral[k]
+
+        # selection matrix I - S_T on the position controller's output: the
+        # joint-wise fuzzy torques, seen at the end point (J^-T tau_P), keep only
+        # their normal component, so they do not disturb the force loop
+        det = j11 * j22 - j12 * j21
+        if det != 0.0:
+            fpx = (j22 * tau_p[0] - j21 * tau_p[1]) / det
+            fpy = (-j12 * tau_p[0] + j11 * tau_p[1]) / det
+            f_pn = fpx * nx + fpy * ny
+            tau_p = [(j11 * nx + j21 * ny) * f_pn, (j12 * nx + j22 * ny) * f_pn]
+
+        # tangential direction: feedforward + PI (+ fuzzy tuner) on the force error
+        f_t = force[0] * tx + force[1] * ty
+        f_n = force[0] * nx + force[1] * ny
+        ffx, ffy = desired_t_n * tx, desired_t_n * ty
+        tau = [
+            tau_p[0] + j11 * ffx + j21 * ffy,
+            tau_p[1] + j12 * ffx + j22 * ffy,
+        ]
+        if force_loop:
+            df = desired_t_n - f_t
+            dfx, dfy = df * tx, df * ty
+            tau_t = (j11 * dfx + j21 * dfy, j12 * dfx + j22 * dfy)
+            for k in range(2):
+                tau[k] += self._tuners[k].step(tau_t[k], self.period_s)
+
+        # friction compensation, eq. (4)
+        band = max(g.friction_speed_band, 1e-9)
+        for k in range(2):
+            v = dtheta[k]
+            tau[k] += g.friction_b_f * v + g.friction_tau_c * math.tanh(v / band)
+            tau[k] = min(max(tau[k], -MAX_JOINT_TORQUE_NM), MAX_JOINT_TORQUE_NM)
+        return HybridOutput(
+            tau=np.array(tau),
+            index=near.index,
+            lateral_m=near.lateral,
+            force_t_n=f_t,
+            force_n_n=f_n,
+            desired_t_n=desired_t_n,
+            tangent=near.tangent,
+        )

@@ -1,0 +1,525 @@
+"""Station ``planar_hybrid``: the five-bar robot with hybrid fuzzy control (paper 001).
+
+Per control period (50 Hz) the station
+
+1. reads the motor angles and speeds (encoders) and the wrist force from the
+   F/T sensor between the clamp and link 4 (with sensor noise);
+2. sets the desired tangential force: the load (``-load`` resists, ``+load``
+   assists) in active mode; in the robot-alone and passive modes, where
+   nothing pushes the clamp along the path, a guide force (spring-damper
+   towards a target point moving at the guided speed, the "target velocity"
+   of paper 001, Fig. 10) fed forward without the force loop;
+3. runs the hybrid controller (:class:`sim.control.hybrid.HybridController`)
+   and the safety checks (workspace, path deviation, speed, force, e-stop);
+4. drives the subject's arm: nothing (robot alone), passive stiffness, damping
+   and optional spasticity (passive), or a subject who moves along the path at
+   a preferred speed with movement noise and pushes against or with the load
+   (active), and advances the physics 20 ms.
+
+A trial ends when the end point reaches the end of the path (active) or when
+the guided target has arrived and held for 0.5 s.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+
+import mujoco
+import numpy as np
+
+from sim.control.hybrid import HybridController, HybridGains
+from sim.paths import PlanarPath, planar_path
+from sim.patient import ArmAnthropometrics
+from sim.plants.five_bar import (
+    GEAR_RATIO,
+    MAX_JOINT_TORQUE_NM,
+    PLANE_Z,
+    FiveBarParams,
+    SubjectParams,
+    build_five_bar,
+    forward_kinematics,
+    set_pose,
+)
+from sim.protocol import PlanarHybridProtocol
+from sim.safety import MotionLimits, SafetyLimits, SafetySupervisor, check_motion
+from sim.station import BodyPose, FloatArray, SafetyEvent, Station, Tick, TrialResult
+
+__all__ = ["PlanarHybridStation", "run_batch", "shoulder_position"]
+
+CONTROL_PERIOD_S = 0.02
+#: The subject's hand, like the paths, lies in this box (robot plane, m).
+WORKSPACE_MARGIN_M = 0.10
+#: Guide force in robot-alone and passive modes (*default*): N/m, N s/m, N.
+GUIDE_STIFFNESS = 400.0
+GUIDE_DAMPING = 40.0
+GUIDE_LIMIT_N = 30.0
+GUIDE_RAMP_S = 0.4
+HOLD_S = 0.5
+#: Active subject (*defaults*): speed-keeping gain N s/m, movement noise N, s.
+SUBJECT_SPEED_GAIN = 100.0
+SUBJECT_LATERAL_NOISE_N = 1.5
+SUBJECT_TANGENTIAL_NOISE_N = 0.8
+SUBJECT_NOISE_TIME_S = 0.15
+SUBJECT_SPEED_SD = 0.05
+#: Spasticity: stretch-reflex gain at spasticity 1 (Nm s/rad), threshold (rad/s), delay (s).
+SPASTIC_GAIN = 3.0
+SPASTIC_THRESHOLD = 0.2
+SPASTIC_DELAY_S = 0.1
+FORCE_SENSOR_NOISE_N = 0.05
+#: Trial-to-trial variation of the robot's joint friction (relative sd, *default*).
+FRICTION_SD = 0.15
+
+
+def shoulder_position(arm: ArmAnthropometrics, reach_fraction: float = 0.88) -> tuple[float, float]:
+    """Where the subject's shoulder sits so every planned path is within reach.
+
+    The shoulder is 15 cm to the right of the paths' start and as far back as
+    puts the farthest path point at ``reach_fraction`` of the arm's length.
+    """
+    reach = reach_fraction * (arm.upper_arm_length_m + arm.forearm_length_m)
+    far = np.concatenate(
+        [planar_path(n, d, n_segments=200).points for n in _ALL for d in ("cw", "ccw")]
+    )
+    sx = 0.15
+    lo, hi = -2.0, float(np.max(far[:, 1]))
+    for _ in range(60):
+        sy = 0.5 * (lo + hi)
+        if float(np.max(np.hypot(far[:, 0] - sx, far[:, 1] - sy))) > reach:
+            lo = sy
+        else:
+            hi = sy
+    return sx, hi
+
+
+_ALL = ("straight", "left_oblique", "right_oblique", "circle", "figure_eight")
+
+
+def _schema() -> dict[str, tuple[str, str]]:
+    return {
+        "t": ("s", "time since trial start"),
+        "x": ("m", "end point x (robot plane, from the encoders)"),
+        "y": ("m", "end point y"),
+        "path_x": ("m", "nearest point of the planned path, x"),
+        "path_y": ("m", "nearest point of the planned path, y"),
+        "target_x": ("m", "target point x (guided target, or the nearest path point)"),
+        "target_y": ("m", "target point y"),
+        "path_error_cm": ("cm", "distance of the end point from the path"),
+        "progress_m": ("m", "arc length of the nearest path point"),
+        "speed_m_s": ("m/s", "end-point speed"),
+        "force_t_n": ("N", "measured force along the direction of travel (robot on hand)"),
+        "force_n_n": ("N", "measured force normal to the path"),
+        "force_desired_n": ("N", "desired tangential force (load or guide)"),
+        "tau1_nm": ("Nm", "joint torque of motor 1 applied"),
+        "tau2_nm": ("Nm", "joint torque of motor 2 applied"),
+    }
+
+
+class PlanarHybridStation(Station):
+    """The five-bar station of paper 001 with its hybrid fuzzy controller or PI.
+
+    Parameters
+    ----------
+    protocol : PlanarHybridProtocol
+    arm : ArmAnthropometrics
+        The subject's arm (unused in robot-alone mode).
+    seed : int
+        Session seed, combined with ``protocol.seed``.
+
+    Attributes
+    ----------
+    model, data : mujoco.MjModel, mujoco.MjData
+        The plant (public so a viewer can read its geoms).
+    path : PlanarPath
+    controller : HybridController
+    """
+
+    kind = "planar_hybrid"
+    control_period_s = CONTROL_PERIOD_S
+    error_unit = "cm"
+    sample_schema = _schema()
+
+    def __init__(
+        self,
+        protocol: PlanarHybridProtocol,
+        arm: ArmAnthropometrics,
+        seed: int = 0,
+        *,
+        gains: HybridGains | None = None,
+    ) -> None:
+        if not seed >= 0:
+            raise ValueError(f"seed must be >= 0, got {seed!r}")
+        self.protocol = protocol
+        self.arm = arm
+        self.robot = FiveBarParams()
+        self.with_arm = protocol.mode != "robot_alone"
+        self.shoulder = shoulder_position(arm)
+        self._subject = SubjectParams()
+        self.model = build_five_bar(
+            self.robot, arm if self.with_arm else None, self.shoulder, self._subject
+        )
+        self.data = mujoco.MjData(self.model)
+        self.path: PlanarPath = planar_path(protocol.trajectory, protocol.direction)
+        base_gains = gains if gains is not None else HybridGains()
+        self.controller = HybridController(self.path, self.robot, protocol.controller, base_gains)
+        m = self.model
+        self._q = (m.joint("theta1").qposadr[0], m.joint("theta2").qposadr[0])
+        self._v = (m.joint("theta1").dofadr[0], m.joint("theta2").dofadr[0])
+        self._motor_ids = np.array([m.actuator("motor1").id, m.actuator("motor2").id])
+        self._force_adr = m.sensor("ft_force").adr[0]
+        self._ft_site = m.site("ft_site").id
+        if self.with_arm:
+            self._arm_q = (m.joint("shoulder").qposadr[0], m.joint("elbow").qposadr[0])
+            self._arm_v = (m.joint("shoulder").dofadr[0], m.joint("elbow").dofadr[0])
+            self._arm_ids = np.array([m.actuator("arm_shoulder").id, m.actuator("arm_elbow").id])
+        self._nstep = max(1, round(CONTROL_PERIOD_S / m.opt.timestep))
+        lo = self.path.points.min(axis=0) - WORKSPACE_MARGIN_M
+        hi = self.path.points.max(axis=0) + WORKSPACE_MARGIN_M
+        self.limits = MotionLimits(
+            workspace_min_m=(float(lo[0]), float(lo[1])),
+            workspace_max_m=(float(hi[0]), float(hi[1])),
+            max_path_deviation_m=protocol.max_path_deviation_cm / 100.0,
+            max_speed_m_s=protocol.max_speed_m_s,
+            max_force_n=protocol.max_force_n,
+        )
+        self.supervisor = SafetySupervisor(
+            SafetyLimits(max_joint_torque_nm=MAX_JOINT_TORQUE_NM, max_joint_speed_rad_s=5.0)
+        )
+        self._seeds = (int(seed), int(protocol.seed))
+        self._lock = threading.Lock()
+        speed = protocol.speed_m_s
+        self._guided_s = self.path.length / speed + GUIDE_RAMP_S
+        if protocol.mode == "active":
+            self._max_s = 2.5 * self.path.length / speed + 3.0
+        else:
+            self._max_s = self._guided_s + HOLD_S
+        self._n_max = math.ceil(self._max_s / CONTROL_PERIOD_S) + 1
+        self._cols: dict[str, FloatArray] = {}
+        self._i = 0
+        self._index = -1
+        self._active = False
+        self._done = False
+        self._tripped = False
+        self._target = self.path.start
+        self._delay = max(1, round(SPASTIC_DELAY_S / CONTROL_PERIOD_S))
+        set_pose(m, self.data, self.path.start, self.robot, self.shoulder, self._arm_or_none)
+        self._rng = np.random.default_rng(0)
+
+    @property
+    def _arm_or_none(self) -> ArmAnthropometrics | None:
+        return self.arm if self.with_arm else None
+
+    # ------------------------------------------------------------------ trials
+    def begin_trial(self, index: int) -> None:
+        set_pose(
+            self.model, self.data, self.path.start, self.robot, self.shoulder, self._arm_or_none
+        )
+        self.controller.reset()
+        self._rng = np.random.default_rng(np.random.SeedSequence([*self._seeds, int(index)]))
+        # the robot's friction drifts from trial to trial (temperature, lubrication)
+        for adr in self._v:
+            scale = max(0.5, 1.0 + FRICTION_SD * float(self._rng.standard_normal()))
+            self.model.dof_damping[adr] = self.robot.b_f * scale
+            self.model.dof_frictionloss[adr] = self.robot.tau_c * scale
+        self._pref_speed = self.protocol.speed_m_s * (
+            1.0 + SUBJECT_SPEED_SD * float(self._rng.standard_normal())
+        )
+        self._noise = [0.0, 0.0]
+        self._arm_v_hist: list[tuple[float, float]] = [(0.0, 0.0)] * self._delay
+        self._cols = {name: np.zeros(self._n_max) for name in self.sample_schema}
+        self._i = 0
+        self._index = int(index)
+        self._active = True
+        self._done = False
+        self._tripped = self.supervisor.latched
+        self._target = self.path.start
+
+    @property
+    def trial_finished(self) -> bool:
+        return self._active and (self._done or self._i >= self._n_max)
+
+    @property
+    def trial_duration_s(self) -> float:
+        if self.protocol.mode == "active":
+            return float(self.path.length / self.protocol.speed_m_s + 1.0)
+        return float(self._guided_s + HOLD_S)
+
+    def _guide(self, t: float) -> tuple[float, float]:
+        """Guided target arc length and speed at ``t`` (ramped trapezoid), m and m/s."""
+        v = self.protocol.speed_m_s
+        length = self.path.length
+        ramp = GUIDE_RAMP_S
+        if t <= ramp:
+            s, sd = 0.5 * v * t * t / ramp, v * t / ramp
+        else:
+            s, sd = 0.5 * v * ramp + v * (t - ramp), v
+        if s >= length - 0.5 * v * ramp:  # symmetric ramp down at the end
+            tail = max(0.0, self._guided_s - t)
+            s, sd = length - 0.5 * v * tail * tail / ramp, v * tail / ramp
+        return min(s, length), max(sd, 0.0)
+
+    def tick(self) -> Tick:
+        if not self._active:
+            raise RuntimeError("tick() before begin_trial()")
+        if self.trial_finished:
+            raise RuntimeError("trial already finished")
+        i = self._i
+        t = i * CONTROL_PERIOD_S
+        d = self.data
+        rng = self._rng
+        th = (float(d.qpos[self._q[0]]), float(d.qpos[self._q[1]]))
+        dth = (float(d.qvel[self._v[0]]), float(d.qvel[self._v[1]]))
+        raw = d.sensordata[self._force_adr : self._force_adr + 3]
+        rot = d.site_xmat[self._ft_site]
+        fx = rot[0] * raw[0] + rot[1] * raw[1] + rot[2] * raw[2]
+        fy = rot[3] * raw[0] + rot[4] * raw[1] + rot[5] * raw[2]
+        noise = rng.standard_normal(4)
+        fx += FORCE_SENSOR_NOISE_N * float(noise[0])
+        fy += FORCE_SENSOR_NOISE_N * float(noise[1])
+        r = self.robot
+        x = r.l1 * math.cos(th[0]) - r.l4 * math.cos(th[1])
+        y = r.l1 * math.sin(th[0]) - r.l4 * math.sin(th[1])
+        vx = -r.l1 * math.sin(th[0]) * dth[0] + r.l4 * math.sin(th[1]) * dth[1]
+        vy = r.l1 * math.cos(th[0]) * dth[0] - r.l4 * math.cos(th[1]) * dth[1]
+        speed = math.hypot(vx, vy)
+
+        mode = self.protocol.mode
+        path = self.path
+        tangent = path.tangents[self.controller.index]
+        v_t = vx * tangent[0] + vy * tangent[1]
+        if mode == "active":
+            load = self.protocol.load_n
+            desired = -load if self.protocol.load_kind == "resist" else load
+            force_loop = True
+        else:
+            s_ref, v_ref = self._guide(t)
+            s_now = path.arc_length(self.controller.index)
+            desired = GUIDE_STIFFNESS * (s_ref - s_now) + GUIDE_DAMPING * (v_ref - v_t)
+            desired = min(max(desired, -GUIDE_LIMIT_N), GUIDE_LIMIT_N)
+            force_loop = False
+            self._target = path.point_at(s_ref)
+        out = self.controller.step(th, dth, (fx, fy), desired, force_loop=force_loop)
+        near_pt = path.points[out.index]
+        if mode == "active":
+            self._target = near_pt
+
+        trip = check_motion(
+            self.limits,
+            position=(x, y),
+            path_deviation_m=out.lateral_m,
+            speed_m_s=speed,
+            force_n=math.hypot(fx, fy),
+        )
+        with self._lock:
+            if trip is not None:
+                self.supervisor.trip(trip[0], trip[1], t)
+            wanted = {"tau1_nm": float(out.tau[0]), "tau2_nm": float(out.tau[1])}
+            commands, events = self.supervisor.filter(wanted, t=t, joint_speeds=dth)
+            if self.supervisor.latched:
+                self._tripped = True
+            d.ctrl[self._motor_ids[0]] = commands["tau1_nm"] / GEAR_RATIO
+            d.ctrl[self._motor_ids[1]] = commands["tau2_nm"] / GEAR_RATIO
+        if self.with_arm:
+            self._drive_arm(out.index, v_t, noise)
+
+        cols = self._cols
+        err_cm = 100.0 * abs(out.lateral_m)
+        for name, value in (
+            ("t", t),
+            ("x", x),
+            ("y", y),
+            ("path_x", near_pt[0]),
+            ("path_y", near_pt[1]),
+            ("target_x", self._target[0]),
+            ("target_y", self._target[1]),
+            ("path_error_cm", err_cm),
+            ("progress_m", path.arc_length(out.index)),
+            ("speed_m_s", speed),
+            ("force_t_n", out.force_t_n),
+            ("force_n_n", out.force_n_n),
+            ("force_desired_n", desired),
+            ("tau1_nm", commands["tau1_nm"]),
+            ("tau2_nm", commands["tau2_nm"]),
+        ):
+            cols[name][i] = value
+
+        mujoco.mj_step(self.model, d, nstep=self._nstep)
+        self._i += 1
+        if mode == "active":
+            self._done = out.index >= path.points.shape[0] - 3 and (not path.closed or t > 1.0)
+        else:
+            self._done = t >= self._guided_s + HOLD_S
+        tick_commands = dict(commands)
+        tick_commands.update(
+            force_t_n=out.force_t_n,
+            force_n_n=out.force_n_n,
+            force_desired_n=desired,
+            speed_cm_s=100.0 * speed,
+            x_cm=100.0 * x,
+            y_cm=100.0 * y,
+            target_x_cm=100.0 * float(self._target[0]),
+            target_y_cm=100.0 * float(self._target[1]),
+        )
+        return Tick(t=t, phase="move", error=err_cm, commands=tick_commands, events=list(events))
+
+    def _drive_arm(self, index: int, v_t: float, noise: FloatArray) -> None:
+        """Voluntary torque and spasticity of the subject's arm for this period."""
+        d = self.data
+        a = float(d.qpos[self._arm_q[0]])
+        e = float(d.qpos[self._arm_q[1]])
+        tau0 = tau1 = 0.0
+        if self.protocol.spasticity > 0.0:
+            # velocity-dependent stretch reflex with a delay (MODELS.md, Feng & Mak)
+            hist = self._arm_v_hist
+            delayed = hist.pop(0)
+            hist.append((float(d.qvel[self._arm_v[0]]), float(d.qvel[self._arm_v[1]])))
+            gain = SPASTIC_GAIN * self.protocol.spasticity
+            tau0 -= gain * math.copysign(max(0.0, abs(delayed[0]) - SPASTIC_THRESHOLD), delayed[0])
+            tau1 -= gain * math.copysign(max(0.0, abs(delayed[1]) - SPASTIC_THRESHOLD), delayed[1])
+        if self.protocol.mode == "active":
+            lu, lf = self.arm.upper_arm_length_m, self.arm.forearm_length_m
+            path = self.path
+            s = path.arc_length(index)
+            remaining = path.length - s
+            v = self._pref_speed * min(1.0, 0.3 + s / 0.03, (remaining + 0.004) / 0.05)
+            load = self.protocol.load_n
+            expect = load if self.protocol.load_kind == "resist" else -load
+            # movement noise: Ornstein-Uhlenbeck on the lateral and tangential force
+            k = CONTROL_PERIOD_S / SUBJECT_NOISE_TIME_S
+            amp = math.sqrt(2.0 * k)
+            lateral = self._noise[0] * (1.0 - k) + amp * SUBJECT_LATERAL_NOISE_N * float(noise[2])
+            along = self._noise[1] * (1.0 - k) + amp * SUBJECT_TANGENTIAL_NOISE_N * float(noise[3])
+            self._noise = [lateral, along]
+            # an active subject carries their own arm's passive spring
+            rest = self._subject.rest_angles
+            tau0 += self._subject.stiffness * (a - rest[0])
+            tau1 += self._subject.stiffness * (e - rest[1])
+            f_t = expect + SUBJECT_SPEED_GAIN * (v - v_t) + along
+            t_vec, n_vec = path.tangents[index], path.normals[index]
+            fx = f_t * float(t_vec[0]) + lateral * float(n_vec[0])
+            fy = f_t * float(t_vec[1]) + lateral * float(n_vec[1])
+            s1, c1 = math.sin(a), math.cos(a)
+            s12, c12 = math.sin(a + e), math.cos(a + e)
+            tau0 += (-lu * s1 - lf * s12) * fx + (lu * c1 + lf * c12) * fy
+            tau1 += (-lf * s12) * fx + (lf * c12) * fy
+        d.ctrl[self._arm_ids[0]] = tau0
+        d.ctrl[self._arm_ids[1]] = tau1
+
+    def end_trial(self) -> TrialResult:
+        if not self.trial_finished:
+            raise RuntimeError("end_trial() before the trial finished")
+        self._active = False
+        n = self._i
+        cols = {k: v[:n].copy() for k, v in self._cols.items()}
+        err = cols["path_error_cm"]
+        rms = float(np.sqrt(np.mean(err**2))) if n else 0.0
+        metrics = {
+            "mean_path_error_cm": float(np.mean(err)) if n else 0.0,
+            "max_path_error_cm": float(np.max(err)) if n else 0.0,
+            "mean_speed_cm_s": 100.0 * float(np.mean(cols["speed_m_s"])) if n else 0.0,
+            "max_normal_force_n": float(np.max(np.abs(cols["force_n_n"]))) if n else 0.0,
+            "completed": 1.0 if self._done and not self._tripped else 0.0,
+            "progress_fraction": float(cols["progress_m"][-1] / self.path.length) if n else 0.0,
+        }
+        if self.protocol.mode == "active" and n:
+            late = cols["t"] >= 0.5
+            f_err = np.abs(cols["force_t_n"] - cols["force_desired_n"])[late]
+            if f_err.size:
+                metrics["mean_tangential_force_error_n"] = float(np.mean(f_err))
+                metrics["max_tangential_force_error_n"] = float(np.max(f_err))
+                metrics["p95_tangential_force_error_n"] = float(np.percentile(f_err, 95))
+                metrics["mean_tangential_force_n"] = float(np.mean(cols["force_t_n"][late]))
+        label = {"robot_alone": "robot_alone", "passive": "passive"}.get(
+            self.protocol.mode, self.protocol.load_kind + "ed" if self.protocol.load_n else "active"
+        )
+        return TrialResult(
+            index=self._index,
+            rms_error=rms,
+            joint_rms_error={"path": rms},
+            metrics=metrics,
+            samples=cols,
+            duration_s=float(n * CONTROL_PERIOD_S),
+            label=label,
+        )
+
+    def force_finish(self) -> None:
+        """End the trial in progress now (after a protective stop) so it can be scored."""
+        if self._active:
+            self._done = True
+
+    def abort_trial(self) -> None:
+        self._active = False
+        self._i = 0
+        with self._lock:
+            self.data.ctrl[:] = 0.0
+
+    # ------------------------------------------------------------------ safety
+    def estop(self) -> None:
+        with self._lock:
+            self.supervisor.estop(float(self._i * CONTROL_PERIOD_S))
+            self.data.ctrl[self._motor_ids] = 0.0
+            self._tripped = self._tripped or self._active
+
+    def reset_estop(self) -> None:
+        self.supervisor.reset()
+
+    @property
+    def estopped(self) -> bool:
+        return self.supervisor.latched
+
+    def commands_zeroed(self) -> bool:
+        with self._lock:
+            return bool(np.all(self.data.ctrl[self._motor_ids] == 0.0))
+
+    # ------------------------------------------------------------------ memory
+    def get_state(self) -> dict[str, FloatArray]:
+        return {}
+
+    def set_state(self, state: dict[str, FloatArray]) -> None:
+        """No learning memory: the hybrid controller starts every trial afresh."""
+
+    # ------------------------------------------------------------------ viewer
+    def body_poses(self) -> list[BodyPose]:
+        return [
+            BodyPose(
+                name=self.model.body(b).name,
+                position=np.array(self.data.xpos[b], dtype=np.float64),
+                wxyz=np.array(self.data.xquat[b], dtype=np.float64),
+            )
+            for b in range(1, self.model.nbody)
+        ]
+
+    def reference_position(self) -> FloatArray:
+        return np.array([self._target[0], self._target[1], PLANE_Z], dtype=np.float64)
+
+    def end_point(self) -> FloatArray:
+        """End point from the encoders, robot plane, m."""
+        return forward_kinematics(
+            float(self.data.qpos[self._q[0]]), float(self.data.qpos[self._q[1]]), self.robot
+        )
+
+    def add_scene_items(self, scene: object) -> None:
+        """Draw the planned path as a polyline (hook called by ``sim.viz.SceneStreamer``)."""
+        pts = self.path.points[:: max(1, self.path.points.shape[0] // 200)]
+        xyz = np.column_stack([pts, np.full(pts.shape[0], PLANE_Z)])
+        segments = np.stack([xyz[:-1], xyz[1:]], axis=1).astype(np.float32)
+        scene.add_line_segments(  # type: ignore[attr-defined]
+            "/path", segments, (40, 90, 220), thickness=0.004
+        )
+
+
+def run_trial(station: Station, index: int) -> tuple[TrialResult, list[SafetyEvent]]:
+    """Run one trial as the session process does; return it and its safety events."""
+    station.begin_trial(index)
+    events: list[SafetyEvent] = []
+    while not station.trial_finished:
+        events.extend(station.tick().events)
+    return station.end_trial(), events
+
+
+def run_batch(
+    protocol: PlanarHybridProtocol, arm: ArmAnthropometrics, seed: int = 0
+) -> list[TrialResult]:
+    """Run every trial of ``protocol`` as fast as possible."""
+    station = PlanarHybridStation(protocol, arm, seed)
+    return [run_trial(station, k)[0] for k in range(protocol.trials)]
