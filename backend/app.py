@@ -13,6 +13,7 @@ from fastapi.staticfiles import StaticFiles
 
 from backend.auth.router import router as auth_router
 from backend.config import get_settings
+from backend.identification.router import router as identification_router
 from backend.patients.router import router as patients_router
 from backend.sessions.router import router as sessions_router
 from backend.viewer.router import router as viewer_router
@@ -51,6 +52,7 @@ def create_app(*, start_reaper: bool = True) -> FastAPI:
     api.include_router(auth_router)
     api.include_router(patients_router)
     api.include_router(sessions_router)
+    api.include_router(identification_router)
     app.include_router(api)
     app.include_router(viewer_router)
 

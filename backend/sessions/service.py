@@ -19,6 +19,7 @@ from sim import samples as sample_codec
 from sim.stations import PROTOCOLS
 
 PROTOCOL_TITLES = {
+    "planar_fes": "Planar reaching with FES of the triceps and ILC (paper 003, planar)",
     "exo3d_fes": "3-D reaching with FES of anterior deltoid and triceps (paper 003, 3-D)",
 }
 
@@ -76,7 +77,9 @@ def create(*, db: Session, body: SessionCreate, created_by_id: int) -> RehabSess
         kind=body.kind,
         pacing=body.pacing,
         protocol=protocol.model_dump(mode="json"),
-        trials_total=int(protocol.model_dump()["trials"]),
+        # a station may run more trials than the protocol's "trials" (identification,
+        # unassisted); the session process corrects this once the station is built
+        trials_total=int(getattr(protocol, "planned_trials", protocol.model_dump()["trials"])),
         created_by_id=created_by_id,
         status="queued",
     )

@@ -24,6 +24,7 @@ from sqlalchemy import update
 
 from backend.config import Settings, get_settings
 from backend.db import get_sessionmaker, utcnow
+from backend.identification import service as identification
 from backend.patients.models import Patient
 from backend.sessions.models import RehabSession, SessionEvent, Trial
 from backend.worker import lease
@@ -98,9 +99,26 @@ class SessionRun:
             self.trials_done = row.trials_done
             self.rest_s = float(getattr(protocol, "rest_s", 0.0))
             state_blob = row.controller_state
-        self.station = make_station(row.kind, protocol, arm, seed=int(getattr(protocol, "seed", 0)))
+            self.patient_id = row.patient_id
+            self.kind = row.kind
+            context = identification.station_context(
+                db=db, patient_id=row.patient_id, kind=row.kind
+            )
+        self.station = make_station(
+            row.kind, protocol, arm, seed=int(getattr(protocol, "seed", 0)), context=context
+        )
         if state_blob:
             self.station.set_state(decode_state(state_blob))
+        planned = self.station.planned_trials  # optional hook: identification, unassisted trials
+        if planned is not None and planned != self.trials_total:
+            self.trials_total = planned
+            with self.db() as db:
+                db.execute(
+                    update(RehabSession)
+                    .where(RehabSession.id == self.session_id)
+                    .values(trials_total=planned)
+                )
+                db.commit()
         viewer_address = self._start_viewer()
         control_address = self.endpoint.start(self.on_control)
         advertised = None
@@ -414,11 +432,29 @@ class SessionRun:
                 .where(RehabSession.id == self.session_id)
                 .values(trials_done=result.index + 1, controller_state=state_blob)
             )
+            self._store_patient_outputs(db, result)
             db.commit()
         self.trials_done = result.index + 1
         self.endpoint.publish(
             {"type": "status", "status": self._public_state(), "trials_done": self.trials_done}
         )
+
+    def _store_patient_outputs(self, db: Any, result: Any) -> None:
+        """Optional station hooks: a fitted muscle model and the patient's recovery state."""
+        model = self.station.identified_model
+        if result.label == "identification" and model is not None:
+            identification.record(
+                db=db, patient_id=self.patient_id, session_id=self.session_id, model=model
+            )
+        recovery = self.station.recovery_state
+        if recovery is not None:
+            identification.save_recovery(
+                db=db,
+                patient_id=self.patient_id,
+                kind=self.kind,
+                session_id=self.session_id,
+                state=recovery,
+            )
 
     def _finish(self) -> None:
         if self.lost.is_set():

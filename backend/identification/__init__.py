@@ -1,0 +1,1 @@
+"""Identified muscle models and virtual-patient recovery, per patient."""

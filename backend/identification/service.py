@@ -1,0 +1,87 @@
+"""Muscle models and recovery states: store what a station identified, hand it to the next."""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Any
+
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from backend.db import utcnow
+from backend.identification.models import MuscleModel, RecoveryRecord
+
+
+def list_for_patient(*, db: Session, patient_id: int) -> list[MuscleModel]:
+    stmt = select(MuscleModel).where(MuscleModel.patient_id == patient_id)
+    return list(db.scalars(stmt.order_by(MuscleModel.fitted_at.desc(), MuscleModel.id.desc())))
+
+
+def latest(*, db: Session, patient_id: int, muscle: str = "triceps") -> MuscleModel | None:
+    stmt = (
+        select(MuscleModel)
+        .where(MuscleModel.patient_id == patient_id, MuscleModel.muscle == muscle)
+        .order_by(MuscleModel.fitted_at.desc(), MuscleModel.id.desc())
+        .limit(1)
+    )
+    return db.scalar(stmt)
+
+
+def record(
+    *, db: Session, patient_id: int, session_id: int | None, model: dict[str, Any]
+) -> MuscleModel:
+    """Add a fitted model (``Station.identified_model``); the caller commits."""
+    row = MuscleModel(
+        patient_id=patient_id,
+        muscle=str(model.get("muscle", "triceps")),
+        params={k: float(v) for k, v in dict(model["params"]).items()},
+        vaf=float(model["vaf_percent"]),
+        excitation=str(model.get("excitation", "")),
+        fitted_at=utcnow(),
+        session_id=session_id,
+    )
+    db.add(row)
+    return row
+
+
+def save_recovery(
+    *, db: Session, patient_id: int, kind: str, session_id: int | None, state: dict[str, Any]
+) -> None:
+    """Upsert the recovery state of ``patient_id`` on ``kind``; the caller commits."""
+    row = db.scalar(
+        select(RecoveryRecord).where(
+            RecoveryRecord.patient_id == patient_id, RecoveryRecord.kind == kind
+        )
+    )
+    if row is None:
+        row = RecoveryRecord(patient_id=patient_id, kind=kind, state={})
+        db.add(row)
+    row.state = dict(state)
+    row.updated_at = utcnow()
+    row.session_id = session_id
+
+
+def station_context(
+    *, db: Session, patient_id: int, kind: str, now: datetime | None = None
+) -> dict[str, Any]:
+    """What a station may use about the patient: latest muscle model (with age) and recovery."""
+    context: dict[str, Any] = {}
+    model = latest(db=db, patient_id=patient_id)
+    if model is not None:
+        fitted = model.fitted_at
+        current = now or utcnow()
+        if fitted.tzinfo is None and current.tzinfo is not None:
+            current = current.replace(tzinfo=None)
+        context["muscle_model"] = {
+            "params": dict(model.params),
+            "vaf_percent": model.vaf,
+            "age_days": (current - fitted).total_seconds() / 86400.0,
+        }
+    rec = db.scalar(
+        select(RecoveryRecord).where(
+            RecoveryRecord.patient_id == patient_id, RecoveryRecord.kind == kind
+        )
+    )
+    if rec is not None:
+        context["recovery"] = dict(rec.state)
+    return context
