@@ -146,6 +146,13 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return run_bench(args)
 
 
+def cmd_fuzzy_surface(_args: argparse.Namespace) -> int:
+    from sim.control.fuzzy import position_surface
+
+    print(json.dumps(position_surface(41)))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="rehab", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
@@ -192,6 +199,12 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--estop-samples", type=int, default=40)
     b.add_argument("--skip-scaled", action="store_true")
     b.set_defaults(func=cmd_bench)
+
+    fs = sub.add_parser(
+        "fuzzy-surface", help="paper 001's fuzzy position controller on a 41 x 41 grid, JSON"
+    )
+    fs.add_argument("--json", action="store_true", help="JSON on stdout (the only format)")
+    fs.set_defaults(func=cmd_fuzzy_surface)
     return p
 
 

@@ -18,6 +18,8 @@ import numpy as np
 import numpy.typing as npt
 from scipy.optimize import least_squares
 
+from sim.paths import PlanarPath as PlanarPath  # planar paths of paper 001
+from sim.paths import planar_path as planar_path
 from sim.patient import JOINT_NAMES
 from sim.plants.arm5 import HOME_POSE, JOINT_RANGES, joint_qpos_indices
 

@@ -204,6 +204,7 @@ class PlanarHybridStation(Station):
         self._delay = max(1, round(SPASTIC_DELAY_S / CONTROL_PERIOD_S))
         set_pose(m, self.data, self.path.start, self.robot, self.shoulder, self._arm_or_none)
         self._rng = np.random.default_rng(0)
+        self._replay: mujoco.MjData | None = None
 
     @property
     def _arm_or_none(self) -> ArmAnthropometrics | None:
@@ -491,6 +492,22 @@ class PlanarHybridStation(Station):
 
     def reference_position(self) -> FloatArray:
         return np.array([self._target[0], self._target[1], PLANE_Z], dtype=np.float64)
+
+    def pose_from_samples(self, samples: dict[str, FloatArray], i: int) -> list[BodyPose]:
+        """Body poses at stored sample ``i`` (replays): the closed pose at the stored end point."""
+        if self._replay is None:
+            self._replay = mujoco.MjData(self.model)
+        point = (float(samples["x"][i]), float(samples["y"][i]))
+        set_pose(self.model, self._replay, point, self.robot, self.shoulder, self._arm_or_none)
+        d = self._replay
+        return [
+            BodyPose(
+                name=self.model.body(b).name,
+                position=np.array(d.xpos[b], dtype=np.float64),
+                wxyz=np.array(d.xquat[b], dtype=np.float64),
+            )
+            for b in range(1, self.model.nbody)
+        ]
 
     def end_point(self) -> FloatArray:
         """End point from the encoders, robot plane, m."""

@@ -129,3 +129,14 @@ def test_supervisor_trip_latches_with_its_cause() -> None:
     assert sup.latched and sup.cause == "force"
     out, events = sup.filter({"tau1_nm": 5.0})
     assert out == {"tau1_nm": 0.0} and events[0].cause == "force"
+
+
+def test_replay_poses_put_the_clamp_on_the_stored_end_point(arm: ArmAnthropometrics) -> None:
+    station = PlanarHybridStation(PlanarHybridProtocol(mode="passive"), arm, 0)
+    result, _ = run_trial(station, 0)
+    i = len(result.samples["t"]) // 2
+    poses = {p.name: p for p in station.pose_from_samples(result.samples, i)}
+    np.testing.assert_allclose(
+        poses["clamp"].position[:2], (result.samples["x"][i], result.samples["y"][i]), atol=1e-9
+    )
+    np.testing.assert_allclose(poses["hand"].position, poses["clamp"].position, atol=1e-9)
