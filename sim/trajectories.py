@@ -1,8 +1,10 @@
 """Reference trajectories for the 3-D reaching task (paper 003, Fig. 17).
 
 Each reference starts from a pose close to the body and reaches
-``reach_fraction`` of the distance to the maximal reach point in front of the
-patient or out to the affected side. The end joint angles come from inverse
+``reach_fraction`` of the distance to one of three end points of the patient's
+identified workspace (:mod:`sim.workspace`): the maximal reach in front, out to
+the affected side, or the point between them; with fractions 0.6, 0.8 and 1.0
+these are paper 003's nine references. The end joint angles come from inverse
 kinematics of the end point; each joint then follows a third-order ramp scaled
 and offset so that it joins the start and end angles smoothly, with still
 padding before and after (paper 003: 10 s ramp, 5 s padding).
@@ -11,7 +13,7 @@ padding before and after (paper 003: 10 s ramp, 5 s padding).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import mujoco
 import numpy as np
@@ -21,10 +23,13 @@ from scipy.optimize import least_squares
 from sim.paths import PlanarPath as PlanarPath  # planar paths of paper 001
 from sim.paths import planar_path as planar_path
 from sim.patient import JOINT_NAMES
-from sim.plants.arm5 import HOME_POSE, JOINT_RANGES, joint_qpos_indices
+from sim.plants.arm5 import JOINT_RANGES, joint_qpos_indices
+
+if TYPE_CHECKING:
+    from sim.workspace import Workspace
 
 __all__ = [
-    "MAX_REACH_POSES",
+    "REACH_FRACTIONS",
     "ReachReference",
     "cubic_ramp",
     "hand_position",
@@ -35,12 +40,8 @@ __all__ = [
 FloatArray = npt.NDArray[np.float64]
 
 CONTROL_PERIOD_S = 0.025
-#: Joint poses (a..e) of the maximal reach per task: the "identified workspace"
-#: of the virtual patient. The elbow stops 0.1 rad short of straight.
-MAX_REACH_POSES: dict[str, tuple[float, ...]] = {
-    "front": (0.0, 1.4, 0.0, 0.4, 0.1),
-    "side": (1.0, 1.4, 0.0, 0.4, 0.1),
-}
+#: The reach fractions of paper 003's references (60, 80, 100 % of the distance).
+REACH_FRACTIONS: tuple[float, ...] = (0.6, 0.8, 1.0)
 
 
 def cubic_ramp(s: npt.ArrayLike) -> FloatArray:
@@ -120,11 +121,12 @@ class ReachReference:
 def reach_reference(
     model: mujoco.MjModel,
     *,
-    task: Literal["front", "side"] = "front",
+    task: Literal["front", "side", "between"] = "front",
     reach_fraction: float = 0.8,
     movement_s: float = 10.0,
-    padding_s: float = 2.0,
+    padding_s: float = 5.0,
     control_period_s: float = CONTROL_PERIOD_S,
+    workspace: Workspace | None = None,
 ) -> ReachReference:
     """Build the 3-D reaching reference of paper 003 (Fig. 17).
 
@@ -132,17 +134,22 @@ def reach_reference(
     ----------
     model : mujoco.MjModel
         The arm from :func:`sim.plants.arm5.build_arm5` (its kinematics).
-    task : {"front", "side"}
-        Which maximal-reach point the movement heads for.
+    task : {"front", "side", "between"}
+        Which end point of the workspace the movement heads for.
     reach_fraction : float
         Fraction of the start-to-maximal-reach distance (paper: 0.6, 0.8, 1.0).
     movement_s, padding_s : float
         Ramp duration and still time before and after it, s.
     control_period_s : float
         Sample period, s (40 Hz).
+    workspace : Workspace, optional
+        The patient's identified workspace; by default the one of an unimpaired
+        capacity (:func:`sim.workspace.identify_workspace`).
     """
-    if task not in MAX_REACH_POSES:
-        raise ValueError(f"task must be one of {sorted(MAX_REACH_POSES)}, got {task!r}")
+    from sim.workspace import TARGETS, identify_workspace
+
+    if task not in TARGETS:
+        raise ValueError(f"task must be one of {TARGETS}, got {task!r}")
     if not 0.0 < reach_fraction <= 1.0:
         raise ValueError(f"reach_fraction must lie in (0, 1], got {reach_fraction!r}")
     if not movement_s > 0:
@@ -151,14 +158,11 @@ def reach_reference(
         raise ValueError(f"padding_s must be >= 0, got {padding_s!r}")
     if not control_period_s > 0:
         raise ValueError(f"control_period_s must be > 0, got {control_period_s!r}")
-    start_q = np.array([HOME_POSE[j] for j in JOINT_NAMES])
-    max_q = np.array(MAX_REACH_POSES[task])
+    ws = workspace if workspace is not None else identify_workspace(model)
     data = mujoco.MjData(model)
-    start_p = hand_position(model, start_q, data)
-    max_p = hand_position(model, max_q, data)
-    end_point = start_p + reach_fraction * (max_p - start_p)
-    q_rest = start_q + reach_fraction * (max_q - start_q)
-    end_q = inverse_kinematics(model, end_point, q_rest)
+    start_q = ws.start_q.copy()
+    end_point = ws.end_point(task, reach_fraction)
+    end_q = inverse_kinematics(model, end_point, ws.rest_pose(task, reach_fraction))
 
     duration = movement_s + 2.0 * padding_s
     n = round(duration / control_period_s) + 1

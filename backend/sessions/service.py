@@ -73,13 +73,16 @@ def get_or_raise(*, db: Session, session_id: int) -> RehabSession:
 
 
 def create(*, db: Session, body: SessionCreate, created_by_id: int) -> RehabSession:
-    patients.get_or_raise(db=db, patient_id=body.patient_id)
+    patient = patients.get_or_raise(db=db, patient_id=body.patient_id)
+    if patient.archived_at is not None:
+        raise _conflict(f"patient {patient.id} is archived: no new sessions")
     protocol = validate_protocol(body.kind, body.protocol)
+    protocol_json, clipped = clip_pulse_width(protocol.model_dump(mode="json"), patient)
     row = RehabSession(
         patient_id=body.patient_id,
         kind=body.kind,
         pacing=body.pacing,
-        protocol=protocol.model_dump(mode="json"),
+        protocol=protocol_json,
         # a station may run more trials than the protocol's "trials" (identification,
         # unassisted); the session process corrects this once the station is built
         trials_total=int(getattr(protocol, "planned_trials", protocol.model_dump()["trials"])),
@@ -89,8 +92,21 @@ def create(*, db: Session, body: SessionCreate, created_by_id: int) -> RehabSess
     db.add(row)
     db.flush()
     db.add(SessionEvent(session_id=row.id, kind="created", detail=f"{body.kind}, {body.pacing}"))
+    if clipped:
+        db.add(SessionEvent(session_id=row.id, kind="pulse_width_clipped", detail=clipped))
     db.commit()
     return row
+
+
+def clip_pulse_width(protocol: dict[str, Any], patient: Any) -> tuple[dict[str, Any], str]:
+    """Clip the protocol's ``max_pulse_width_us`` to the patient's limit (never above it)."""
+    asked = protocol.get("max_pulse_width_us")
+    limit = patient.max_pulse_width_us
+    if asked is None or asked <= limit:
+        return protocol, ""
+    return {**protocol, "max_pulse_width_us": type(asked)(limit)}, (
+        f"max_pulse_width_us {asked} clipped to the patient's limit {limit}"
+    )
 
 
 def list_for_patient(*, db: Session, patient_id: int) -> tuple[list[RehabSession], int]:

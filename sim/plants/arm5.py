@@ -11,7 +11,10 @@ Anthropomorphic coordinates q_u = [a, b, c, d, e] (paper 003, Fig. 15(c)):
        towards the affected (right, -y) side.
 ``b``  elevation in that plane, about the anterior deltoid axis (shoulder
        flexion); 0 = arm hanging, positive raises the arm. Stimulated: anterior
-       deltoid.
+       deltoid. The axis is fixed to the shoulder and person-dependent (paper
+       003: "two person-dependent parameters"): ``deltoid_axis_tilt`` rotates the
+       nominal axis (-y in the elevation plane) by a yaw about z and a pitch about
+       x; :func:`sim.workspace.fit_deltoid_axis` recovers it from elbow positions.
 ``c``  humeral axial rotation about the upper arm's long axis; positive =
        internal rotation of the right arm.
 ``d``  forearm pronation/supination about the forearm's long axis; positive =
@@ -24,12 +27,24 @@ elevation, axial rotation) in the body ``upper_arm``; e is in ``forearm``, d in
 ``hand``. MuJoCo orders qpos by the tree, so ``qpos = [a, b, c, e, d]``: use
 :func:`joint_qpos_indices` rather than assuming the order.
 
+Ranges (rad): a -0.6..1.6, b -0.2..2.4, c -1.2..1.2, d -1.5..1.5, e 0..2.27
+(:data:`JOINT_RANGES`).
+
 The exoskeleton's springs are modelled as a gravity-compensating generalized
 force of ``support_fraction`` times the arm's gravity torque, i.e.
-``K_u(q) = -support_fraction * G_u(q)`` in eq. (11). It is implemented with
-MuJoCo's body ``gravcomp`` (an upward force ``support_fraction * m_i * g`` at
-every segment's COM, which maps through the COM Jacobians to exactly that
-fraction of the gravity torque on every joint, computed in C every step).
+``K_u(q) = -f G_u(q)`` in eq. (11), with ``f`` the configured fraction capped so
+that the springs never carry more than the Armeo Spring's 6.3 kg
+(:func:`spring_support_fraction`). It is implemented with MuJoCo's body
+``gravcomp`` (an upward force ``f m_i g`` at every segment's COM, which maps
+through the COM Jacobians to exactly that fraction of the gravity torque on every
+joint, computed in C every step); :func:`spring_support_torque` is the same
+formula written out, ``K_u = -f sum_i m_i J_{c,i}^T g``.
+
+Passive joint properties (the ``F_u`` of eq. (11) without stimulation): viscous
+damping 0.5 Nm s/rad (MyoSuite), a weak linear tone towards a rest pose
+(:data:`PASSIVE_STIFFNESS`, :data:`PASSIVE_REST`, MuJoCo joint springs) and soft
+end stops at the joint ranges. Spasticity, a velocity-dependent stretch reflex,
+is applied by the station each control period.
 """
 
 from __future__ import annotations
@@ -47,15 +62,21 @@ from sim.patient import (
 )
 
 __all__ = [
+    "ARMEO_MAX_SUPPORT_KG",
     "FES_ACTUATORS",
     "HOME_POSE",
     "JOINT_RANGES",
+    "PASSIVE_REST",
+    "PASSIVE_STIFFNESS",
     "SHOULDER_POS",
     "VOLUNTARY_ACTUATORS",
     "build_arm5",
+    "deltoid_axis",
     "joint_dof_indices",
     "joint_qpos_indices",
     "set_voluntary_impedance",
+    "spring_support_fraction",
+    "spring_support_torque",
 ]
 
 FloatArray = npt.NDArray[np.float64]
@@ -66,6 +87,13 @@ TIMESTEP_S = 0.0025  # 10 physics steps per 40 Hz control period
 JOINT_DAMPING = 0.5  # Nm s/rad (MyoSuite myoElbow)
 #: Reflected inertia of the exoskeleton segments at each joint, kg m^2 (default).
 EXO_ARMATURE = 0.02
+#: Largest weight the Armeo Spring's springs carry, kg (MODELS.md; the support
+#: falls linearly with the upper-module angle at 0.046-0.082 kg/deg, which the
+#: fraction-of-gravity model folds into one configurable fraction).
+ARMEO_MAX_SUPPORT_KG = 6.3
+#: Passive joint stiffness, Nm/rad, and the rest pose it pulls towards (defaults).
+PASSIVE_STIFFNESS: dict[str, float] = {"a": 0.2, "b": 0.3, "c": 0.2, "d": 0.05, "e": 0.5}
+PASSIVE_REST: dict[str, float] = {"a": 0.0, "b": 0.3, "c": 0.0, "d": 0.0, "e": 2.0}
 
 #: Joint ranges, rad, order a..e.
 JOINT_RANGES: dict[str, tuple[float, float]] = {
@@ -114,14 +142,59 @@ def _segment_inertia(mass: float, length: float, gyration: float) -> list[float]
     return [transverse, transverse, axial]
 
 
-def _add_joint(body: mujoco.MjsBody, name: str) -> None:
+def deltoid_axis(tilt: tuple[float, float] = (0.0, 0.0)) -> FloatArray:
+    """Axis of joint b in the elevation-plane frame for a (yaw, pitch) tilt, unit vector.
+
+    The nominal axis is -y (elevation forward); ``tilt = (yaw, pitch)`` rotates it
+    by ``yaw`` about z and then ``pitch`` about x (rad).
+    """
+    yaw, pitch = (float(x) for x in tilt)
+    if not (abs(yaw) < 0.8 and abs(pitch) < 0.8):
+        raise ValueError(f"deltoid axis tilt must be within +-0.8 rad, got {tilt!r}")
+    rz = np.array([[np.cos(yaw), -np.sin(yaw), 0.0], [np.sin(yaw), np.cos(yaw), 0.0], [0, 0, 1]])
+    rx = np.array(
+        [[1.0, 0.0, 0.0], [0.0, np.cos(pitch), -np.sin(pitch)], [0.0, np.sin(pitch), np.cos(pitch)]]
+    )
+    return np.asarray(rx @ rz @ np.array([0.0, -1.0, 0.0]), dtype=np.float64)
+
+
+def spring_support_fraction(arm: ArmAnthropometrics, requested: float) -> float:
+    """The fraction of the arm's weight the springs carry: ``requested``, capped at 6.3 kg."""
+    if not 0.0 <= requested <= 1.0:
+        raise ValueError(f"support_fraction must lie in [0, 1], got {requested!r}")
+    arm_mass = arm.upper_arm_mass_kg + arm.forearm_mass_kg + arm.hand_mass_kg
+    return float(min(requested, ARMEO_MAX_SUPPORT_KG / arm_mass))
+
+
+def spring_support_torque(
+    model: mujoco.MjModel, data: mujoco.MjData, fraction: float
+) -> FloatArray:
+    """Unweighing torque at joints a..e, Nm: ``-K_u = f sum_i m_i J_{c,i}^T (-g)`` (eq. 11).
+
+    Needs the kinematics of ``data`` to be current (``mj_kinematics``/``mj_forward``).
+    """
+    jac = np.zeros((3, model.nv))
+    out = np.zeros(model.nv)
+    up = -np.asarray(model.opt.gravity, dtype=np.float64)
+    for name in ("upper_arm", "forearm", "hand"):
+        bid = model.body(name).id
+        mujoco.mj_jacBodyCom(model, data, jac, None, bid)
+        out += fraction * model.body_mass[bid] * (jac.T @ up)
+    return np.asarray(out[joint_dof_indices(model)], dtype=np.float64)
+
+
+def _add_joint(
+    body: mujoco.MjsBody, name: str, axis: tuple[float, float, float] | FloatArray | None = None
+) -> None:
     joint = body.add_joint()
     joint.name = name
     joint.type = mujoco.mjtJoint.mjJNT_HINGE
-    joint.axis = _JOINT_AXES[name]
+    joint.axis = list(_JOINT_AXES[name] if axis is None else axis)
     joint.limited = mujoco.mjtLimited.mjLIMITED_TRUE
     joint.range = JOINT_RANGES[name]
     joint.damping = [JOINT_DAMPING, 0.0, 0.0]
+    joint.stiffness = [PASSIVE_STIFFNESS[name], 0.0, 0.0]
+    joint.springref = PASSIVE_REST[name]
     joint.armature = EXO_ARMATURE
 
 
@@ -136,7 +209,13 @@ def _add_capsule(body: mujoco.MjsBody, name: str, length: float, radius: float) 
     geom.rgba = [0.85, 0.7, 0.6, 1.0]
 
 
-def build_arm5(arm: ArmAnthropometrics, support_fraction: float = 0.5) -> mujoco.MjModel:
+def build_arm5(
+    arm: ArmAnthropometrics,
+    support_fraction: float = 0.5,
+    *,
+    deltoid_axis_tilt: tuple[float, float] = (0.0, 0.0),
+    timestep: float = TIMESTEP_S,
+) -> mujoco.MjModel:
     """Compile the 5-DOF arm of paper 003 eq. (11) for one patient.
 
     Parameters
@@ -146,7 +225,13 @@ def build_arm5(arm: ArmAnthropometrics, support_fraction: float = 0.5) -> mujoco
         Winter / de Leva (see :mod:`sim.patient`).
     support_fraction : float
         Fraction (0-1) of the arm's gravity torque carried by the exoskeleton's
-        springs (the unweighing term ``K_u`` of eq. (11)).
+        springs (the unweighing term ``K_u`` of eq. (11)), capped at the Armeo
+        Spring's 6.3 kg (:func:`spring_support_fraction`).
+    deltoid_axis_tilt : (float, float)
+        Yaw and pitch (rad) of the anterior deltoid axis, see :func:`deltoid_axis`.
+    timestep : float
+        Physics time step, s (the plant uses 2.5 ms; a coarser copy serves as the
+        controller's model).
 
     Returns
     -------
@@ -156,12 +241,13 @@ def build_arm5(arm: ArmAnthropometrics, support_fraction: float = 0.5) -> mujoco
         ranges, damping and armature; motors ``fes_deltoid`` (b), ``fes_triceps``
         (e, extension), ``vol_a``-``vol_e`` (voluntary torque); keyframe ``home``.
     """
-    if not 0.0 <= support_fraction <= 1.0:
-        raise ValueError(f"support_fraction must lie in [0, 1], got {support_fraction!r}")
+    support_fraction = spring_support_fraction(arm, support_fraction)
+    if not 0.0 < timestep <= 0.025:
+        raise ValueError(f"timestep must lie in (0, 0.025], got {timestep!r}")
     spec = mujoco.MjSpec()
     spec.modelname = "arm5_exo"
     spec.compiler.degree = False  # every angle here is in radians
-    spec.option.timestep = TIMESTEP_S
+    spec.option.timestep = timestep
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
     spec.option.gravity = [0.0, 0.0, -9.81]
 
@@ -190,8 +276,9 @@ def build_arm5(arm: ArmAnthropometrics, support_fraction: float = 0.5) -> mujoco
     upper.ipos = [0.0, 0.0, -arm.upper_arm_com_m]
     upper.inertia = _segment_inertia(upper.mass, lu, UPPER_ARM_GYRATION_FRACTION)
     upper.gravcomp = support_fraction
-    for name in ("a", "b", "c"):
-        _add_joint(upper, name)
+    _add_joint(upper, "a")
+    _add_joint(upper, "b", deltoid_axis(deltoid_axis_tilt))
+    _add_joint(upper, "c")
     _add_capsule(upper, "upper_arm_geom", lu, 0.045)
 
     fore = upper.add_body()

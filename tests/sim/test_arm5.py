@@ -71,3 +71,44 @@ def test_support_carries_that_fraction_of_the_gravity_torque(
 def test_anthropometrics_refuse_implausible_values(kwargs: dict[str, float]) -> None:
     with pytest.raises(ValueError):
         ArmAnthropometrics(**kwargs)
+
+
+@pytest.mark.parametrize("support", [0.0, 0.4, 0.9])
+def test_spring_support_matches_its_formula_at_random_poses(support: float) -> None:
+    from sim.plants.arm5 import spring_support_torque
+
+    arm = ArmAnthropometrics()
+    model = build_arm5(arm, support)
+    data = mujoco.MjData(model)
+    rng = np.random.default_rng(1)
+    dofs = joint_dof_indices(model)
+    for _ in range(5):
+        data.qpos[:] = rng.uniform(model.jnt_range[:, 0], model.jnt_range[:, 1])
+        data.qvel[:] = 0.0
+        mujoco.mj_forward(model, data)
+        formula = spring_support_torque(model, data, support)
+        np.testing.assert_allclose(data.qfrc_gravcomp[dofs], formula, atol=1e-9)
+        # and it is that fraction of the gravity torque (bias at zero velocity)
+        np.testing.assert_allclose(formula, support * data.qfrc_bias[dofs], atol=1e-9)
+
+
+def test_springs_never_carry_more_than_the_armeo_maximum() -> None:
+    from sim.plants.arm5 import ARMEO_MAX_SUPPORT_KG, spring_support_fraction
+
+    heavy = ArmAnthropometrics(mass_kg=200.0)  # arm 10 kg
+    assert spring_support_fraction(heavy, 1.0) == pytest.approx(ARMEO_MAX_SUPPORT_KG / 10.0)
+    assert spring_support_fraction(ArmAnthropometrics(), 0.7) == 0.7
+    model = build_arm5(heavy, 1.0)
+    assert model.body_gravcomp[model.body("forearm").id] == pytest.approx(0.63)
+    with pytest.raises(ValueError):
+        spring_support_fraction(heavy, 1.5)
+
+
+def test_deltoid_axis_tilt_rotates_joint_b() -> None:
+    from sim.plants.arm5 import deltoid_axis
+
+    model = build_arm5(ArmAnthropometrics(), deltoid_axis_tilt=(0.1, -0.2))
+    axis = model.jnt_axis[model.joint("b").id]
+    np.testing.assert_allclose(axis, deltoid_axis((0.1, -0.2)), atol=1e-9)
+    assert np.linalg.norm(axis) == pytest.approx(1.0)
+    assert axis @ np.array([0.0, -1.0, 0.0]) > 0.97
