@@ -162,3 +162,13 @@ class Station(abc.ABC):
     @abc.abstractmethod
     def reference_position(self) -> FloatArray:
         """Where the reference sphere is now (world frame, m)."""
+
+    def pose_from_samples(self, samples: dict[str, FloatArray], i: int) -> list[BodyPose]:
+        """Body poses at stored sample ``i`` of a trial (optional hook, for replays).
+
+        ``samples`` are the columns of ``TrialResult.samples`` (``sample_schema``).
+        A station that can replay sets its plant from the stored joint columns and
+        returns ``body_poses()``; it may use its own ``MjData``, so never call this on
+        a station that is running a trial.
+        """
+        raise NotImplementedError(f"station {self.kind!r} cannot replay stored samples")

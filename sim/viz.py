@@ -11,7 +11,7 @@ import numpy as np
 import numpy.typing as npt
 import viser
 
-from sim.station import Station
+from sim.station import BodyPose, Station
 
 __all__ = ["SceneStreamer", "capsule_mesh", "error_colour"]
 
@@ -124,8 +124,10 @@ class SceneStreamer:
 
     def update(self) -> None:
         """Push the current body poses, reference sphere and hand colour."""
-        poses = self.station.body_poses()
-        ref = self.station.reference_position()
+        self.show(self.station.body_poses(), self.station.reference_position())
+
+    def show(self, poses: list[BodyPose], ref: FloatArray) -> None:
+        """Push the given body poses and reference position (live ticks and replays)."""
         hand = next((p for p in poses if p.name == "hand"), None)
         colour = error_colour(float(np.linalg.norm(hand.position - ref))) if hand else None
         with self.server.atomic():
