@@ -4,6 +4,7 @@ import LoginPage from "./pages/LoginPage";
 import PatientsPage from "./pages/PatientsPage";
 import PatientPage from "./pages/PatientPage";
 import SessionPage from "./pages/SessionPage";
+import TrialPage from "./pages/TrialPage";
 
 function NotFound() {
   return (
@@ -25,6 +26,7 @@ export default function App() {
         <Route path="patients" element={<PatientsPage />} />
         <Route path="patients/:id" element={<PatientPage />} />
         <Route path="sessions/:id" element={<SessionPage />} />
+        <Route path="sessions/:id/trials/:index" element={<TrialPage />} />
         <Route path="index.html" element={<Navigate to="/" replace />} />
         <Route path="*" element={<NotFound />} />
       </Route>

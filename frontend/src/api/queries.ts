@@ -10,6 +10,7 @@ import {
 import {
   ApiError,
   api,
+  client,
   liveSocketUrl,
   type ControlCommand,
   type LoginRequest,
@@ -17,6 +18,7 @@ import {
   type SessionCreate,
   type SessionRead,
   type SessionStatus,
+  type Schemas,
 } from "./client";
 
 export const ACTIVE_STATUSES: readonly SessionStatus[] = ["queued", "running", "paused", "estopped"];
@@ -35,6 +37,7 @@ export const keys = {
   session: (id: number) => ["session", id] as const,
   trials: (id: number) => ["session", id, "trials"] as const,
   events: (id: number) => ["session", id, "events"] as const,
+  trialSamples: (id: number, index: number) => ["session", id, "trials", index, "samples"] as const,
 };
 
 function sessionIsActive(qc: QueryClient, id: number): boolean {
@@ -143,6 +146,26 @@ export function useTrials(id: number) {
     queryFn: () => api.sessionTrials(id),
     enabled: Number.isFinite(id),
     refetchInterval: () => (sessionIsActive(qc, id) ? POLL_MS : false),
+  });
+}
+
+export type TrialSamples = Schemas["TrialSamples"];
+
+/** One stored trial's sample columns (decimated by the server to at most `maxPoints`). */
+export function useTrialSamples(sessionId: number, index: number, maxPoints = 2000) {
+  return useQuery({
+    queryKey: [...keys.trialSamples(sessionId, index), maxPoints],
+    queryFn: async (): Promise<TrialSamples> => {
+      const { data, error, response } = await client.GET(
+        "/api/sessions/{session_id}/trials/{index}/samples",
+        { params: { path: { session_id: sessionId, index }, query: { max_points: maxPoints } } },
+      );
+      if (!response.ok || error !== undefined || data === undefined) {
+        throw new ApiError(response.status, error);
+      }
+      return data;
+    },
+    enabled: Number.isFinite(sessionId) && Number.isFinite(index),
   });
 }
 

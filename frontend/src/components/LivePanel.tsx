@@ -2,6 +2,7 @@ import { useCallback, useState, type ReactNode } from "react";
 import type { TrialRead } from "../api/client";
 import { useLiveSession, type LiveFrame, type LiveMessage } from "../api/queries";
 import { fmtNum } from "../format";
+import { stationViews } from "../stations";
 import LineChart from "./LineChart";
 
 const MAX_POINTS = 600;
@@ -13,6 +14,16 @@ interface Trace {
 }
 
 const EMPTY: Trace = { trial: null, xs: [], ys: [] };
+
+/** Frames of the current trial (for station plots), at most MAX_POINTS. */
+function appendRaw(frames: LiveFrame[], f: LiveFrame): LiveFrame[] {
+  const last = frames[frames.length - 1];
+  if (last && (last.trial !== f.trial || f.t < last.t)) return [f];
+  if (last && f.t === last.t) return frames;
+  const kept = frames.length >= MAX_POINTS ? frames.slice(1 - MAX_POINTS) : frames.slice();
+  kept.push(f);
+  return kept;
+}
 
 function appendFrame(trace: Trace, f: LiveFrame): Trace {
   if (!Number.isFinite(f.t) || !Number.isFinite(f.error)) return trace;
@@ -78,6 +89,7 @@ export default function LivePanel({
   trials,
   trialsTotal,
   viewer,
+  kind,
 }: {
   sessionId: number;
   active: boolean;
@@ -86,14 +98,22 @@ export default function LivePanel({
   trialsTotal: number;
   /** The 3-D view, laid out next to the readout. */
   viewer: ReactNode;
+  /** Session kind: picks the station's extra live plots (stations/index.ts). */
+  kind?: string;
 }) {
   const [trace, setTrace] = useState<Trace>(EMPTY);
   const [frame, setFrame] = useState<LiveFrame | null>(null);
-  const onMessage = useCallback((msg: LiveMessage) => {
-    if (msg.type !== "frame") return;
-    setFrame(msg);
-    setTrace((old) => appendFrame(old, msg));
-  }, []);
+  const [frames, setFrames] = useState<LiveFrame[]>([]);
+  const LiveExtra = kind ? stationViews[kind]?.LiveExtra : undefined;
+  const onMessage = useCallback(
+    (msg: LiveMessage) => {
+      if (msg.type !== "frame") return;
+      setFrame(msg);
+      setTrace((old) => appendFrame(old, msg));
+      if (LiveExtra && msg.phase !== "rest") setFrames((old) => appendRaw(old, msg));
+    },
+    [LiveExtra],
+  );
   const conn = useLiveSession(sessionId, active, onMessage);
 
   const sorted = [...trials].sort((a, b) => a.index - b.index);
@@ -145,6 +165,14 @@ export default function LivePanel({
           xRange={[0.5, Math.max(trialsTotal, rmsXs.length, 1) + 0.5]}
         />
       </section>
+      {LiveExtra && (
+        <section className="card charts" aria-labelledby="station-live-title">
+          <h2 id="station-live-title">
+            Station{frames[0] ? ` — trial ${frames[0].trial + 1}` : ""}
+          </h2>
+          <LiveExtra frames={frames} />
+        </section>
+      )}
     </>
   );
 }

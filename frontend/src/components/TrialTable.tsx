@@ -1,3 +1,4 @@
+import { Link } from "react-router-dom";
 import type { TrialRead } from "../api/client";
 import { fmtNum } from "../format";
 
@@ -35,7 +36,14 @@ export default function TrialTable({ trials, total }: { trials: TrialRead[]; tot
             <tbody>
               {sorted.map((t) => (
                 <tr key={t.id} data-testid="trial-row">
-                  <td>{t.index + 1}</td>
+                  <td>
+                    <Link
+                      to={`/sessions/${t.session_id}/trials/${t.index}`}
+                      aria-label={`Trial ${t.index + 1} details`}
+                    >
+                      {t.index + 1}
+                    </Link>
+                  </td>
                   <td className="num">
                     {fmtNum(t.rms_error, 4)} {t.error_unit}
                   </td>

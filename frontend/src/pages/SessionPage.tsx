@@ -62,6 +62,7 @@ function SessionBody({ id }: { id: number }) {
         trials={trialRows}
         trialsTotal={s.trials_total}
         viewer={<ViewerFrame session={s} />}
+        kind={s.kind}
       />
       <TrialTable trials={trialRows} total={s.trials_total} />
       <EventList events={events.data?.data ?? []} />

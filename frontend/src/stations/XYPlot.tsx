@@ -1,0 +1,79 @@
+// A small SVG x-y plot (equal axes) for paths in a plane: a target and an actual trace.
+
+export interface XYSeries {
+  label: string;
+  xs: number[];
+  ys: number[];
+  color: string;
+  dashed?: boolean;
+}
+
+export default function XYPlot({
+  series,
+  unit,
+  testId,
+  ariaLabel,
+  size = 260,
+}: {
+  series: XYSeries[];
+  unit: string;
+  testId: string;
+  ariaLabel: string;
+  size?: number;
+}) {
+  const all = series.flatMap((s) => s.xs.map((x, i) => [x, s.ys[i] ?? Number.NaN] as const));
+  const finite = all.filter(([x, y]) => Number.isFinite(x) && Number.isFinite(y));
+  const pad = 16;
+  let minX = Math.min(...finite.map((p) => p[0]));
+  let maxX = Math.max(...finite.map((p) => p[0]));
+  let minY = Math.min(...finite.map((p) => p[1]));
+  let maxY = Math.max(...finite.map((p) => p[1]));
+  if (!finite.length) [minX, maxX, minY, maxY] = [0, 1, 0, 1];
+  const span = Math.max(maxX - minX, maxY - minY, 1e-6);
+  const cx = (minX + maxX) / 2;
+  const cy = (minY + maxY) / 2;
+  const scale = (size - 2 * pad) / span;
+  const px = (x: number) => size / 2 + (x - cx) * scale;
+  const py = (y: number) => size / 2 - (y - cy) * scale;
+  return (
+    <figure className="chart xy" aria-label={ariaLabel}>
+      <svg
+        width={size}
+        height={size}
+        viewBox={`0 0 ${size} ${size}`}
+        data-testid={testId}
+        data-points={series.reduce((n, s) => n + s.xs.length, 0)}
+        role="img"
+      >
+        <rect x={0} y={0} width={size} height={size} fill="#fff" stroke="#e4e7eb" />
+        {series.map((s) => (
+          <polyline
+            key={s.label}
+            fill="none"
+            stroke={s.color}
+            strokeWidth={s.dashed ? 1.5 : 2}
+            strokeDasharray={s.dashed ? "5 4" : undefined}
+            points={s.xs
+              .map((x, i) => {
+                const y = s.ys[i] ?? Number.NaN;
+                return Number.isFinite(x) && Number.isFinite(y) ? `${px(x)},${py(y)}` : "";
+              })
+              .filter(Boolean)
+              .join(" ")}
+          />
+        ))}
+        <text x={pad} y={size - 4} fontSize={11} fill="#52606d">
+          {`${span.toFixed(1)} ${unit} across`}
+        </text>
+      </svg>
+      <figcaption className="muted">
+        {series.map((s) => (
+          <span key={s.label} style={{ color: s.color, marginRight: "1em" }}>
+            {s.dashed ? "- - " : "— "}
+            {s.label}
+          </span>
+        ))}
+      </figcaption>
+    </figure>
+  );
+}

@@ -1,0 +1,108 @@
+// planar_hybrid (paper 001): the four plots of Fig. 12 — path over the target,
+// speed, tangential force and normal force — live and for a stored trial.
+import type { LiveFrame, TrialSamples } from "../api/queries";
+import LineChart from "../components/LineChart";
+import type { StationView } from "./index";
+import XYPlot from "./XYPlot";
+
+interface Fig12Data {
+  t: number[];
+  x: number[];
+  y: number[];
+  targetX: number[];
+  targetY: number[];
+  speed: number[];
+  forceT: number[];
+  forceDesired: number[];
+  forceN: number[];
+}
+
+function Fig12({ d, prefix }: { d: Fig12Data; prefix: string }) {
+  return (
+    <div className="fig12" data-testid={`${prefix}-fig12`}>
+      <XYPlot
+        testId={`${prefix}-path`}
+        ariaLabel="End-point path over the planned path"
+        unit="cm"
+        series={[
+          { label: "planned", xs: d.targetX, ys: d.targetY, color: "#9aa5b1", dashed: true },
+          { label: "end point", xs: d.x, ys: d.y, color: "#0b5cad" },
+        ]}
+      />
+      <LineChart
+        testId={`${prefix}-speed`}
+        ariaLabel="End-point speed"
+        xs={d.t}
+        ys={d.speed}
+        xLabel="t (s)"
+        yLabel="speed (cm/s)"
+        seriesLabel="speed"
+        color="#2f855a"
+        height={160}
+      />
+      <LineChart
+        testId={`${prefix}-force-t`}
+        ariaLabel="Tangential force"
+        xs={d.t}
+        ys={d.forceT}
+        xLabel="t (s)"
+        yLabel="tangential (N)"
+        seriesLabel={`tangential (set ${fmtSet(d.forceDesired)} N)`}
+        color="#b3261e"
+        height={160}
+      />
+      <LineChart
+        testId={`${prefix}-force-n`}
+        ariaLabel="Absolute normal force"
+        xs={d.t}
+        ys={d.forceN}
+        xLabel="t (s)"
+        yLabel="|normal| (N)"
+        seriesLabel="|normal|"
+        color="#6b46c1"
+        height={160}
+      />
+    </div>
+  );
+}
+
+function fmtSet(values: number[]): string {
+  const last = values[values.length - 1];
+  return last !== undefined && Number.isFinite(last) ? last.toFixed(1) : "–";
+}
+
+function fromFrames(frames: LiveFrame[]): Fig12Data {
+  const c = (k: string) => frames.map((f) => f.commands?.[k] ?? Number.NaN);
+  return {
+    t: frames.map((f) => f.t),
+    x: c("x_cm"),
+    y: c("y_cm"),
+    targetX: c("target_x_cm"),
+    targetY: c("target_y_cm"),
+    speed: c("speed_cm_s"),
+    forceT: c("force_t_n"),
+    forceDesired: c("force_desired_n"),
+    forceN: c("force_n_n").map(Math.abs),
+  };
+}
+
+function fromSamples(s: TrialSamples): Fig12Data {
+  const col = (k: string) => s.columns[k] ?? [];
+  const cm = (k: string) => col(k).map((v) => 100 * v);
+  return {
+    t: col("t"),
+    x: cm("x"),
+    y: cm("y"),
+    targetX: cm("path_x"),
+    targetY: cm("path_y"),
+    speed: cm("speed_m_s"),
+    forceT: col("force_t_n"),
+    forceDesired: col("force_desired_n"),
+    forceN: col("force_n_n").map(Math.abs),
+  };
+}
+
+export const planarHybridView: StationView = {
+  LiveExtra: ({ frames }) => <Fig12 d={fromFrames(frames)} prefix="live" />,
+  TrialExtra: ({ samples }) => <Fig12 d={fromSamples(samples)} prefix="trial" />,
+};
