@@ -205,6 +205,7 @@ class PlanarHybridStation(Station):
         set_pose(m, self.data, self.path.start, self.robot, self.shoulder, self._arm_or_none)
         self._rng = np.random.default_rng(0)
         self._replay: mujoco.MjData | None = None
+        self.scene_items: list[object] = []
 
     @property
     def _arm_or_none(self) -> ArmAnthropometrics | None:
@@ -520,9 +521,10 @@ class PlanarHybridStation(Station):
         pts = self.path.points[:: max(1, self.path.points.shape[0] // 200)]
         xyz = np.column_stack([pts, np.full(pts.shape[0], PLANE_Z)])
         segments = np.stack([xyz[:-1], xyz[1:]], axis=1).astype(np.float32)
-        scene.add_line_segments(  # type: ignore[attr-defined]
+        handle = scene.add_line_segments(  # type: ignore[attr-defined]
             "/path", segments, (40, 90, 220), thickness=0.004
         )
+        self.scene_items.append(handle)
 
 
 def run_trial(station: Station, index: int) -> tuple[TrialResult, list[SafetyEvent]]:

@@ -140,3 +140,27 @@ def test_replay_poses_put_the_clamp_on_the_stored_end_point(arm: ArmAnthropometr
         poses["clamp"].position[:2], (result.samples["x"][i], result.samples["y"][i]), atol=1e-9
     )
     np.testing.assert_allclose(poses["hand"].position, poses["clamp"].position, atol=1e-9)
+
+
+def test_viewer_shows_robot_links_arm_path_and_target(arm: ArmAnthropometrics) -> None:
+    import viser
+
+    from sim.viz import SceneStreamer
+
+    station = PlanarHybridStation(PlanarHybridProtocol(mode="active"), arm, 0)
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    try:
+        streamer = SceneStreamer(server, station, station.model)
+        assert {"link1", "link2", "link3", "link4", "clamp", "upper_arm", "forearm", "hand"} <= set(
+            streamer.frames
+        )
+        assert len(station.scene_items) == 1  # the planned path polyline
+        station.begin_trial(0)
+        for _ in range(20):
+            station.tick()
+        streamer.update()
+        clamp = next(p for p in station.body_poses() if p.name == "clamp")
+        np.testing.assert_allclose(streamer.frames["clamp"].position, clamp.position)
+        np.testing.assert_allclose(streamer.reference.position, station.reference_position())
+    finally:
+        server.stop()
