@@ -39,6 +39,7 @@ class _Clock:
     def __init__(self) -> None:
         self.sim_s = 0.0
         self.wall_s = 0.0
+        self.cpu_s = 0.0
         self.protective_stops = 0
 
 
@@ -49,6 +50,7 @@ def _trials(clock: _Clock, n: int, **fields: Any) -> list[TrialResult]:
     out = []
     for k in range(n):
         start = time.perf_counter()
+        cpu = time.process_time()
         station.begin_trial(k)
         while not station.trial_finished and not station.estopped:
             station.tick()
@@ -58,6 +60,7 @@ def _trials(clock: _Clock, n: int, **fields: Any) -> list[TrialResult]:
             station.reset_estop()
         result = station.end_trial()
         clock.wall_s += time.perf_counter() - start
+        clock.cpu_s += time.process_time() - cpu
         clock.sim_s += result.duration_s
         out.append(result)
     return out
@@ -212,6 +215,8 @@ def run(trials: int = TRIALS) -> dict[str, dict[str, Any]]:
         "x",
         paper=None,
         sim_s=round(clock.sim_s, 1),
+        cpu_factor=round(clock.sim_s / clock.cpu_s, 1),
         protective_stops=clock.protective_stops,
+        paper_note="simulated s per wall s (cpu_factor: per CPU s of this process)",
     )
     return metrics
