@@ -356,9 +356,12 @@ class NormOptimal:
     :math:`u_{k+1} = u_k + (G^T Q G + R)^{-1} G^T Q e_k`. It is computed in
     O(N) as the finite-horizon LQ tracking problem of (S8)-(S10): the Riccati
     recursion (S10) (extended with the feedthrough ``D``) is solved once per
-    trial length in the constructor or at first use; each update runs the
+    trial length in the constructor or at first use; an update runs the
     backward predictive recursion (S9) on :math:`e_k` and the forward
-    state-feedback law (S8) on the model's :math:`x_{k+1} - x_k`.
+    state-feedback law (S8) on the model's :math:`x_{k+1} - x_k`. Both are
+    linear in :math:`e_k`, so for trials that are not too long
+    (:attr:`MAX_OPERATOR_ENTRIES`) they are run once on every unit error and
+    the update is then one matrix-vector product (:meth:`operator`).
 
     Works for LTI models (any N) and LTV models (``A`` etc. with a leading time
     axis; N fixed), e.g. the linearization along a trial in Newton-method ILC.
@@ -394,9 +397,11 @@ class NormOptimal:
         if not np.all(np.linalg.eigvalsh(self.R) > 0):
             raise ValueError("R must be positive definite")
         self._gains: dict[int, tuple[FloatArray, ...]] = {}
+        self._operators: dict[int, FloatArray] = {}
         n = n_samples if n_samples is not None else self.model.horizon
         if n is not None:
             self._riccati(int(n))
+            self.operator(int(n))
 
     @staticmethod
     def _weight(w: npt.ArrayLike, size: int, name: str) -> FloatArray:
@@ -444,6 +449,47 @@ class NormOptimal:
         self._gains[n] = gains
         return gains
 
+    #: Trials up to this many lifted entries (N m x N p) get the update as one precomputed
+    #: matrix (32 MB of float64); longer ones run the O(N) recursions on every update.
+    MAX_OPERATOR_ENTRIES = 4_000_000
+
+    def _apply(self, e: FloatArray) -> FloatArray:
+        """(S9) backward and (S8) forward recursions for a batch of errors ``(N, p, B)``."""
+        n = e.shape[0]
+        fb, ff, fs, phi, psi, acl, bcl = self._riccati(n)
+        ns, batch = self.model.n_states, e.shape[2]
+        # (S9): xi(t) = phi_t xi(t+1) + psi_t e(t), xi(N) = 0; keep xi(t+1) for each t.
+        xi_next = np.zeros((n, ns, batch))
+        xi = np.zeros((ns, batch))
+        for t in range(n - 1, -1, -1):
+            xi_next[t] = xi
+            xi = phi[t] @ xi + psi[t] @ e[t]
+        kff = np.einsum("tmp,tpb->tmb", ff, e) + np.einsum("tms,tsb->tmb", fs, xi_next)
+        # (S8): du(t) = -K_t dx(t) + kff(t), dx(t+1) = (A - B K_t) dx(t) + B kff(t).
+        du = np.empty_like(kff)
+        dx = np.zeros((ns, batch))
+        for t in range(n):
+            du[t] = kff[t] - fb[t] @ dx
+            dx = acl[t] @ dx + bcl[t] @ kff[t]
+        return du
+
+    def operator(self, n: int) -> FloatArray | None:
+        """The lifted update :math:`(G^T Q G + R)^{-1} G^T Q` as an ``(N m, N p)`` matrix.
+
+        Computed once per trial length by running the recursions on every unit
+        error (so it is exactly what :meth:`update` would do), or ``None`` when
+        it would exceed :attr:`MAX_OPERATOR_ENTRIES`.
+        """
+        m, p = self.model.n_inputs, self.model.n_outputs
+        if (n * m) * (n * p) > self.MAX_OPERATOR_ENTRIES:
+            return None
+        cached = self._operators.get(n)
+        if cached is None:
+            eye = np.eye(n * p).reshape(n, p, n * p)
+            cached = self._apply(eye).reshape(n * m, n * p)
+            self._operators[n] = cached
+        return cached
+
     def update(self, u: npt.ArrayLike, e: npt.ArrayLike) -> FloatArray:
         """Return :math:`u_{k+1}` from trial k's input ``u`` (N, m) and error ``e`` (N, p).
 
@@ -457,20 +503,10 @@ class NormOptimal:
             raise ValueError(f"u has {n} samples but e has {e_arr.shape[0]}")
         if u_arr.shape[1] != self.model.n_inputs or e_arr.shape[1] != self.model.n_outputs:
             raise ValueError("u and e do not match the model's inputs and outputs")
-        fb, ff, fs, phi, psi, acl, bcl = self._riccati(n)
-        ns = self.model.n_states
-        # (S9): xi(t) = phi_t xi(t+1) + psi_t e(t), xi(N) = 0; keep xi(t+1) for each t.
-        xi_next = np.zeros((n, ns))
-        xi = np.zeros(ns)
-        for t in range(n - 1, -1, -1):
-            xi_next[t] = xi
-            xi = phi[t] @ xi + psi[t] @ e_arr[t]
-        kff = np.einsum("tmp,tp->tm", ff, e_arr) + np.einsum("tms,ts->tm", fs, xi_next)
-        # (S8): du(t) = -K_t dx(t) + kff(t), dx(t+1) = (A - B K_t) dx(t) + B kff(t).
-        du = np.empty_like(kff)
-        dx = np.zeros(ns)
-        for t in range(n):
-            du[t] = kff[t] - fb[t] @ dx
-            dx = acl[t] @ dx + bcl[t] @ kff[t]
+        op = self.operator(n)
+        if op is not None:
+            du = (op @ e_arr.ravel()).reshape(n, self.model.n_inputs)
+        else:
+            du = self._apply(e_arr[:, :, None])[:, :, 0]
         u_next = u_arr + du
         return u_next[:, 0] if squeeze else u_next

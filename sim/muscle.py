@@ -295,6 +295,11 @@ class HammersteinMuscle:
         """Current LAD output, normalised activation 0..1."""
         return float(self._x[0])
 
+    def _recruitment_scalar(self, u: float) -> float:
+        x = (u - self.threshold_us) / (self.saturation_us - self.threshold_us)
+        x = 0.0 if x < 0.0 else (1.0 if x > 1.0 else x)
+        return x * x * (3.0 - 2.0 * x)
+
     def recruitment(self, pulse_width_us: npt.ArrayLike) -> FloatArray:
         """IRC: pulse width (us) -> normalised activation in [0, 1]."""
         u = np.asarray(pulse_width_us, dtype=np.float64)
@@ -410,7 +415,9 @@ class HammersteinMuscle:
         self._advance(t_end - t)
         self._t = t_end
         mean_activation = float((self._x[2] - z0) / dt)
-        return float(np.clip(mean_activation, 0.0, 1.0)) if clip else mean_activation
+        if not clip:
+            return mean_activation
+        return 0.0 if mean_activation < 0.0 else (1.0 if mean_activation > 1.0 else mean_activation)
 
     def step(
         self,
@@ -439,7 +446,7 @@ class HammersteinMuscle:
         if not dt > 0:
             raise ValueError(f"dt must be > 0, got {dt!r}")
         pw = float(pulse_width_us) if pulse_width_us > 0 else 0.0
-        w = float(self.recruitment(pw))
+        w = self._recruitment_scalar(pw)
         a = self._step_activation(w, dt)
         factor = 1.0
         if angle_rad is not None and self.force_length_velocity is not None:

@@ -471,7 +471,7 @@ class PlanarPatient:
         a = math.exp(-dt / 0.5)
         self._noise = a * self._noise + math.sqrt(1 - a * a) * self.noise_torque_nm * float(
             self._rng.standard_normal()
-        )
+        )  # low-pass (0.5 s) torque noise: not repeating, ILC cannot learn it
         if not attempting:
             return self._noise
         scale = self.capacity * self.participation * self._gain
@@ -480,7 +480,7 @@ class PlanarPatient:
             + self.DV_NM_S_PER_RAD * (target_rate - elbow_rate)
         )
         limit = self.MAX_VOLUNTARY_NM * self.capacity
-        return float(np.clip(tau, -limit, limit)) + self._noise
+        return max(-limit, min(limit, float(tau))) + self._noise
 
     def involuntary_torque(self, elbow: float, elbow_rate: float, dt: float) -> float:
         """Passive (eq. 5, F_s) and spastic flexor reflex torque on the elbow (flexion +), Nm."""

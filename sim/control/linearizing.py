@@ -83,9 +83,12 @@ class LinearizingController:
         wanted = extension_demand_nm + self.passive(elbow, elbow_rate)
         factor = max(self.min_factor, self.fm(elbow, -elbow_rate) / self._fm_ref)
         activation = wanted / (self.sigma * factor * self.muscle.peak_torque_nm)
-        if not math.isfinite(activation):
+        if not math.isfinite(activation) or activation <= 0.0:
             return 0.0
-        return float(self.muscle.inverse_recruitment(activation))
+        m = self.muscle
+        w = min(activation, 1.0)
+        x = 0.5 - math.sin(math.asin(1.0 - 2.0 * w) / 3.0)  # inverse of the cubic IRC
+        return m.threshold_us + x * (m.saturation_us - m.threshold_us)
 
 
 def closed_loop_model(

@@ -48,7 +48,7 @@ __all__ = [
 FloatArray = npt.NDArray[np.float64]
 
 TABLE_HEIGHT_M = 0.8
-TIMESTEP_S = 0.0025  # 10 physics steps per 40 Hz control period
+TIMESTEP_S = 0.005  # 5 physics steps per 40 Hz control period
 #: Robot end-effector dynamics about the forearm (paper 003).
 ROBOT_B_F = 5.78  # Nm/(rad/s)
 ROBOT_M_F = 0.29  # Nm/(rad/s^2)
@@ -95,6 +95,13 @@ class PlanarArmKinematics:
         x = self.l_u * np.cos(s) + self.l_f * np.cos(s + e)
         y = self.l_u * np.sin(s) + self.l_f * np.sin(s + e)
         return np.stack([x, y], axis=-1)
+
+    def hand_xy(self, shoulder: float, elbow: float) -> tuple[float, float]:
+        """Scalar :meth:`hand` (the control loop's fast path)."""
+        return (
+            self.l_u * math.cos(shoulder) + self.l_f * math.cos(shoulder + elbow),
+            self.l_u * math.sin(shoulder) + self.l_f * math.sin(shoulder + elbow),
+        )
 
     def inverse(self, xy: npt.ArrayLike) -> tuple[FloatArray, FloatArray]:
         """(shoulder, elbow) angles with the elbow lateral, for hand points ``(..., 2)``."""

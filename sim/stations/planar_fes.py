@@ -99,6 +99,9 @@ MAX_REFERENCE_SHIFT_RAD = 0.8
 TORQUE_SENSOR_NOISE_NM = 0.03
 #: Voluntary shoulder tracking gains (the shoulder is less impaired), defaults.
 SHOULDER_KV, SHOULDER_DV = 15.0, 2.0
+#: Passive shoulder stiffness towards a rest angle (upper arm 50 deg from the x axis), defaults:
+#: the only term that makes the 20 and 40 deg lines differ for the planar arm.
+SHOULDER_PASSIVE_NM_PER_RAD, SHOULDER_REST_RAD = 2.0, 0.87
 #: Fade of the feedforward per trial while the error is below target (assist as needed).
 AAN_FADE = 0.2
 _PHASES = ("wait", "move", "hold")
@@ -414,7 +417,7 @@ class PlanarFesStation(Station):
         return float(self._n * CONTROL_PERIOD_S)
 
     def _place_robot(self) -> None:
-        hand = self.data.body("hand").xpos[:2]
+        hand = np.array(self.kin.hand_xy(float(self.data.qpos[0]), float(self.data.qpos[1])))
         base, joint = robot_links(hand)
         z = TABLE_HEIGHT_M + 0.08
         for mid, (p0, p1) in zip(self._mocap, ((base, joint), (joint, hand)), strict=True):
@@ -472,12 +475,12 @@ class PlanarFesStation(Station):
             CONTROL_PERIOD_S,
         )
         tau_inv = self.patient.involuntary_torque(float(q[1]), float(qd[1]), CONTROL_PERIOD_S)
-        shoulder_capacity = 1.0 - 0.5 * self.patient.impairment
+        shoulder_capacity = (1.0 - 0.5 * self.patient.impairment) * self.patient.participation
         tau_sh = shoulder_capacity * (
             SHOULDER_KV * (ref.shoulder[j] - q[0]) + SHOULDER_DV * (ref.shoulder_rate[j] - qd[0])
-        )
+        ) - SHOULDER_PASSIVE_NM_PER_RAD * (q[0] - SHOULDER_REST_RAD)
         self.data.ctrl[self._act_pe] = tau_vol + tau_inv
-        self.data.ctrl[self._act_ps] = float(np.clip(tau_sh, -20.0, 20.0))
+        self.data.ctrl[self._act_ps] = max(-20.0, min(20.0, float(tau_sh)))
         # K_u (ctrl - q) - B_u q' with ctrl = ref + (B_u / K_u) ref': the impedance of eq. (6)
         # about the shoulder reference, damping relative to the reference's rate
         assist = plan.label == "assisted"
@@ -485,8 +488,8 @@ class PlanarFesStation(Station):
             ROBOT_B_U / ROBOT_K_U * ref.shoulder_rate[i] if assist else 0.0
         )
 
-        hand = self.kin.hand(q[0], q[1])
-        err_mm = float(1000.0 * np.linalg.norm(hand - ref.hand[i]))
+        hand = self.kin.hand_xy(float(q[0]), float(q[1]))
+        err_mm = 1000.0 * math.hypot(hand[0] - ref.hand[i, 0], hand[1] - ref.hand[i, 1])
         cols = self._cols
         cols["t"][i] = t
         cols["ref_x"][i], cols["ref_y"][i] = ref.hand[i]
@@ -505,8 +508,6 @@ class PlanarFesStation(Station):
         cols["error_mm"][i] = err_mm
 
         mujoco.mj_step(self.model, self.data, nstep=self._nstep)
-        self._place_robot()
-        mujoco.mj_forward(self.model, self.data)
         self._i += 1
         return Tick(
             t=t,
@@ -734,6 +735,9 @@ class PlanarFesStation(Station):
 
     # ---------------------------------------------------------------- viewer
     def body_poses(self) -> list[BodyPose]:
+        mujoco.mj_kinematics(self.model, self.data)
+        self._place_robot()
+        mujoco.mj_kinematics(self.model, self.data)
         return [
             BodyPose(
                 name=self.model.body(b).name,
@@ -747,7 +751,7 @@ class PlanarFesStation(Station):
         i = min(self._i, self._ref.n - 1)
         x, y = self._ref.hand[i]
         if self._current.label == "identification":
-            x, y = self.data.body("hand").xpos[:2]
+            x, y = self.kin.hand_xy(float(self.data.qpos[0]), float(self.data.qpos[1]))
         return np.array([x, y, TABLE_HEIGHT_M], dtype=np.float64)
 
     def add_scene_items(self, scene: Any) -> None:

@@ -170,3 +170,14 @@ def test_norm_optimal_refuses_bad_weights_and_shapes() -> None:
         law.update(np.zeros((10, 2)), np.zeros((10, 1)))
     with pytest.raises(ValueError):
         law.update(np.zeros((10, 1)), np.full((10, 1), np.nan))
+
+
+def test_norm_optimal_recursion_path_equals_precomputed_operator() -> None:
+    rng = np.random.default_rng(9)
+    a, b, c, d = random_stable(rng, 3, 1, 1)
+    e = rng.standard_normal((40, 1))
+    fast = NormOptimal(a, b, c, d, 5.0, 1.0)
+    slow = NormOptimal(a, b, c, d, 5.0, 1.0)
+    slow.MAX_OPERATOR_ENTRIES = 0  # force the O(N) recursions
+    assert slow.operator(40) is None and fast.operator(40) is not None
+    np.testing.assert_allclose(slow.update(np.zeros((40, 1)), e), fast.update(np.zeros((40, 1)), e))

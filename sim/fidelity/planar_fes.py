@@ -1,0 +1,257 @@
+"""Fidelity benchmark of ``planar_fes``: paper 003's planar results beside this simulation.
+
+``SUBJECTS`` virtual *unimpaired* subjects (impairment 0: no spasticity, normal
+tone, full capacity; anthropometrics drawn around the defaults; each with its own
+true muscle). As in the paper's preliminary study the muscle is identified
+first (isometric staircase test, arm locked at 90 deg elbow) and the controllers
+use only the fit. Then, for each of the four tasks (20 / 40 deg, slow 12.5 s /
+fast 10 s), ``TRIALS`` trials of phase-lead ILC (eq. 9, L = 0.2, lambda = 35)
+and, separately, of adjoint ILC (eq. 10, K = 0.2), PD K_p = 10, K_d = 2, no
+assist-as-needed scaling, 30 s rest between trials (fatigue recovers partly).
+
+Assumption (not from the paper): the subjects' voluntary participation is 0.2
+(they were not shown the trajectory and the stimulation drove the task), with
+0.3 s reaction delay, 10 % trial-to-trial effort variation and 0.05 Nm
+low-pass torque noise, encoder noise 2 mrad.
+
+Reported: RMS error per trial and the last trial's mean (sd) beside Table 1;
+the share of subjects whose adjoint RMS falls monotonically over trials 1-5
+(Fig. 11: "convergence within five trials"); phase-lead minimum RMS (Fig. 8:
+3.2 mm); first- and last-trial pulse width and saturation (Fig. 10); the fitted
+IRC and LAD against the true ones; the cost of one norm-optimal update (N = 500)
+and the batch real-time factor.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import statistics
+import time
+from typing import Any
+
+import numpy as np
+
+from sim.ilc import NormOptimal
+from sim.patient import ArmAnthropometrics
+from sim.protocol import PlanarFesProtocol
+from sim.station import TrialResult
+from sim.stations.planar_fes import PlanarFesStation
+
+__all__ = ["SUBJECTS", "TRIALS", "run"]
+
+SUBJECTS = 10
+TRIALS = 10
+CONDITIONS = (("slow", 20), ("slow", 40), ("fast", 20), ("fast", 40))
+#: Table 1 of paper 003: mean (sd) of the last-trial RMS error, 18 subjects, mm.
+TABLE_1 = {
+    "slow_20": (9.41, 5.67),
+    "slow_40": (10.22, 6.07),
+    "fast_20": (12.18, 6.94),
+    "fast_40": (12.93, 6.87),
+}
+PARTICIPATION = 0.2
+REST_S = 30.0
+LAWS = {"phase_lead": {"ilc_gain": 0.2, "ilc_lead_samples": 35}, "adjoint": {"ilc_gain": 0.2}}
+
+
+class _Clock:
+    def __init__(self) -> None:
+        self.sim_s = 0.0
+        self.wall_s = 0.0
+        self.cpu_s = 0.0
+
+
+def _subject_arm(k: int) -> ArmAnthropometrics:
+    rng = np.random.default_rng([2003, k])
+    return ArmAnthropometrics(
+        upper_arm_length_m=float(rng.uniform(0.27, 0.34)),
+        forearm_length_m=float(rng.uniform(0.24, 0.30)),
+        hand_length_m=float(rng.uniform(0.17, 0.21)),
+        mass_kg=float(rng.uniform(55.0, 95.0)),
+    )
+
+
+def _protocol(seed: int, **fields: Any) -> PlanarFesProtocol:
+    return PlanarFesProtocol(
+        impairment=0.0,
+        participation=PARTICIPATION,
+        assist_as_needed=False,
+        unassisted_tracking=False,
+        rest_s=REST_S,
+        seed=seed,
+        **fields,
+    )
+
+
+def _identify(k: int) -> tuple[dict[str, float], dict[str, float], float, float]:
+    """Identification trial of subject k: fitted params, true params, F_m at 90 deg, VAF."""
+    station = PlanarFesStation(_protocol(k, trials=1, identification="always"), _subject_arm(k))
+    station.begin_trial(0)
+    while not station.trial_finished:
+        station.tick()
+    station.end_trial()
+    model = station.identified_model
+    assert model is not None
+    fm90 = station.patient.fm(math.pi / 2, 0.0)
+    return dict(model["params"]), station.patient.true_params, fm90, float(model["vaf_percent"])
+
+
+def _session(
+    k: int, params: dict[str, float], law: str, speed: str, angle: int, clock: _Clock
+) -> list[TrialResult]:
+    protocol = _protocol(
+        k,
+        trials=TRIALS,
+        tasks=[{"angle_deg": angle, "speed": speed}],
+        identification="never",
+        ilc_law=law,
+        **LAWS[law],
+    )
+    station = PlanarFesStation(
+        protocol, _subject_arm(k), context={"muscle_model": {"params": params, "age_days": 0.0}}
+    )
+    out = []
+    for i in range(TRIALS):
+        start, cpu = time.perf_counter(), time.process_time()
+        station.begin_trial(i)
+        while not station.trial_finished:
+            station.tick()
+        out.append(station.end_trial())
+        clock.wall_s += time.perf_counter() - start
+        clock.cpu_s += time.process_time() - cpu
+        clock.sim_s += out[-1].duration_s
+    return out
+
+
+def _stat(
+    values: list[float], unit: str, paper: float | None = None, **extra: Any
+) -> dict[str, Any]:
+    metric: dict[str, Any] = {
+        "value": float(statistics.fmean(values)),
+        "unit": unit,
+        "sd": float(statistics.stdev(values)) if len(values) > 1 else 0.0,
+    }
+    if paper is not None:
+        metric["paper"] = paper
+    metric.update(extra)
+    return metric
+
+
+def _irc_error_pct(fit: dict[str, float], true: dict[str, float], fm90: float) -> float:
+    """RMS over 0-300 us of fitted minus true isometric torque curve, % of the true peak.
+
+    The true curve is the fresh muscle at the test angle (peak times F_m(90 deg)).
+    """
+    from sim.muscle import HammersteinMuscle
+
+    grid = np.linspace(0.0, 300.0, 301)
+    true_curve = fm90 * HammersteinMuscle.from_params(true).torque_curve(grid)
+    fit_curve = HammersteinMuscle.from_params(fit).torque_curve(grid)
+    peak = fm90 * true["peak_torque_nm"]
+    return float(100.0 * np.sqrt(np.mean((fit_curve - true_curve) ** 2)) / peak)
+
+
+def _norm_optimal_ms(params: dict[str, float]) -> float:
+    station = PlanarFesStation(
+        _protocol(0, identification="never"),
+        ArmAnthropometrics(),
+        context={"muscle_model": {"params": params, "age_days": 0.0}},
+    )
+    a, b, c, d = station.nominal_plant.at(0)
+    law = NormOptimal(a, b, c, d, 30.0, 1.0, n_samples=500)
+    rng = np.random.default_rng(0)
+    u, e = np.zeros((500, 1)), 0.01 * rng.standard_normal((500, 1))
+    times = []
+    for _ in range(30):
+        start = time.perf_counter()
+        law.update(u, e)
+        times.append(time.perf_counter() - start)
+    return 1000.0 * statistics.median(times)
+
+
+def run(subjects: int = SUBJECTS) -> dict[str, dict[str, Any]]:
+    """Run the benchmark; returns metrics in the ARCHITECTURE.md benchmark format."""
+    clock = _Clock()
+    metrics: dict[str, dict[str, Any]] = {}
+    fits = [_identify(k) for k in range(subjects)]
+    rms: dict[tuple[str, str], list[list[float]]] = {}
+    pw_first: list[float] = []
+    pw_last: list[float] = []
+    peak_first: list[float] = []
+    sat_first: list[float] = []
+    sat_last: list[float] = []
+    for law in LAWS:
+        for speed, angle in CONDITIONS:
+            cond = f"{speed}_{angle}"
+            runs = rms.setdefault((law, cond), [])
+            for k in range(subjects):
+                results = _session(k, fits[k][0], law, speed, angle, clock)
+                runs.append([r.rms_error for r in results])
+                pw_first.append(results[0].metrics["mean_pulse_width_us"])
+                pw_last.append(results[-1].metrics["mean_pulse_width_us"])
+                peak_first.append(results[0].metrics["peak_pulse_width_us"])
+                sat_first.append(results[0].metrics["saturated_share"])
+                sat_last.append(results[-1].metrics["saturated_share"])
+    for speed, angle in CONDITIONS:
+        cond = f"{speed}_{angle}"
+        paper_mean, paper_sd = TABLE_1[cond]
+        adj = rms[("adjoint", cond)]
+        pl = rms[("phase_lead", cond)]
+        monotone = [all(b < a for a, b in itertools.pairwise(r[:5])) for r in adj]
+        metrics[f"adjoint_converged_within_5_share_{cond}"] = {
+            "value": float(np.mean(monotone)),
+            "unit": "1",
+            "paper": 1.0,
+        }
+        by_trial_adj = [float(np.mean([r[i] for r in adj])) for i in range(TRIALS)]
+        by_trial_pl = [float(np.mean([r[i] for r in pl])) for i in range(TRIALS)]
+        metrics[f"adjoint_last_rms_mm_{cond}"] = _stat(
+            [r[-1] for r in adj], "mm", paper_mean, paper_sd=paper_sd, by_trial=by_trial_adj
+        )
+        metrics[f"phase_lead_last_rms_mm_{cond}"] = _stat(
+            [r[-1] for r in pl],
+            "mm",
+            5.0 if cond == "slow_20" else paper_mean,
+            paper_sd=None if cond == "slow_20" else paper_sd,
+            by_trial=by_trial_pl,
+        )
+        metrics[f"phase_lead_min_rms_mm_{cond}"] = _stat(
+            [min(r) for r in pl], "mm", 3.2 if cond == "slow_20" else None
+        )
+        metrics[f"first_trial_rms_mm_{cond}"] = _stat([r[0] for r in adj + pl], "mm")
+    metrics["pulse_width_first_trial_us"] = _stat(pw_first, "us")
+    metrics["pulse_width_last_trial_us"] = _stat(pw_last, "us")
+    metrics["pulse_width_peak_first_trial_us"] = _stat(peak_first, "us", 300.0)
+    metrics["saturation_share_first_trial"] = _stat(sat_first, "1")
+    metrics["saturation_share_last_trial"] = _stat(sat_last, "1")
+    metrics["irc_identification_error_pct"] = _stat(
+        [_irc_error_pct(fit, true, fm90) for fit, true, fm90, _ in fits], "%"
+    )
+    metrics["lad_identification_error_pct"] = _stat(
+        [
+            100.0
+            * abs(fit["natural_frequency_rad_s"] - true["natural_frequency_rad_s"])
+            / true["natural_frequency_rad_s"]
+            for fit, true, _, _ in fits
+        ],
+        "%",
+    )
+    metrics["identification_vaf_pct"] = _stat([vaf for *_, vaf in fits], "%")
+    metrics["norm_optimal_update_ms"] = {
+        "value": _norm_optimal_ms(fits[0][0]),
+        "unit": "ms",
+        "n_samples": 500,
+    }
+    metrics["trial_realtime_factor"] = {
+        "value": clock.sim_s / clock.wall_s if clock.wall_s > 0 else 0.0,
+        "unit": "x",
+        "note": "simulated trial time / wall time, batch, one process (shared machine)",
+    }
+    metrics["trial_realtime_factor_cpu"] = {
+        "value": clock.sim_s / clock.cpu_s if clock.cpu_s > 0 else 0.0,
+        "unit": "x",
+        "note": "simulated trial time / CPU time of this process",
+    }
+    metrics["subjects"] = {"value": float(subjects), "unit": "1", "paper": 10.0}
+    return metrics
