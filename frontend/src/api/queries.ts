@@ -3,6 +3,7 @@ import { useEffect, useRef, useState } from "react";
 import {
   keepPreviousData,
   useMutation,
+  useQueries,
   useQuery,
   useQueryClient,
   type QueryClient,
@@ -166,6 +167,26 @@ export function useTrialSamples(sessionId: number, index: number, maxPoints = 20
       return data;
     },
     enabled: Number.isFinite(sessionId) && Number.isFinite(index),
+  });
+}
+
+/** Several stored trials' samples at once, e.g. to overlay them (one query per trial). */
+export function useTrialsSamples(sessionId: number, indices: number[], maxPoints = 600) {
+  return useQueries({
+    queries: indices.map((index) => ({
+      queryKey: [...keys.trialSamples(sessionId, index), maxPoints],
+      queryFn: async (): Promise<TrialSamples> => {
+        const { data, error, response } = await client.GET(
+          "/api/sessions/{session_id}/trials/{index}/samples",
+          { params: { path: { session_id: sessionId, index }, query: { max_points: maxPoints } } },
+        );
+        if (!response.ok || error !== undefined || data === undefined) {
+          throw new ApiError(response.status, error);
+        }
+        return data;
+      },
+      enabled: Number.isFinite(sessionId),
+    })),
   });
 }
 

@@ -295,6 +295,26 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/patients/{patient_id}/muscle-models": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * List Muscle Models
+         * @description The patient's identified muscle models, newest first.
+         */
+        get: operations["list_muscle_models_api_patients__patient_id__muscle_models_get"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
 }
 export type webhooks = Record<string, never>;
 export interface components {
@@ -353,6 +373,37 @@ export interface components {
              */
             token_type: "bearer";
             user: components["schemas"]["UserRead"];
+        };
+        /** MuscleModelList */
+        MuscleModelList: {
+            /** Data */
+            data: components["schemas"]["MuscleModelRead"][];
+            /** Count */
+            count: number;
+        };
+        /** MuscleModelRead */
+        MuscleModelRead: {
+            /** Id */
+            id: number;
+            /** Patient Id */
+            patient_id: number;
+            /** Muscle */
+            muscle: string;
+            /** Params */
+            params: {
+                [key: string]: number;
+            };
+            /** Vaf */
+            vaf: number;
+            /** Excitation */
+            excitation: string;
+            /**
+             * Fitted At
+             * Format: date-time
+             */
+            fitted_at: string;
+            /** Session Id */
+            session_id: number | null;
         };
         /** PatientCreate */
         PatientCreate: {
@@ -1091,6 +1142,37 @@ export interface operations {
                 };
                 content: {
                     "application/json": components["schemas"]["SessionRead"];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    list_muscle_models_api_patients__patient_id__muscle_models_get: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                patient_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["MuscleModelList"];
                 };
             };
             /** @description Validation Error */

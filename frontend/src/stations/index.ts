@@ -2,6 +2,7 @@
 // live panel (from the stream's frames) and to the trial page (from its samples).
 import type { FC } from "react";
 import type { LiveFrame, TrialSamples } from "../api/queries";
+import { planarFesView } from "./planar_fes";
 import { planarHybridView } from "./planar_hybrid";
 
 export interface LiveExtraProps {
@@ -19,5 +20,6 @@ export interface StationView {
 }
 
 export const stationViews: Record<string, StationView> = {
+  planar_fes: planarFesView,
   planar_hybrid: planarHybridView,
 };
