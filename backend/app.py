@@ -11,11 +11,15 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, JSONResponse, Response
 from fastapi.staticfiles import StaticFiles
 
+from backend.assessments.router import router as assessments_router
+from backend.audit.router import router as audit_router
 from backend.auth.router import router as auth_router
+from backend.auth.router import users_router
 from backend.config import get_settings
 from backend.identification.router import router as identification_router
 from backend.patients.router import router as patients_router
 from backend.sessions.router import router as sessions_router
+from backend.sites.router import router as sites_router
 from backend.viewer.router import router as viewer_router
 from backend.worker.lease import Reaper
 
@@ -53,6 +57,10 @@ def create_app(*, start_reaper: bool = True) -> FastAPI:
     api.include_router(patients_router)
     api.include_router(sessions_router)
     api.include_router(identification_router)
+    api.include_router(assessments_router)
+    api.include_router(sites_router)
+    api.include_router(users_router)
+    api.include_router(audit_router)
     app.include_router(api)
     app.include_router(viewer_router)
 

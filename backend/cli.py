@@ -119,18 +119,49 @@ def cmd_migrate(args: argparse.Namespace) -> int:
 
 
 def cmd_create_user(args: argparse.Namespace) -> int:
-    from backend.auth.service import create_user
+    from fastapi import HTTPException
+    from pydantic import ValidationError
+
+    from backend.auth.schemas import UserCreate
+    from backend.auth.service import create_user_audited, default_site, site_by_code
     from backend.db import get_sessionmaker
 
     migrate()
     try:
         with get_sessionmaker()() as db:
-            user = create_user(db=db, email=args.email, password=args.password, role=args.role)
-    except ValueError as exc:
+            site = site_by_code(db=db, code=args.site) if args.site else default_site(db=db)
+            if site is None:
+                raise ValueError(f"no site with code {args.site}")
+            if len(args.password) < 8:
+                raise ValueError("password must be at least 8 characters")
+            body = UserCreate(
+                email=args.email, password=args.password, role=args.role, site_id=site.id
+            )
+            user = create_user_audited(db=db, body=body, by=None)
+    except (ValueError, ValidationError) as exc:
         print(f"rehab create-user: {exc}", file=sys.stderr)
         return 2
-    print(f"created {user.role} {user.email} (id {user.id})")
+    except HTTPException as exc:
+        print(f"rehab create-user: {exc.detail}", file=sys.stderr)
+        return 2
+    print(f"created {user.role} {user.email} in site {site.code} (id {user.id})")
     return 0
+
+
+def cmd_audit(args: argparse.Namespace) -> int:
+    from backend.audit.service import verify
+    from backend.db import get_sessionmaker
+
+    with get_sessionmaker()() as db:
+        result = verify(db=db)
+    if result.ok:
+        print(f"audit trail intact: {result.rows} rows")
+        return 0
+    print(
+        f"audit trail broken at row seq {result.bad_seq} (id {result.bad_id}): {result.reason}",
+        file=sys.stderr,
+    )
+    return 1
 
 
 def cmd_openapi(_args: argparse.Namespace) -> int:
@@ -181,7 +212,12 @@ def build_parser() -> argparse.ArgumentParser:
     u.add_argument("--email", required=True)
     u.add_argument("--password", required=True)
     u.add_argument("--role", required=True, choices=["admin", "therapist", "researcher"])
+    u.add_argument("--site", default=None, help="site code (default: the default site)")
     u.set_defaults(func=cmd_create_user)
+
+    au = sub.add_parser("audit", help="audit trail tools")
+    au.add_argument("action", choices=["verify"], help="verify: check the hash chain")
+    au.set_defaults(func=cmd_audit)
 
     o = sub.add_parser("openapi", help="print the OpenAPI schema")
     o.set_defaults(func=cmd_openapi)

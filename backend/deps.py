@@ -1,18 +1,37 @@
-"""Typed dependencies: the DB session, the current user, role checks."""
+"""Typed dependencies: the DB session, the current user, and the one access decision.
+
+Access rules (deny by default, see ``allowed``):
+
+- ``admin`` manages users and sites and may read and change records of every site;
+- ``therapist`` reads and changes the records of their own site;
+- ``researcher`` reads (pseudonymised) records of their own site and of the sites
+  granted to them, and changes nothing.
+
+An object out of the user's reach answers 404, exactly like one that does not exist;
+an object the user may read but not change answers 403. Both are audited as
+``permission_denied``.
+"""
 
 from __future__ import annotations
 
 import hmac
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Annotated
+from typing import Annotated, Literal
 
 from fastapi import Depends, HTTPException, Request, WebSocket, status
+from sqlalchemy import select
 from sqlalchemy.orm import Session
 
+from backend.audit import service as audit
 from backend.auth.models import AuthToken, User
 from backend.auth.service import hash_token, resolve_token
 from backend.db import get_db, get_sessionmaker
+from backend.patients.models import Patient
+from backend.sessions.models import RehabSession
+from backend.sites.models import SiteGrant
+
+Action = Literal["read", "write", "manage"]
 
 SESSION_COOKIE = "rehab_session"
 CSRF_COOKIE = "rehab_csrf"
@@ -71,11 +90,118 @@ def get_current_user(principal: PrincipalDep) -> User:
 CurrentUser = Annotated[User, Depends(get_current_user)]
 
 
-def require_roles(*roles: str) -> Callable[[User], User]:
-    def check(user: CurrentUser) -> User:
+@dataclass(frozen=True)
+class Access:
+    """Who is asking and which sites they may read."""
+
+    user: User
+    granted_site_ids: frozenset[int]
+
+    @property
+    def readable_site_ids(self) -> frozenset[int] | None:
+        """None means every site (admins)."""
+        if self.user.role == "admin":
+            return None
+        if self.user.role == "researcher":
+            return self.granted_site_ids | {self.user.site_id}
+        if self.user.role == "therapist":
+            return frozenset({self.user.site_id})
+        return frozenset()
+
+    def allowed(self, action: Action, site_id: int | None) -> bool:
+        """The one access decision; anything not listed here is refused."""
+        role = self.user.role
+        if role == "admin":
+            return True
+        if action == "manage" or site_id is None:
+            return False
+        if role == "therapist":
+            return action in ("read", "write") and site_id == self.user.site_id
+        if role == "researcher":
+            return action == "read" and (
+                site_id == self.user.site_id or site_id in self.granted_site_ids
+            )
+        return False
+
+    @property
+    def pseudonymised(self) -> bool:
+        return self.user.role == "researcher"
+
+
+def get_access(user: CurrentUser, db: SessionDep) -> Access:
+    granted: frozenset[int] = frozenset()
+    if user.role == "researcher":
+        granted = frozenset(
+            db.scalars(select(SiteGrant.site_id).where(SiteGrant.user_id == user.id))
+        )
+    return Access(user=user, granted_site_ids=granted)
+
+
+AccessDep = Annotated[Access, Depends(get_access)]
+
+
+def deny(
+    *, db: Session, access: Access, code: int, object_type: str, object_id: object, why: str
+) -> HTTPException:
+    """Audit a refusal and build the error to raise."""
+    db.rollback()
+    audit.commit_with(
+        db=db,
+        action="permission_denied",
+        object_type=object_type,
+        object_id=object_id,
+        user=access.user,
+        detail=why,
+    )
+    if code == status.HTTP_404_NOT_FOUND:
+        return HTTPException(code, f"{object_type} {object_id} not found")
+    return HTTPException(code, why)
+
+
+def authorize(
+    *,
+    db: Session,
+    access: Access,
+    action: Action,
+    site_id: int | None,
+    object_type: str,
+    object_id: object,
+) -> None:
+    """404 when the object is out of reach (as if it did not exist), 403 when read-only."""
+    if access.allowed(action, site_id):
+        return
+    if action != "manage" and access.allowed("read", site_id):
+        raise deny(
+            db=db,
+            access=access,
+            code=status.HTTP_403_FORBIDDEN,
+            object_type=object_type,
+            object_id=object_id,
+            why=f"a {access.user.role} cannot {action} {object_type} records",
+        )
+    raise deny(
+        db=db,
+        access=access,
+        code=status.HTTP_404_NOT_FOUND if action != "manage" else status.HTTP_403_FORBIDDEN,
+        object_type=object_type,
+        object_id=object_id,
+        why=f"{object_type} {object_id} is outside the sites of {access.user.email}"
+        if action != "manage"
+        else f"needs role admin, you are {access.user.role}",
+    )
+
+
+def require_roles(*roles: str) -> Callable[..., User]:
+    def check(access: AccessDep, db: SessionDep, request: Request) -> User:
+        user = access.user
         if user.role not in roles:
-            raise HTTPException(
-                status.HTTP_403_FORBIDDEN, f"needs role {' or '.join(roles)}, you are {user.role}"
+            raise deny(
+                db=db,
+                access=access,
+                code=status.HTTP_403_FORBIDDEN,
+                object_type="route",
+                object_id=f"{request.method} {request.url.path}",
+                why=f"needs role {' or '.join(roles)}, you are {user.role}",
             )
         return user
 
@@ -83,6 +209,36 @@ def require_roles(*roles: str) -> Callable[[User], User]:
 
 
 Clinician = Annotated[User, Depends(require_roles("admin", "therapist"))]
+Admin = Annotated[User, Depends(require_roles("admin"))]
+
+
+def session_site_id(*, db: Session, session_id: int) -> int | None:
+    """The site of a session's patient (sessions follow their patient's site)."""
+    return db.scalar(
+        select(Patient.site_id)
+        .join(RehabSession, RehabSession.patient_id == Patient.id)
+        .where(RehabSession.id == session_id)
+    )
+
+
+def connection_may_read_session(user: User, session_id: int) -> bool:
+    """For the live socket and the viewer proxy: may this user watch this session?"""
+    if not 1 <= session_id <= 2**31 - 1:
+        return False
+    with get_sessionmaker()() as db:
+        site_id = session_site_id(db=db, session_id=session_id)
+        access = get_access(user, db)
+        if site_id is not None and access.allowed("read", site_id):
+            return True
+        audit.commit_with(
+            db=db,
+            action="permission_denied",
+            object_type="session",
+            object_id=session_id,
+            user=user,
+            detail="live view or socket of a session out of reach",
+        )
+        return False
 
 
 def authenticate_connection(conn: Request | WebSocket) -> User | None:

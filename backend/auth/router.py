@@ -1,25 +1,93 @@
-"""Login, logout and the current user."""
+"""Login, logout, the current user, and user management (admins)."""
 
 from __future__ import annotations
 
-from fastapi import APIRouter, HTTPException, Response, status
+import math
+from datetime import timedelta
+from typing import Annotated
 
+from fastapi import APIRouter, HTTPException, Path, Query, Response, status
+
+from backend.audit import service as audit
 from backend.auth import service
-from backend.auth.schemas import LoginRequest, LoginResponse, UserRead
+from backend.auth.models import User
+from backend.auth.schemas import (
+    LoginRequest,
+    LoginResponse,
+    UserAdminRead,
+    UserCreate,
+    UserList,
+    UserRead,
+    UserUpdate,
+)
 from backend.config import get_settings
-from backend.deps import CSRF_COOKIE, SESSION_COOKIE, CurrentUser, PrincipalDep, SessionDep
+from backend.db import utcnow
+from backend.deps import (
+    CSRF_COOKIE,
+    SESSION_COOKIE,
+    Admin,
+    CurrentUser,
+    PrincipalDep,
+    SessionDep,
+)
 
 router = APIRouter(prefix="/auth", tags=["auth"])
+users_router = APIRouter(prefix="/users", tags=["users"])
+
+LOCKOUT_FAILURES = 5
+LOCKOUT_WINDOW = timedelta(minutes=15)
 
 
-@router.post("/login", response_model=LoginResponse)
+@router.post(
+    "/login",
+    response_model=LoginResponse,
+    responses={429: {"description": "too many failed logins; see Retry-After"}},
+)
 def login(body: LoginRequest, response: Response, db: SessionDep) -> LoginResponse:
-    """Exchange email and password for a bearer token and a browser cookie."""
-    user = service.authenticate(db=db, email=body.email, password=body.password)
+    """Exchange email and password for a bearer token and a browser cookie.
+
+    After 5 failed logins for one account within 15 minutes the account answers 429
+    (with ``Retry-After``) until the oldest of those failures is 15 minutes old.
+    """
+    email = service.normalize_email(body.email)
+    now = utcnow()
+    failures = audit.recent_failures(db=db, email=email, since=now - LOCKOUT_WINDOW)
+    if len(failures) >= LOCKOUT_FAILURES:
+        retry = failures[-LOCKOUT_FAILURES] + LOCKOUT_WINDOW - now
+        audit.commit_with(
+            db=db,
+            action="login_failed",
+            object_type="login",
+            object_id=email,
+            user_email=email,
+            detail="locked out: too many failed logins",
+        )
+        raise HTTPException(
+            status.HTTP_429_TOO_MANY_REQUESTS,
+            "too many failed logins for this account; try again later",
+            {"Retry-After": str(max(1, math.ceil(retry.total_seconds())))},
+        )
+    user = service.authenticate(db=db, email=email, password=body.password)
     if user is None:
+        audit.commit_with(
+            db=db,
+            action="login_failed",
+            object_type="login",
+            object_id=email,
+            user_email=email,
+            detail="wrong email or password, or account inactive",
+        )
         raise HTTPException(status.HTTP_401_UNAUTHORIZED, "wrong email or password")
     settings = get_settings()
     issued = service.issue_token(db=db, user=user, ttl_s=settings.token_ttl_s)
+    audit.commit_with(
+        db=db,
+        action="login",
+        object_type="user",
+        object_id=user.id,
+        user=user,
+        site_id=user.site_id,
+    )
     for name, value, httponly in (
         (SESSION_COOKIE, issued.access_token, True),
         (CSRF_COOKIE, issued.csrf_token, False),  # read by the dashboard, echoed as a header
@@ -40,6 +108,9 @@ def login(body: LoginRequest, response: Response, db: SessionDep) -> LoginRespon
 def logout(principal: PrincipalDep, response: Response, db: SessionDep) -> Response:
     """Revoke the token used for this request."""
     service.revoke_token(db=db, row=principal.token)
+    audit.commit_with(
+        db=db, action="logout", object_type="user", object_id=principal.user.id, user=principal.user
+    )
     response.status_code = status.HTTP_204_NO_CONTENT
     response.delete_cookie(SESSION_COOKIE, path="/")
     response.delete_cookie(CSRF_COOKIE, path="/")
@@ -50,3 +121,42 @@ def logout(principal: PrincipalDep, response: Response, db: SessionDep) -> Respo
 def me(user: CurrentUser) -> UserRead:
     """The logged-in user."""
     return UserRead.model_validate(user)
+
+
+UserId = Annotated[int, Path(ge=1, le=2**31 - 1)]
+
+
+def _read(db: SessionDep, user: User) -> UserAdminRead:
+    return UserAdminRead(
+        **UserRead.model_validate(user).model_dump(),
+        granted_site_ids=service.granted_site_ids(db=db, user_id=user.id),
+    )
+
+
+@users_router.get("", response_model=UserList)
+def list_users(
+    db: SessionDep,
+    _admin: Admin,
+    site_id: Annotated[int | None, Query(ge=1, le=2**31 - 1)] = None,
+    limit: Annotated[int, Query(ge=1, le=500)] = 100,
+    offset: Annotated[int, Query(ge=0, le=2**31 - 1)] = 0,
+) -> UserList:
+    """Every account (admins only), optionally of one site."""
+    rows, count = service.list_users(db=db, site_id=site_id, limit=limit, offset=offset)
+    return UserList(data=[_read(db, u) for u in rows], count=count)
+
+
+@users_router.post("", response_model=UserAdminRead, status_code=status.HTTP_201_CREATED)
+def create_user(body: UserCreate, db: SessionDep, admin: Admin) -> UserAdminRead:
+    """Create an account in a site (admins only)."""
+    user = service.create_user_audited(db=db, body=body, by=admin)
+    return _read(db, user)
+
+
+@users_router.patch("/{user_id}", response_model=UserAdminRead)
+def update_user(user_id: UserId, body: UserUpdate, db: SessionDep, admin: Admin) -> UserAdminRead:
+    """Change an account's role, site, grants, password or active flag (admins only)."""
+    user = db.get(User, user_id)
+    if user is None:
+        raise HTTPException(status.HTTP_404_NOT_FOUND, f"user {user_id} not found")
+    return _read(db, service.update_user_audited(db=db, user=user, body=body, by=admin))

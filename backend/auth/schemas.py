@@ -1,4 +1,4 @@
-"""Request and response bodies of the auth routes."""
+"""Request and response bodies of the auth and user routes."""
 
 from __future__ import annotations
 
@@ -8,6 +8,7 @@ from typing import Literal
 from pydantic import BaseModel, ConfigDict, Field
 
 Role = Literal["admin", "therapist", "researcher"]
+_STRICT = ConfigDict(extra="forbid", allow_inf_nan=False, str_strip_whitespace=True, strict=True)
 
 
 class LoginRequest(BaseModel):
@@ -21,7 +22,36 @@ class UserRead(BaseModel):
     id: int
     email: str
     role: Role
+    site_id: int
+    is_active: bool
     created_at: datetime
+
+
+class UserAdminRead(UserRead):
+    granted_site_ids: list[int] = Field(description="researchers: sites they may read")
+
+
+class UserList(BaseModel):
+    data: list[UserAdminRead]
+    count: int
+
+
+class UserCreate(BaseModel):
+    model_config = _STRICT
+    email: str = Field(min_length=3, max_length=254, pattern=r"^[^@\s]+@[^@\s]+$")
+    password: str = Field(min_length=8, max_length=1024)
+    role: Role
+    site_id: int = Field(ge=1, le=2**31 - 1)
+    granted_site_ids: list[int] = Field(default_factory=list, max_length=1000)
+
+
+class UserUpdate(BaseModel):
+    model_config = _STRICT
+    role: Role | None = None
+    site_id: int | None = Field(default=None, ge=1, le=2**31 - 1)
+    is_active: bool | None = None
+    password: str | None = Field(default=None, min_length=8, max_length=1024)
+    granted_site_ids: list[int] | None = Field(default=None, max_length=1000)
 
 
 class LoginResponse(BaseModel):

@@ -9,11 +9,14 @@ from datetime import timedelta
 
 from argon2 import PasswordHasher
 from argon2.exceptions import InvalidHashError, VerificationError
-from sqlalchemy import func, select
+from fastapi import HTTPException, status
+from sqlalchemy import delete, func, select
 from sqlalchemy.orm import Session
 
 from backend.auth.models import ROLES, AuthToken, User
+from backend.auth.schemas import UserCreate, UserUpdate
 from backend.db import utcnow
+from backend.sites.models import DEFAULT_SITE_CODE, Site, SiteGrant
 
 _hasher = PasswordHasher()
 # A real hash to verify against when the account does not exist, so timing says nothing.
@@ -28,7 +31,29 @@ def normalize_email(email: str) -> str:
     return email.strip().lower()
 
 
-def create_user(*, db: Session, email: str, password: str, role: str) -> User:
+def site_by_code(*, db: Session, code: str) -> Site | None:
+    return db.scalar(select(Site).where(Site.code == code))
+
+
+def default_site(*, db: Session) -> Site:
+    """The site created by the migration (so a fresh install works without choosing one)."""
+    site = site_by_code(db=db, code=DEFAULT_SITE_CODE)
+    if site is None:
+        site = Site(code=DEFAULT_SITE_CODE, name="Default site")
+        db.add(site)
+        db.flush()
+    return site
+
+
+def create_user(
+    *,
+    db: Session,
+    email: str,
+    password: str,
+    role: str,
+    site_id: int | None = None,
+    commit: bool = True,
+) -> User:
     if role not in ROLES:
         raise ValueError(f"role must be one of {', '.join(ROLES)}")
     if len(password) < 8:
@@ -38,9 +63,16 @@ def create_user(*, db: Session, email: str, password: str, role: str) -> User:
         raise ValueError("email must contain @")
     if db.scalar(select(User).where(User.email == email)) is not None:
         raise ValueError(f"a user with email {email} exists")
-    user = User(email=email, password_hash=_hasher.hash(password), role=role)
+    if site_id is None:
+        site_id = default_site(db=db).id
+    elif db.get(Site, site_id) is None:
+        raise ValueError(f"site {site_id} does not exist")
+    user = User(email=email, password_hash=_hasher.hash(password), role=role, site_id=site_id)
     db.add(user)
-    db.commit()
+    if commit:
+        db.commit()
+    else:
+        db.flush()
     return user
 
 
@@ -95,3 +127,118 @@ def resolve_token(*, db: Session, token: str) -> tuple[User, AuthToken] | None:
 def revoke_token(*, db: Session, row: AuthToken) -> None:
     row.revoked_at = utcnow()
     db.commit()
+
+
+def granted_site_ids(*, db: Session, user_id: int) -> list[int]:
+    return list(
+        db.scalars(
+            select(SiteGrant.site_id)
+            .where(SiteGrant.user_id == user_id)
+            .order_by(SiteGrant.site_id)
+        )
+    )
+
+
+def list_users(
+    *, db: Session, site_id: int | None, limit: int, offset: int
+) -> tuple[list[User], int]:
+    stmt = select(User)
+    if site_id is not None:
+        stmt = stmt.where(User.site_id == site_id)
+    count = db.scalar(select(func.count()).select_from(stmt.subquery())) or 0
+    return list(db.scalars(stmt.order_by(User.email).limit(limit).offset(offset))), count
+
+
+def _user_values(db: Session, user: User) -> dict[str, object]:
+    return {
+        "email": user.email,
+        "role": user.role,
+        "site_id": user.site_id,
+        "is_active": user.is_active,
+        "granted_site_ids": granted_site_ids(db=db, user_id=user.id),
+    }
+
+
+def _set_grants(db: Session, user: User, site_ids: list[int]) -> None:
+    wanted = set(site_ids)
+    missing = sorted(s for s in wanted if db.get(Site, s) is None)
+    if missing:
+        raise HTTPException(
+            status.HTTP_422_UNPROCESSABLE_CONTENT, f"granted_site_ids: no site {missing}"
+        )
+    if wanted and user.role != "researcher":
+        raise HTTPException(
+            status.HTTP_422_UNPROCESSABLE_CONTENT, "granted_site_ids: only researchers get grants"
+        )
+    db.execute(delete(SiteGrant).where(SiteGrant.user_id == user.id))
+    for s in sorted(wanted):
+        db.add(SiteGrant(user_id=user.id, site_id=s))
+
+
+def create_user_audited(*, db: Session, body: UserCreate, by: User | None) -> User:
+    from backend.audit import service as audit
+
+    try:
+        user = create_user(
+            db=db,
+            email=body.email,
+            password=body.password,
+            role=body.role,
+            site_id=body.site_id,
+            commit=False,
+        )
+    except ValueError as exc:
+        db.rollback()
+        code = status.HTTP_409_CONFLICT if "exists" in str(exc) else 422
+        raise HTTPException(code, str(exc)) from None
+    _set_grants(db, user, body.granted_site_ids)
+    db.flush()
+    audit.commit_with(
+        db=db,
+        action="create",
+        object_type="user",
+        object_id=user.id,
+        user=by,
+        user_email=None if by else "cli",
+        site_id=user.site_id,
+        new=_user_values(db, user),
+    )
+    return user
+
+
+def update_user_audited(*, db: Session, user: User, body: UserUpdate, by: User) -> User:
+    from backend.audit import service as audit
+
+    before = _user_values(db, user)
+    values = body.model_dump(exclude_unset=True)
+    for name in ("role", "is_active"):
+        if name in values:
+            if values[name] is None:
+                raise HTTPException(422, f"{name} cannot be null")
+            setattr(user, name, values[name])
+    if "site_id" in values:
+        if values["site_id"] is None or db.get(Site, values["site_id"]) is None:
+            raise HTTPException(422, f"site_id: no site {values['site_id']}")
+        user.site_id = values["site_id"]
+    if values.get("password") is not None:
+        user.password_hash = _hasher.hash(values["password"])
+    grants = values.get("granted_site_ids")
+    if grants is not None:
+        _set_grants(db, user, grants)
+    elif user.role != "researcher":
+        _set_grants(db, user, [])
+    db.flush()
+    old, new = audit.diff(before, _user_values(db, user))
+    if values.get("password") is not None:
+        new["password"] = "changed"
+    audit.commit_with(
+        db=db,
+        action="update",
+        object_type="user",
+        object_id=user.id,
+        user=by,
+        site_id=user.site_id,
+        old=old,
+        new=new,
+    )
+    return user

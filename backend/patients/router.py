@@ -1,54 +1,110 @@
-"""Patient routes."""
+"""Patient routes; every lookup goes through ``backend.deps.authorize``."""
 
 from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, Depends, Query, status
+from fastapi import APIRouter, Depends, Path, Query, status
 
-from backend.deps import Clinician, CurrentUser, SessionDep
+from backend.deps import AccessDep, Clinician, SessionDep, authorize
 from backend.patients import service
 from backend.patients.models import Patient
-from backend.patients.schemas import PatientCreate, PatientList, PatientRead, PatientUpdate
+from backend.patients.schemas import PatientCreate, PatientList, PatientRead, PatientUpdate, Side
 
 router = APIRouter(prefix="/patients", tags=["patients"])
 
+Id = Annotated[int, Path(ge=1, le=2**31 - 1)]
 
-def valid_patient(patient_id: int, db: SessionDep, _user: CurrentUser) -> Patient:
-    return service.get_or_raise(db=db, patient_id=patient_id)
+
+def patient_for(*, db: SessionDep, access: AccessDep, patient_id: int, write: bool) -> Patient:
+    """Load a patient the user may read (404 otherwise) or change (403 if only readable)."""
+    patient = service.get_or_raise(db=db, patient_id=patient_id)
+    authorize(
+        db=db,
+        access=access,
+        action="write" if write else "read",
+        site_id=patient.site_id,
+        object_type="patient",
+        object_id=patient_id,
+    )
+    return patient
+
+
+def valid_patient(patient_id: Id, db: SessionDep, access: AccessDep) -> Patient:
+    return patient_for(db=db, access=access, patient_id=patient_id, write=False)
+
+
+def writable_patient(patient_id: Id, db: SessionDep, access: AccessDep) -> Patient:
+    return patient_for(db=db, access=access, patient_id=patient_id, write=True)
 
 
 PatientDep = Annotated[Patient, Depends(valid_patient)]
+WritablePatientDep = Annotated[Patient, Depends(writable_patient)]
 
 
 @router.get("", response_model=PatientList)
 def list_patients(
     db: SessionDep,
-    _user: CurrentUser,
-    q: Annotated[str | None, Query(max_length=40)] = None,
+    access: AccessDep,
+    q: Annotated[str | None, Query(max_length=40, description="part of the code")] = None,
+    site_id: Annotated[int | None, Query(ge=1, le=2**31 - 1)] = None,
+    affected_side: Side | None = None,
+    archived: Annotated[bool | None, Query(description="null: both")] = False,
     limit: Annotated[int, Query(ge=1, le=500)] = 50,
-    offset: Annotated[int, Query(ge=0)] = 0,
+    offset: Annotated[int, Query(ge=0, le=2**31 - 1)] = 0,
 ) -> PatientList:
-    """Patients, searched by code, paginated."""
-    rows, count = service.list_(db=db, q=q, limit=limit, offset=offset)
-    return PatientList(data=[PatientRead.model_validate(r) for r in rows], count=count)
+    """Patients of the sites you may read, searched by code, filtered, paginated."""
+    rows, count = service.list_(
+        db=db,
+        site_ids=access.readable_site_ids,
+        q=q,
+        site_id=site_id,
+        affected_side=affected_side,
+        archived=archived,
+        limit=limit,
+        offset=offset,
+    )
+    return PatientList(
+        data=[service.read(r, pseudonymised=access.pseudonymised) for r in rows], count=count
+    )
 
 
 @router.post("", response_model=PatientRead, status_code=status.HTTP_201_CREATED)
-def create_patient(body: PatientCreate, db: SessionDep, user: Clinician) -> Patient:
-    """Create a patient."""
-    return service.create(db=db, body=body, created_by_id=user.id)
+def create_patient(
+    body: PatientCreate,
+    db: SessionDep,
+    access: AccessDep,
+    user: Clinician,
+    site_id: Annotated[
+        int | None, Query(ge=1, le=2**31 - 1, description="admins: the site; default your own")
+    ] = None,
+) -> PatientRead:
+    """Create a patient in your site."""
+    target = site_id if site_id is not None else user.site_id
+    authorize(
+        db=db, access=access, action="write", site_id=target, object_type="site", object_id=target
+    )
+    patient = service.create(db=db, body=body, site_id=target, by=user)
+    return service.read(patient, pseudonymised=False)
 
 
 @router.get("/{patient_id}", response_model=PatientRead)
-def get_patient(patient: PatientDep) -> Patient:
+def get_patient(patient: PatientDep, access: AccessDep) -> PatientRead:
     """One patient."""
-    return patient
+    return service.read(patient, pseudonymised=access.pseudonymised)
 
 
 @router.patch("/{patient_id}", response_model=PatientRead)
 def update_patient(
-    patient: PatientDep, body: PatientUpdate, db: SessionDep, _user: Clinician
-) -> Patient:
-    """Change a patient's record."""
-    return service.update(db=db, patient=patient, body=body)
+    patient: WritablePatientDep, body: PatientUpdate, db: SessionDep, user: Clinician
+) -> PatientRead:
+    """Change a patient's record (null segment lengths are derived again)."""
+    return service.read(
+        service.update(db=db, patient=patient, body=body, by=user), pseudonymised=False
+    )
+
+
+@router.post("/{patient_id}/archive", response_model=PatientRead)
+def archive_patient(patient: WritablePatientDep, db: SessionDep, user: Clinician) -> PatientRead:
+    """Archive a patient (records are never deleted)."""
+    return service.read(service.archive(db=db, patient=patient, by=user), pseudonymised=False)

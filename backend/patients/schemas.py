@@ -1,14 +1,40 @@
-"""Patient bodies: create, update, read, list."""
+"""Patient bodies: create, update, read, list.
+
+Segment lengths not measured are derived from height with the anthropometric ratios
+of Winter / de Leva (upper arm 0.186 H, forearm 0.146 H, hand 0.108 H; MODELS.md),
+or from a population mean height when height is unknown, and marked ``*_estimated``.
+"""
 
 from __future__ import annotations
 
 from datetime import date, datetime
-from typing import Literal
+from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 Side = Literal["left", "right"]
-_STRICT = ConfigDict(extra="forbid", allow_inf_nan=False, str_strip_whitespace=True)
+Sex = Literal["female", "male", "other", "unknown"]
+StrokeType = Literal["ischemic", "hemorrhagic", "unknown"]
+#: ISO date strings arrive as JSON text; every other field is strict
+LaxDate = Annotated[date, Field(strict=False)]
+_STRICT = ConfigDict(extra="forbid", allow_inf_nan=False, str_strip_whitespace=True, strict=True)
+
+Height = Annotated[float, Field(ge=1.2, le=2.3, description="standing height, m")]
+Mass = Annotated[float, Field(ge=25, le=300, description="body mass, kg")]
+UpperArm = Annotated[float, Field(ge=0.15, le=0.50, description="m; derived when null")]
+Forearm = Annotated[float, Field(ge=0.15, le=0.45, description="m; derived when null")]
+Hand = Annotated[float, Field(ge=0.10, le=0.30, description="m; derived when null")]
+PulseWidth = Annotated[
+    int, Field(ge=1, le=300, description="stimulation limit for this patient, us (<= 300)")
+]
+Notes = Annotated[str, Field(max_length=5000, description="clinical notes; no names")]
+BirthYear = Annotated[int, Field(ge=1900, le=2100)]
+
+
+def _not_in_future(v: date | None) -> date | None:
+    if v is not None and v > date.today():
+        raise ValueError("stroke_date is in the future")
+    return v
 
 
 class PatientCreate(BaseModel):
@@ -17,40 +43,66 @@ class PatientCreate(BaseModel):
         min_length=1,
         max_length=40,
         pattern=r"^[A-Za-z0-9._-]+$",
-        description="pseudonymous code, no names",
+        description="pseudonymous code, unique within the site, no names",
     )
     affected_side: Side
-    birth_year: int | None = Field(default=None, ge=1900, le=2100)
-    stroke_date: date | None = None
-    upper_arm_length_m: float = Field(default=0.30, ge=0.15, le=0.50)
-    forearm_length_m: float = Field(default=0.27, ge=0.15, le=0.45)
+    sex: Sex | None = None
+    birth_year: BirthYear | None = None
+    dominant_side: Side | None = None
+    stroke_type: StrokeType | None = None
+    stroke_date: LaxDate | None = None
+    height_m: Height | None = None
+    mass_kg: Mass | None = None
+    upper_arm_length_m: UpperArm | None = None
+    forearm_length_m: Forearm | None = None
+    hand_length_m: Hand | None = None
+    max_pulse_width_us: PulseWidth = 300
+    notes: Notes = ""
 
-    @field_validator("stroke_date")
-    @classmethod
-    def _not_in_future(cls, v: date | None) -> date | None:
-        if v is not None and v > date.today():
-            raise ValueError("stroke_date is in the future")
-        return v
+    _stroke = field_validator("stroke_date")(_not_in_future)
 
 
 class PatientUpdate(BaseModel):
     model_config = _STRICT
     affected_side: Side | None = None
-    birth_year: int | None = Field(default=None, ge=1900, le=2100)
-    stroke_date: date | None = None
-    upper_arm_length_m: float | None = Field(default=None, ge=0.15, le=0.50)
-    forearm_length_m: float | None = Field(default=None, ge=0.15, le=0.45)
+    sex: Sex | None = None
+    birth_year: BirthYear | None = None
+    dominant_side: Side | None = None
+    stroke_type: StrokeType | None = None
+    stroke_date: LaxDate | None = None
+    height_m: Height | None = None
+    mass_kg: Mass | None = None
+    upper_arm_length_m: UpperArm | None = None
+    forearm_length_m: Forearm | None = None
+    hand_length_m: Hand | None = None
+    max_pulse_width_us: PulseWidth | None = None
+    notes: Notes | None = None
+
+    _stroke = field_validator("stroke_date")(_not_in_future)
 
 
 class PatientRead(BaseModel):
     model_config = ConfigDict(from_attributes=True)
     id: int
+    site_id: int
     code: str
-    affected_side: Side
+    sex: Sex | None
     birth_year: int | None
+    affected_side: Side
+    dominant_side: Side | None
+    stroke_type: StrokeType | None
     stroke_date: date | None
+    height_m: float | None
+    mass_kg: float | None
     upper_arm_length_m: float
     forearm_length_m: float
+    hand_length_m: float
+    upper_arm_estimated: bool
+    forearm_estimated: bool
+    hand_estimated: bool
+    max_pulse_width_us: int
+    notes: str | None = Field(description="null for researchers (pseudonymised view)")
+    archived_at: datetime | None
     created_at: datetime
 
 

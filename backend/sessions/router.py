@@ -7,13 +7,32 @@ import contextlib
 import json
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Depends, Query, Response, WebSocket, WebSocketDisconnect, status
+from fastapi import (
+    APIRouter,
+    Depends,
+    Path,
+    Query,
+    Response,
+    WebSocket,
+    WebSocketDisconnect,
+    status,
+)
 from fastapi.concurrency import run_in_threadpool
 
+from backend.audit import service as audit
 from backend.config import get_settings
 from backend.db import get_sessionmaker
-from backend.deps import Clinician, CurrentUser, SessionDep, authenticate_connection
-from backend.patients.router import PatientDep
+from backend.deps import (
+    AccessDep,
+    Clinician,
+    CurrentUser,
+    SessionDep,
+    authenticate_connection,
+    authorize,
+    connection_may_read_session,
+    session_site_id,
+)
+from backend.patients.router import PatientDep, patient_for
 from backend.sessions import service
 from backend.sessions.models import ACTIVE_STATUSES, RehabSession
 from backend.sessions.schemas import (
@@ -35,8 +54,20 @@ from sim.stations import PROTOCOLS
 router = APIRouter(tags=["sessions"])
 
 
-def valid_session(session_id: int, db: SessionDep, _user: CurrentUser) -> RehabSession:
-    return service.get_or_raise(db=db, session_id=session_id)
+def valid_session(
+    session_id: Annotated[int, Path(ge=1, le=2**31 - 1)], db: SessionDep, access: AccessDep
+) -> RehabSession:
+    """A session the user may read: sessions follow their patient's site (404 otherwise)."""
+    row = service.get_or_raise(db=db, session_id=session_id)
+    authorize(
+        db=db,
+        access=access,
+        action="read",
+        site_id=session_site_id(db=db, session_id=row.id),
+        object_type="session",
+        object_id=session_id,
+    )
+    return row
 
 
 SessionRowDep = Annotated[RehabSession, Depends(valid_session)]
@@ -59,11 +90,27 @@ def list_protocols(_user: CurrentUser) -> ProtocolCatalog:
 
 
 @router.post("/sessions", response_model=SessionRead, status_code=status.HTTP_201_CREATED)
-def create_session(body: SessionCreate, db: SessionDep, user: Clinician) -> SessionRead:
-    """Queue a session; a worker picks it up."""
+def create_session(
+    body: SessionCreate, db: SessionDep, access: AccessDep, user: Clinician
+) -> SessionRead:
+    """Queue a session; a worker picks it up.
+
+    A protocol ``max_pulse_width_us`` above the patient's limit is clipped to that
+    limit (recorded as a session event), never refused.
+    """
     from backend.worker.tasks import enqueue_session
 
+    patient_for(db=db, access=access, patient_id=body.patient_id, write=True)
     row = service.create(db=db, body=body, created_by_id=user.id)
+    audit.commit_with(
+        db=db,
+        action="create",
+        object_type="session",
+        object_id=row.id,
+        user=user,
+        site_id=session_site_id(db=db, session_id=row.id),
+        new={"patient_id": row.patient_id, "kind": row.kind, "protocol": row.protocol},
+    )
     enqueue_session(row.id)
     return service.session_read(row)
 
@@ -92,7 +139,7 @@ def list_trials(row: SessionRowDep, db: SessionDep) -> TrialList:
 def get_trial_samples(
     row: SessionRowDep,
     db: SessionDep,
-    index: int,
+    index: Annotated[int, Path(ge=0, le=2**31 - 1)],
     max_points: Annotated[int, Query(ge=10, le=100_000)] = 2000,
 ) -> TrialSamples:
     """One trial's per-sample time series (columns and units in ``schema``)."""
@@ -109,14 +156,39 @@ def list_events(row: SessionRowDep, db: SessionDep) -> EventList:
 
 @router.post("/sessions/{session_id}/control", response_model=SessionRead)
 def control_session(
-    body: ControlRequest, row: SessionRowDep, db: SessionDep, user: Clinician, response: Response
+    body: ControlRequest,
+    row: SessionRowDep,
+    db: SessionDep,
+    access: AccessDep,
+    user: Clinician,
+    response: Response,
 ) -> SessionRead:
     """Pause, resume, stop, e-stop or reset a session.
 
     After an e-stop, header ``X-Commands-Zeroed-At`` gives the Unix time at which the
     session process had zeroed every stimulation and motor command.
     """
+    site_id = session_site_id(db=db, session_id=row.id)
+    authorize(
+        db=db,
+        access=access,
+        action="write",
+        site_id=site_id,
+        object_type="session",
+        object_id=row.id,
+    )
+    before = row.status
     row, ack = service.control(db=db, row=row, command=body.command, user_id=user.id)
+    audit.commit_with(
+        db=db,
+        action="session_control",
+        object_type="session",
+        object_id=row.id,
+        user=user,
+        site_id=site_id,
+        old={"status": before},
+        new={"status": row.status, "command": body.command},
+    )
     if "zeroed_at" in ack:
         response.headers["X-Commands-Zeroed-At"] = repr(float(ack["zeroed_at"]))
     return service.session_read(row)
@@ -141,7 +213,8 @@ async def live(websocket: WebSocket, session_id: int) -> None:
     if user is None:
         await websocket.close(code=4401, reason="not logged in")
         return
-    info = await run_in_threadpool(_load, session_id)
+    may_read = await run_in_threadpool(connection_may_read_session, user, session_id)
+    info = await run_in_threadpool(_load, session_id) if may_read else None
     if info is None:
         await websocket.close(code=4404, reason="session not found")
         return

@@ -15,8 +15,8 @@ Command = Literal["pause", "resume", "stop", "estop", "reset"]
 
 
 class SessionCreate(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-    patient_id: int = Field(ge=1)
+    model_config = ConfigDict(extra="forbid", strict=True)
+    patient_id: int = Field(ge=1, le=2**31 - 1)
     kind: str = Field(min_length=1, max_length=40, description="station kind, see /api/protocols")
     pacing: Pacing = "live"
     protocol: dict[str, Any] = Field(

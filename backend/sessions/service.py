@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from typing import Any
 
 from fastapi import HTTPException, status
@@ -21,10 +22,10 @@ from sim.stations import PROTOCOLS
 PROTOCOL_TITLES = {
     "planar_fes": "Planar reaching with FES of the triceps and ILC (paper 003, planar)",
     "exo3d_fes": "3-D reaching with FES of anterior deltoid and triceps (paper 003, 3-D)",
-    "planar_hybrid": (
-        "Planar paths on a five-bar robot, hybrid fuzzy position/force control (paper 001)"
-    ),
 }
+
+
+JSON_SAFE_INT = 2**53 - 1
 
 
 def protocol_model(kind: str) -> type[BaseModel]:
@@ -46,13 +47,23 @@ def protocol_model(kind: str) -> type[BaseModel]:
 def validate_protocol(kind: str, protocol: dict[str, Any]) -> BaseModel:
     model = protocol_model(kind)
     try:
-        return model.model_validate(protocol)
+        # strict JSON validation: "12" is not a number, true is not 1
+        validated = model.model_validate_json(json.dumps(protocol), strict=True)
     except ValidationError as exc:
         detail = [
             {"loc": ["body", "protocol", *err["loc"]], "msg": err["msg"], "type": err["type"]}
             for err in exc.errors(include_url=False, include_context=False, include_input=False)
         ]
         raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, detail) from None
+    # Integers beyond 2**53 do not survive a round trip through the browser's JSON.
+    huge = [
+        {"loc": ["body", "protocol", name], "msg": "integer too large", "type": "too_large"}
+        for name, value in validated.model_dump().items()
+        if isinstance(value, int) and not isinstance(value, bool) and abs(value) > JSON_SAFE_INT
+    ]
+    if huge:
+        raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, huge)
+    return validated
 
 
 def session_read(row: RehabSession) -> SessionRead:

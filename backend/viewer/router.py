@@ -17,7 +17,7 @@ from fastapi.responses import RedirectResponse, Response
 from starlette.websockets import WebSocketDisconnect
 
 from backend.db import get_sessionmaker
-from backend.deps import authenticate_connection
+from backend.deps import authenticate_connection, connection_may_read_session
 from backend.sessions.models import RehabSession
 
 router = APIRouter(prefix="/viser", tags=["viewer"], include_in_schema=False)
@@ -32,8 +32,11 @@ def _viewer_address(session_id: int) -> str | None:
 
 
 async def _address_or_raise(conn: Request, session_id: int) -> str:
-    if await run_in_threadpool(authenticate_connection, conn) is None:
+    user = await run_in_threadpool(authenticate_connection, conn)
+    if user is None:
         raise HTTPException(status.HTTP_401_UNAUTHORIZED, "not logged in")
+    if not await run_in_threadpool(connection_may_read_session, user, session_id):
+        raise HTTPException(status.HTTP_404_NOT_FOUND, f"session {session_id} has no live view")
     address = await run_in_threadpool(_viewer_address, session_id)
     if address is None:
         raise HTTPException(status.HTTP_404_NOT_FOUND, f"session {session_id} has no live view")
@@ -63,10 +66,12 @@ async def viewer_page(session_id: int, path: str, request: Request) -> Response:
 @router.websocket("/{session_id}")
 async def viewer_socket(websocket: WebSocket, session_id: int) -> None:
     """Pass the viser websocket through, after checking the login at the handshake."""
-    if await run_in_threadpool(authenticate_connection, websocket) is None:
+    user = await run_in_threadpool(authenticate_connection, websocket)
+    if user is None:
         await websocket.close(code=4401, reason="not logged in")
         return
-    address = await run_in_threadpool(_viewer_address, session_id)
+    may_read = await run_in_threadpool(connection_may_read_session, user, session_id)
+    address = await run_in_threadpool(_viewer_address, session_id) if may_read else None
     if address is None:
         await websocket.close(code=4404, reason="no live view")
         return

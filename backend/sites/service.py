@@ -1,0 +1,53 @@
+"""Site logic."""
+
+from __future__ import annotations
+
+from fastapi import HTTPException, status
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from backend.audit import service as audit
+from backend.auth.models import User
+from backend.sites.models import Site
+from backend.sites.schemas import SiteCreate, SiteUpdate
+
+
+def list_(*, db: Session, site_ids: frozenset[int] | None) -> list[Site]:
+    stmt = select(Site).order_by(Site.code)
+    if site_ids is not None:
+        stmt = stmt.where(Site.id.in_(site_ids))
+    return list(db.scalars(stmt))
+
+
+def create(*, db: Session, body: SiteCreate, by: User) -> Site:
+    if db.scalar(select(Site).where(Site.code == body.code)) is not None:
+        raise HTTPException(status.HTTP_409_CONFLICT, f"a site with code {body.code} exists")
+    site = Site(code=body.code, name=body.name)
+    db.add(site)
+    db.flush()
+    audit.commit_with(
+        db=db,
+        action="create",
+        object_type="site",
+        object_id=site.id,
+        user=by,
+        site_id=site.id,
+        new=body.model_dump(),
+    )
+    return site
+
+
+def update(*, db: Session, site: Site, body: SiteUpdate, by: User) -> Site:
+    old = {"name": site.name}
+    site.name = body.name
+    audit.commit_with(
+        db=db,
+        action="update",
+        object_type="site",
+        object_id=site.id,
+        user=by,
+        site_id=site.id,
+        old=old,
+        new={"name": site.name},
+    )
+    return site

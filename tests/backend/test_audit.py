@@ -1,0 +1,117 @@
+"""The audit trail: append-only by trigger, hash-chained, verified by `rehab audit verify`;
+login lockout after 5 failures."""
+
+from __future__ import annotations
+
+import pytest
+import sqlalchemy as sa
+from fastapi.testclient import TestClient
+
+from tests.backend.clinic import Clinic, make_clinic
+from tests.conftest import ADMIN_EMAIL, ADMIN_PASSWORD
+
+
+@pytest.fixture
+def clinic(app_client: TestClient) -> Clinic:
+    return make_clinic(app_client)
+
+
+def _engine() -> sa.Engine:
+    from backend.db import get_engine
+
+    return get_engine()
+
+
+def test_every_change_is_audited_with_old_and_new_values(
+    app_client: TestClient, clinic: Clinic
+) -> None:
+    pid = clinic.a.patient["id"]
+    r = app_client.patch(f"/api/patients/{pid}", json={"mass_kg": 70.5}, headers=clinic.a.therapist)
+    assert r.status_code == 200
+    assert (
+        app_client.post(f"/api/patients/{pid}/archive", headers=clinic.a.therapist).status_code
+        == 200
+    )
+    rows = app_client.get(
+        "/api/audit", params={"object_type": "patient", "object_id": str(pid)}, headers=clinic.admin
+    ).json()["data"]
+    actions = [r["action"] for r in rows]
+    assert actions == ["archive", "update", "create"]
+    update = rows[1]
+    assert update["old"] == {"mass_kg": None} and update["new"] == {"mass_kg": 70.5}
+    assert update["user_email"] == "therapist.a@example.org"
+    logins = app_client.get(
+        "/api/audit", params={"action": "login", "limit": 2}, headers=clinic.admin
+    ).json()
+    assert logins["count"] >= 5 and len(logins["data"]) == 2
+
+
+def test_the_database_refuses_update_and_delete_of_audit_rows(
+    app_client: TestClient, clinic: Clinic
+) -> None:
+    with _engine().connect() as conn:
+        for statement in ("UPDATE audit_event SET detail = 'x'", "DELETE FROM audit_event"):
+            with pytest.raises(sa.exc.DBAPIError, match="append-only"):
+                conn.execute(sa.text(statement))
+            conn.rollback()
+        if conn.dialect.name == "postgresql":
+            with pytest.raises(sa.exc.DBAPIError, match="append-only"):
+                conn.execute(sa.text("TRUNCATE audit_event"))
+            conn.rollback()
+        assert conn.execute(sa.text("SELECT count(*) FROM audit_event")).scalar_one() > 10
+
+
+def _tamper(statement: str) -> None:
+    """What an attacker with database access does: switch the trigger off, edit, restore."""
+    with _engine().begin() as conn:
+        if conn.dialect.name == "postgresql":
+            conn.execute(sa.text("ALTER TABLE audit_event DISABLE TRIGGER USER"))
+            conn.execute(sa.text(statement))
+            conn.execute(sa.text("ALTER TABLE audit_event ENABLE TRIGGER USER"))
+        else:
+            conn.execute(sa.text("DROP TRIGGER audit_event_no_update"))
+            conn.execute(sa.text("DROP TRIGGER audit_event_no_delete"))
+            conn.execute(sa.text(statement))
+
+
+@pytest.mark.parametrize(
+    "statement",
+    [
+        "UPDATE audit_event SET new = NULL WHERE seq = 4",
+        "UPDATE audit_event SET user_email = 'someone.else@example.org' WHERE seq = 4",
+        "DELETE FROM audit_event WHERE seq = 4",
+    ],
+)
+def test_audit_verify_passes_on_real_history_and_names_the_first_altered_row(
+    app_client: TestClient, clinic: Clinic, capsys: pytest.CaptureFixture[str], statement: str
+) -> None:
+    from backend.cli import main
+
+    assert main(["audit", "verify"]) == 0
+    assert "intact" in capsys.readouterr().out
+    _tamper(statement)
+    assert main(["audit", "verify"]) == 1
+    err = capsys.readouterr().err
+    expected = "seq 5" if statement.startswith("DELETE") else "seq 4"
+    assert expected in err, err
+
+
+def test_five_failed_logins_lock_the_account_with_retry_after(app_client: TestClient) -> None:
+    bad = {"email": ADMIN_EMAIL, "password": "wrong-password"}
+    for _ in range(5):
+        assert app_client.post("/api/auth/login", json=bad).status_code == 401
+    r = app_client.post("/api/auth/login", json={"email": ADMIN_EMAIL, "password": ADMIN_PASSWORD})
+    assert r.status_code == 429
+    assert 800 < int(r.headers["Retry-After"]) <= 900
+    # another account is not affected
+    other = app_client.post("/api/auth/login", json={"email": "x@example.org", "password": "y"})
+    assert other.status_code == 401
+    from backend.audit.models import AuditEvent
+    from backend.db import get_sessionmaker
+
+    with get_sessionmaker()() as db:
+        failures = db.scalars(
+            sa.select(AuditEvent).where(AuditEvent.action == "login_failed")
+        ).all()
+    assert len(failures) == 7
+    assert {f.object_id for f in failures} == {ADMIN_EMAIL, "x@example.org"}
