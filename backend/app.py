@@ -18,6 +18,7 @@ from backend.auth.router import users_router
 from backend.config import get_settings
 from backend.identification.router import router as identification_router
 from backend.patients.router import router as patients_router
+from backend.reports.router import router as reports_router
 from backend.sessions.router import router as sessions_router
 from backend.sites.router import router as sites_router
 from backend.viewer.router import router as viewer_router
@@ -61,6 +62,7 @@ def create_app(*, start_reaper: bool = True) -> FastAPI:
     api.include_router(sites_router)
     api.include_router(users_router)
     api.include_router(audit_router)
+    api.include_router(reports_router)
     app.include_router(api)
     app.include_router(viewer_router)
 

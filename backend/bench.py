@@ -130,6 +130,39 @@ def measure(dep: Deployment, n_estop: int, suffix: str, metrics: dict[str, Any])
     }
 
 
+def report_pdf_metric(tmp: Path, sessions: int = 18, trials: int = 30) -> dict[str, Any]:
+    """Seconds to build a patient's PDF report (18 sessions x 30 trials), temp SQLite DB.
+
+    ``value`` is the first (cold) run, imports of matplotlib and reportlab included;
+    ``sd`` is over that run and two warm ones.
+    """
+    from sqlalchemy.orm import Session
+
+    from backend.auth.service import default_site
+    from backend.cli import migrate
+    from backend.db import make_engine
+    from backend.reports.synthetic import make_history
+
+    url = f"sqlite:///{tmp / 'report.db'}"
+    migrate(url=url)
+    engine = make_engine(url)
+    times: list[float] = []
+    try:
+        with Session(engine) as db:
+            patient = make_history(
+                db, site_id=default_site(db=db).id, sessions=sessions, trials=trials
+            )
+            for _ in range(3):
+                start_t = time.perf_counter()
+                from backend.reports import pdf, service
+
+                pdf.build_pdf(service.history(db=db, patient=patient, pseudonymised=False))
+                times.append(time.perf_counter() - start_t)
+    finally:
+        engine.dispose()
+    return {"value": round(times[0], 3), "unit": "s", "sd": round(statistics.stdev(times), 3)}
+
+
 def run_fidelity(args: argparse.Namespace) -> int:
     from sim import fidelity
 
@@ -164,6 +197,7 @@ def run_bench(args: argparse.Namespace) -> int:
     period = make_station("exo3d_fes", Exo3dFesProtocol(), ArmAnthropometrics(), 0)
     metrics["control_period_ms"] = {"value": period.control_period_s * 1000.0, "unit": "ms"}
     with tempfile.TemporaryDirectory(prefix="rehab-bench-") as tmp:
+        metrics["report_pdf_s"] = report_pdf_metric(Path(tmp))
         dep = start(Path(tmp) / "embedded", admin=ADMIN)
         try:
             measure(dep, args.estop_samples, "", metrics)

@@ -241,6 +241,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     fs.add_argument("--json", action="store_true", help="JSON on stdout (the only format)")
     fs.set_defaults(func=cmd_fuzzy_surface)
+
+    from backend.reports.cli import add_parsers as add_report_parsers
+
+    add_report_parsers(sub)  # demo, report
     return p
 
 

@@ -1,0 +1,385 @@
+"""`rehab demo`: a demo site with five virtual chronic stroke patients and a full programme.
+
+What it builds (printed as it goes, with a progress bar):
+
+- site ``DEMO`` with a therapist and a researcher account (passwords printed once);
+- five virtual chronic stroke patients of varied impairment (FMA-UE at baseline from
+  about 12 to 45 of 66, like the seed's clinical trial of chronic patients);
+- baseline FMA-UE and ARAT, a programme of 18 sessions each run in batch pacing
+  through the real station code in this process (``make_station``, then
+  ``begin_trial`` / ``tick`` / ``end_trial`` as ``backend.worker.session_process``
+  does, trials committed with the same models), and interim (after session 9) and
+  discharge (after session 18) FMA-UE and ARAT derived from the virtual patient's
+  recovered capacity. Every assessment is marked simulated (assessor
+  ``simulated (rehab demo)``, ``[simulated]`` in its notes), and the reports and
+  FHIR export say so.
+
+Recovery: a station that models recovery itself (``Station.recovery_state``, e.g.
+``planar_fes`` with ``sim.patient.RecoveryState``) gets its stored state and muscle
+model back through ``backend.identification.service.station_context`` each session,
+and they are stored after each trial, as the worker does; its reported
+``voluntary_capacity`` drives the assessments. For the others the demo's own model
+(stated here so nobody mistakes it for data): the voluntary capacity of patient p
+after session k is
+``c_k = c_0 + r_p (1 - c_0) (1 - exp(-k / 8))`` with ``c_0 = 1 - impairment`` and a
+responsiveness ``r_p`` between 0.1 and 0.45; the station of session k runs with
+``impairment = 1 - c_k`` where its protocol has that field. Assessment totals:
+``FMA-UE = 4 + 60 c^1.2`` and ``ARAT = 57 c^2`` (rounded, +-1 seeded noise).
+
+Sessions are dated on a simulated schedule (three a week, ending today); trial
+counts and durations are chosen so that the whole demo takes a few minutes on two
+cores (see ``DEMO_PROTOCOL``).
+"""
+
+from __future__ import annotations
+
+import math
+import secrets
+import sys
+import time
+import zlib
+from collections import Counter
+from dataclasses import dataclass
+from datetime import UTC, date, datetime, timedelta
+from typing import Any, TextIO, cast
+
+import numpy as np
+from sqlalchemy import update
+from sqlalchemy.orm import Session
+
+from backend.audit import service as audit
+from backend.auth.models import User
+from backend.db import utcnow
+from backend.sessions.models import RehabSession, SessionEvent, Trial
+from sim import samples as sample_codec
+from sim.patient import ArmAnthropometrics
+from sim.stations import PROTOCOLS, make_station
+
+SITE_CODE = "DEMO"
+SESSIONS = 18
+INTERIM_AFTER = 9
+SIMULATED = "simulated (rehab demo)"
+#: protocol values for every kind that has the field: 10 trials of ~8 s each per session
+DEMO_PROTOCOL: dict[str, Any] = {
+    "trials": 10,
+    "movement_s": 6.0,
+    "padding_s": 1.0,
+    "rest_s": 0.0,
+}
+
+
+@dataclass(frozen=True)
+class VirtualPatient:
+    code: str
+    impairment: float
+    responsiveness: float
+    affected_side: str
+    sex: str
+    birth_year: int
+    months_since_stroke: int
+    stroke_type: str
+    height_m: float
+    max_pulse_width_us: int
+
+
+PATIENTS = (
+    VirtualPatient("DEMO-01", 0.35, 0.40, "right", "male", 1958, 14, "ischemic", 1.78, 300),
+    VirtualPatient("DEMO-02", 0.50, 0.30, "left", "female", 1963, 22, "ischemic", 1.64, 250),
+    VirtualPatient("DEMO-03", 0.60, 0.45, "right", "female", 1971, 9, "hemorrhagic", 1.69, 300),
+    VirtualPatient("DEMO-04", 0.70, 0.20, "left", "male", 1949, 38, "ischemic", 1.73, 220),
+    VirtualPatient("DEMO-05", 0.82, 0.10, "right", "male", 1955, 60, "ischemic", 1.81, 280),
+)
+
+
+def capacity(p: VirtualPatient, sessions_done: int) -> float:
+    c0 = 1.0 - p.impairment
+    return c0 + p.responsiveness * (1.0 - c0) * (1.0 - math.exp(-sessions_done / 8.0))
+
+
+def totals_for(c: float, seed: int) -> tuple[int, int]:
+    """(FMA-UE, ARAT) totals for a voluntary capacity ``c`` in 0-1."""
+    rng = np.random.default_rng(seed)
+    fma = round(4 + 60 * c**1.2 + rng.integers(-1, 2))
+    arat = round(57 * c**2 + rng.integers(-1, 2))
+    return int(min(66, max(0, fma))), int(min(57, max(0, arat)))
+
+
+def _progress(out: TextIO, done: int, total: int, what: str, started: float) -> None:
+    width = 30
+    filled = round(width * done / total) if total else width
+    elapsed = time.monotonic() - started
+    eta = elapsed / done * (total - done) if done else 0.0
+    out.write(
+        f"\r[{'#' * filled}{'.' * (width - filled)}] {done}/{total} sessions "
+        f"{elapsed:5.0f} s (eta {eta:4.0f} s) {what:<28}"
+    )
+    out.flush()
+
+
+def _protocol_for(kind: str, p: VirtualPatient, impairment: float, seed: int) -> dict[str, Any]:
+    fields = PROTOCOLS[kind].model_fields
+    proto = {key: v for key, v in DEMO_PROTOCOL.items() if key in fields}
+    if "impairment" in fields:
+        proto["impairment"] = round(impairment, 4)
+    if "seed" in fields:
+        proto["seed"] = seed
+    if "max_pulse_width_us" in fields:
+        proto["max_pulse_width_us"] = float(p.max_pulse_width_us)
+    return proto
+
+
+def run_session(
+    *, db: Session, row: RehabSession, arm: ArmAnthropometrics, day: datetime
+) -> tuple[bool, float | None]:
+    """Run every trial of a queued session here, committing each one as the worker does.
+
+    Returns whether the station models recovery itself and the voluntary capacity it
+    reported last (None when it reports none).
+    """
+    from backend.identification import service as identification
+
+    protocol = PROTOCOLS[row.kind].model_validate(row.protocol)
+    context = identification.station_context(db=db, patient_id=row.patient_id, kind=row.kind)
+    station = make_station(
+        row.kind, protocol, arm, seed=int(getattr(protocol, "seed", 0)), context=context
+    )
+    planned = station.planned_trials
+    offset = utcnow() - day  # shift wall-clock times onto the simulated schedule
+    row.status, row.started_at, row.error_unit = "running", day, station.error_unit
+    row.worker_id = "rehab-demo"
+    if planned:
+        row.trials_total = int(planned)
+    db.add(SessionEvent(session_id=row.id, kind="started", detail="rehab demo, in-process", at=day))
+    db.commit()
+    for index in range(row.trials_total):
+        started_at = utcnow() - offset
+        station.begin_trial(index)
+        events: Counter[str] = Counter()
+        while not station.trial_finished:
+            for ev in station.tick().events:
+                events[ev.cause] += 1
+                if events[ev.cause] == 1:
+                    db.add(
+                        SessionEvent(
+                            session_id=row.id,
+                            kind=ev.cause,
+                            detail=f"trial {index + 1} at {ev.t:.2f} s: {ev.detail}",
+                            at=started_at,
+                        )
+                    )
+        result = station.end_trial()
+        db.add(
+            Trial(
+                session_id=row.id,
+                index=result.index,
+                label=result.label,
+                rms_error=float(result.rms_error),
+                error_unit=station.error_unit,
+                joint_rms_error={k: float(v) for k, v in result.joint_rms_error.items()},
+                metrics={k: float(v) for k, v in result.metrics.items()},
+                duration_s=float(result.duration_s),
+                started_at=started_at,
+                ended_at=utcnow() - offset,
+                sample_schema={k: list(v) for k, v in station.sample_schema.items()},
+                samples=sample_codec.encode(cast(Any, result.samples)),
+            )
+        )
+        model = station.identified_model
+        if result.label == "identification" and model is not None:
+            identification.record(db=db, patient_id=row.patient_id, session_id=row.id, model=model)
+        if station.recovery_state is not None:
+            identification.save_recovery(
+                db=db,
+                patient_id=row.patient_id,
+                kind=row.kind,
+                session_id=row.id,
+                state=station.recovery_state,
+            )
+        row.trials_done = result.index + 1
+        db.commit()
+    finished = utcnow() - offset
+    row.status, row.finished_at, row.lease_until = "completed", finished, None
+    db.add(
+        SessionEvent(
+            session_id=row.id,
+            kind="completed",
+            detail=f"{row.trials_done} of {row.trials_total} trials",
+            at=finished,
+        )
+    )
+    db.commit()
+    capacity_now = result.metrics.get("voluntary_capacity")
+    return station.recovery_state is not None, capacity_now
+
+
+def _assess(
+    *,
+    db: Session,
+    patient: Any,
+    by: User,
+    p: VirtualPatient,
+    k: int,
+    on: date,
+    phase: str,
+    measured: float | None = None,
+) -> None:
+    from backend.assessments import service as assessments
+    from backend.assessments.schemas import AssessmentCreate
+    from backend.reports.synthetic import items_for_total
+
+    c = measured if measured is not None else capacity(p, k)
+    fma, arat = totals_for(c, seed=zlib.crc32(f"{p.code}/{k}".encode()))
+    for instrument, total in (("fmaue", fma), ("arat", arat)):
+        scored = items_for_total(instrument, total, seed=k)
+        assessments.create(
+            db=db,
+            patient=patient,
+            body=AssessmentCreate(
+                instrument=instrument,  # type: ignore[arg-type]
+                assessed_on=on,
+                assessor=SIMULATED,
+                phase=phase,  # type: ignore[arg-type]
+                arm=p.affected_side,  # type: ignore[arg-type]
+                items=dict(scored.items),
+                notes=(
+                    f"[simulated] derived by rehab demo from the virtual patient's voluntary "
+                    f"capacity {c:.3f} after {k} sessions; not a clinical measurement"
+                ),
+            ),
+            by=by,
+        )
+
+
+def run_demo(*, db: Session, out: TextIO = sys.stdout, patients: int = 5) -> dict[str, str]:
+    """Build the demo site; returns the accounts' credentials."""
+    from backend.auth.schemas import UserCreate
+    from backend.auth.service import create_user_audited, site_by_code
+    from backend.patients import service as patients_service
+    from backend.patients.schemas import PatientCreate
+    from backend.sessions import service as sessions_service
+    from backend.sessions.schemas import SessionCreate
+    from backend.sites.models import Site
+
+    if site_by_code(db=db, code=SITE_CODE) is not None:
+        raise ValueError(f"site {SITE_CODE} exists already: the demo was built in this database")
+    site = Site(code=SITE_CODE, name="Demo site (virtual patients)")
+    db.add(site)
+    db.flush()
+    audit.commit_with(
+        db=db,
+        action="create",
+        object_type="site",
+        object_id=site.id,
+        user_email="rehab demo",
+        site_id=site.id,
+        new={"code": site.code, "name": site.name},
+    )
+    creds: dict[str, str] = {}
+    users: dict[str, User] = {}
+    for role in ("therapist", "researcher"):
+        email = f"{role}@demo.example.org"
+        password = secrets.token_urlsafe(12)
+        users[role] = create_user_audited(
+            db=db,
+            body=UserCreate(email=email, password=password, role=role, site_id=site.id),  # type: ignore[arg-type]
+            by=None,
+        )
+        creds[email] = password
+    therapist = users["therapist"]
+    kinds = sorted(PROTOCOLS)
+    today = datetime.now(UTC).replace(hour=10, minute=0, second=0, microsecond=0)
+    first_day = today - timedelta(days=(SESSIONS - 1) * 7 // 3)
+    chosen = PATIENTS[:patients]
+    total = len(chosen) * SESSIONS
+    started = time.monotonic()
+    done = 0
+    out.write(f"rehab demo: {len(chosen)} virtual patients x {SESSIONS} sessions on {kinds}\n")
+    for n, p in enumerate(chosen):
+        kind = kinds[n % len(kinds)]
+        patient = patients_service.create(
+            db=db,
+            body=PatientCreate(
+                code=p.code,
+                affected_side=p.affected_side,  # type: ignore[arg-type]
+                sex=p.sex,  # type: ignore[arg-type]
+                birth_year=p.birth_year,
+                stroke_type=p.stroke_type,  # type: ignore[arg-type]
+                stroke_date=(first_day - timedelta(days=30 * p.months_since_stroke)).date(),
+                height_m=p.height_m,
+                max_pulse_width_us=p.max_pulse_width_us,
+                notes=f"Virtual patient of rehab demo (impairment {p.impairment}).",
+            ),
+            site_id=site.id,
+            by=therapist,
+        )
+        arm = ArmAnthropometrics(
+            upper_arm_length_m=patient.upper_arm_length_m,
+            forearm_length_m=patient.forearm_length_m,
+        )
+        _assess(
+            db=db,
+            patient=patient,
+            by=therapist,
+            p=p,
+            k=0,
+            on=(first_day - timedelta(days=1)).date(),
+            phase="baseline",
+        )
+        self_recovering = False  # the station models recovery itself (RecoveryState)
+        measured: float | None = None
+        for k in range(SESSIONS):
+            impairment = p.impairment if self_recovering else 1.0 - capacity(p, k)
+            day = first_day + timedelta(days=k * 7 // 3, minutes=15 * n)
+            row = sessions_service.create(
+                db=db,
+                body=SessionCreate(
+                    patient_id=patient.id,
+                    kind=kind,
+                    pacing="batch",
+                    protocol=_protocol_for(kind, p, impairment, seed=100 * n + k),
+                ),
+                created_by_id=therapist.id,
+            )
+            db.execute(
+                update(SessionEvent)
+                .where(SessionEvent.session_id == row.id)
+                .values(at=day - timedelta(minutes=5))
+            )
+            row.created_at = day - timedelta(minutes=5)
+            _progress(out, done, total, f"{p.code} session {k + 1} ({kind})", started)
+            try:
+                recovers, measured_now = run_session(db=db, row=row, arm=arm, day=day)
+                self_recovering = self_recovering or recovers
+                if measured_now is not None:
+                    measured = float(measured_now)
+            except Exception as exc:  # a station under development must not stop the demo
+                db.rollback()
+                row.status, row.detail = "failed", f"{type(exc).__name__}: {exc}"[:2000]
+                row.finished_at = day
+                db.add(SessionEvent(session_id=row.id, kind="failed", detail=row.detail, at=day))
+                db.commit()
+            done += 1
+            if k + 1 == INTERIM_AFTER:
+                _assess(
+                    db=db,
+                    patient=patient,
+                    by=therapist,
+                    p=p,
+                    k=k + 1,
+                    on=day.date(),
+                    phase="interim",
+                    measured=measured,
+                )
+        _assess(
+            db=db,
+            patient=patient,
+            by=therapist,
+            p=p,
+            k=SESSIONS,
+            on=min(today.date(), date.today()),
+            phase="discharge",
+            measured=measured,
+        )
+    _progress(out, done, total, "done", started)
+    out.write(f"\nrehab demo: finished in {time.monotonic() - started:.0f} s\n")
+    return creds

@@ -1,0 +1,358 @@
+"""A patient's history as the reports read it: programme, sessions, trials, assessments.
+
+Every export (PDF, CSV, FHIR) is built from ``history()`` so they all show the same
+numbers. Trials are loaded without their sample blobs (the report needs only the
+scalar metrics), which keeps an 18-session, 540-trial history to one fast query.
+"""
+
+from __future__ import annotations
+
+import math
+import statistics
+from dataclasses import dataclass, field
+from datetime import UTC, date, datetime, time
+from typing import Any
+
+from sqlalchemy import select
+from sqlalchemy.orm import Session, defer
+
+from backend.assessments.instruments import CATALOGS
+from backend.assessments.models import Assessment, AssessmentVersion
+from backend.patients.models import Patient
+from backend.sessions.models import RehabSession, SessionEvent, Trial
+
+#: session events that are part of running a session, not a safety matter
+ROUTINE_EVENTS = frozenset(
+    {
+        "created",
+        "started",
+        "completed",
+        "stopped",
+        "stop",
+        "pause",
+        "resume",
+        "reset",
+        "failed",
+        "interrupted",
+        "rest",
+    }
+)
+#: trial labels that measure or identify rather than train
+NOT_TRAINING = frozenset({"unassisted", "identification"})
+#: demo and other generated assessments carry this assessor prefix (shown wherever exported)
+SIMULATED_ASSESSOR = "simulated"
+
+
+@dataclass(frozen=True)
+class TrialRow:
+    id: int
+    index: int
+    label: str
+    rms_error: float
+    error_unit: str
+    joint_rms_error: dict[str, float]
+    metrics: dict[str, float]
+    duration_s: float
+    started_at: datetime
+    ended_at: datetime
+
+
+@dataclass(frozen=True)
+class SessionSummary:
+    number: int  # 1-based position in the programme
+    id: int
+    kind: str
+    status: str
+    protocol: dict[str, Any]
+    created_at: datetime
+    started_at: datetime | None
+    finished_at: datetime | None
+    trials_total: int
+    error_unit: str
+    trials: list[TrialRow]
+    safety_events: list[tuple[str, str]]
+
+    @property
+    def assisted(self) -> list[TrialRow]:
+        """The training trials (assisted, or resisted on a robot that loads the arm)."""
+        return [t for t in self.trials if t.label not in NOT_TRAINING]
+
+    @property
+    def unassisted(self) -> list[TrialRow]:
+        return [t for t in self.trials if t.label == "unassisted"]
+
+    @property
+    def unassisted_start(self) -> float | None:
+        return self.unassisted[0].rms_error if self.unassisted else None
+
+    @property
+    def unassisted_end(self) -> float | None:
+        return self.unassisted[-1].rms_error if len(self.unassisted) > 1 else None
+
+    @property
+    def assisted_first(self) -> float | None:
+        return self.assisted[0].rms_error if self.assisted else None
+
+    @property
+    def assisted_last(self) -> float | None:
+        return self.assisted[-1].rms_error if self.assisted else None
+
+    @property
+    def assisted_best(self) -> float | None:
+        return min(t.rms_error for t in self.assisted) if self.assisted else None
+
+    def _metric(self, match: Any, reduce: Any) -> float | None:
+        values = [v for t in self.trials for k, v in t.metrics.items() if match(k)]
+        values = [v for v in values if math.isfinite(v)]
+        return float(reduce(values)) if values else None
+
+    @property
+    def mean_pulse_width_us(self) -> float | None:
+        """Mean over trials and stimulated muscles of the mean pulse width."""
+        return self._metric(
+            lambda k: k.startswith("mean_pulse_width") and k.endswith("_us"), statistics.fmean
+        )
+
+    @property
+    def peak_pulse_width_us(self) -> float | None:
+        return self._metric(lambda k: k.startswith("peak_pulse_width") and k.endswith("_us"), max)
+
+    @property
+    def robot_assistance(self) -> str:
+        """What the robot or exoskeleton contributed, as the protocol and metrics say."""
+        p = self.protocol
+        parts: list[str] = []
+        support = p.get("support_fraction")
+        if isinstance(support, int | float) and not isinstance(support, bool):
+            parts.append(f"gravity support {100 * support:.0f} %")
+        if p.get("assist_as_needed") is True:
+            parts.append("assist-as-needed")
+        if isinstance(p.get("mode"), str):
+            load = p.get("load_n")
+            kind = p.get("load_kind")
+            parts.append(
+                f"{p['mode']} mode"
+                + (f", {kind} {load:g} N" if isinstance(load, int | float) else "")
+            )
+        robot = self._metric(lambda k: k.startswith(("robot_", "assist")), statistics.fmean)
+        if robot is not None:
+            name = next(
+                k for t in self.trials for k in t.metrics if k.startswith(("robot_", "assist"))
+            )
+            parts.append(f"{name} {robot:.3g}")
+        return ", ".join(parts) or "none recorded"
+
+    @property
+    def fatigue(self) -> float | None:
+        """The station's fatigue indicator: mean end-of-trial muscle fitness (1 = rested)."""
+        return self._metric(lambda k: "fatigue" in k or k == "end_fitness", statistics.fmean)
+
+    @property
+    def duration_min(self) -> float | None:
+        if self.started_at and self.finished_at:
+            return (self.finished_at - self.started_at).total_seconds() / 60.0
+        return None
+
+    @property
+    def trial_time_min(self) -> float:
+        return sum(t.duration_s for t in self.trials) / 60.0
+
+    @property
+    def day(self) -> date:
+        return (self.started_at or self.created_at).date()
+
+
+@dataclass(frozen=True)
+class AssessmentRow:
+    id: int
+    instrument: str
+    version: int
+    assessed_on: date
+    phase: str
+    arm: str
+    items: dict[str, int]
+    subtotals: dict[str, int]
+    total: int
+    assessor: str
+    notes: str
+
+    @property
+    def simulated(self) -> bool:
+        return self.assessor.lower().startswith(SIMULATED_ASSESSOR) or "[simulated]" in self.notes
+
+    @property
+    def max_total(self) -> int:
+        return CATALOGS[self.instrument].max_total
+
+
+@dataclass(frozen=True)
+class History:
+    patient: Patient
+    site_code: str
+    sessions: list[SessionSummary]
+    assessments: list[AssessmentRow]
+    since: date | None
+    until: date | None
+    pseudonymised: bool
+    planned_sessions: int
+    generated_at: datetime = field(default_factory=lambda: datetime.now(UTC))
+
+    @property
+    def completed(self) -> list[SessionSummary]:
+        return [s for s in self.sessions if s.status == "completed"]
+
+    @property
+    def adherence(self) -> float | None:
+        if self.planned_sessions <= 0:
+            return None
+        return len(self.completed) / self.planned_sessions
+
+    @property
+    def error_unit(self) -> str:
+        return next((s.error_unit for s in self.sessions if s.error_unit), "")
+
+    def by_instrument(self, instrument: str) -> list[AssessmentRow]:
+        return [a for a in self.assessments if a.instrument == instrument]
+
+    def baseline(self, instrument: str) -> AssessmentRow | None:
+        rows = self.by_instrument(instrument)
+        return next((a for a in rows if a.phase == "baseline"), rows[0] if rows else None)
+
+
+def _day_start(d: date) -> datetime:
+    return datetime.combine(d, time.min, tzinfo=UTC)
+
+
+def _day_end(d: date) -> datetime:
+    return datetime.combine(d, time.max, tzinfo=UTC)
+
+
+def trial_rows(*, db: Session, session_ids: list[int]) -> dict[int, list[TrialRow]]:
+    """Trials of the given sessions without their sample blobs, in order."""
+    out: dict[int, list[TrialRow]] = {sid: [] for sid in session_ids}
+    if not session_ids:
+        return out
+    stmt = (
+        select(Trial)
+        .options(defer(Trial.samples), defer(Trial.sample_schema))
+        .where(Trial.session_id.in_(session_ids))
+        .order_by(Trial.session_id, Trial.index)
+    )
+    for t in db.scalars(stmt):
+        out[t.session_id].append(
+            TrialRow(
+                id=t.id,
+                index=t.index,
+                label=t.label,
+                rms_error=float(t.rms_error),
+                error_unit=t.error_unit,
+                joint_rms_error=dict(t.joint_rms_error),
+                metrics=dict(t.metrics),
+                duration_s=float(t.duration_s),
+                started_at=t.started_at,
+                ended_at=t.ended_at,
+            )
+        )
+    return out
+
+
+def history(
+    *,
+    db: Session,
+    patient: Patient,
+    pseudonymised: bool,
+    since: date | None = None,
+    until: date | None = None,
+    planned_sessions: int | None = None,
+) -> History:
+    """Sessions (oldest first) and current assessment versions, within the date range."""
+    from backend.sites.models import Site
+
+    stmt = select(RehabSession).where(RehabSession.patient_id == patient.id)
+    if since is not None:
+        stmt = stmt.where(RehabSession.created_at >= _day_start(since))
+    if until is not None:
+        stmt = stmt.where(RehabSession.created_at <= _day_end(until))
+    rows = list(db.scalars(stmt.order_by(RehabSession.created_at, RehabSession.id)))
+    ids = [r.id for r in rows]
+    trials = trial_rows(db=db, session_ids=ids)
+    safety: dict[int, list[tuple[str, str]]] = {sid: [] for sid in ids}
+    if ids:
+        for ev in db.scalars(
+            select(SessionEvent)
+            .where(SessionEvent.session_id.in_(ids), SessionEvent.kind.not_in(ROUTINE_EVENTS))
+            .order_by(SessionEvent.id)
+        ):
+            safety[ev.session_id].append((ev.kind, ev.detail))
+    sessions = [
+        SessionSummary(
+            number=n,
+            id=r.id,
+            kind=r.kind,
+            status=r.status,
+            protocol=dict(r.protocol),
+            created_at=r.created_at,
+            started_at=r.started_at,
+            finished_at=r.finished_at,
+            trials_total=r.trials_total,
+            error_unit=r.error_unit,
+            trials=trials[r.id],
+            safety_events=safety[r.id],
+        )
+        for n, r in enumerate(rows, start=1)
+    ]
+    astmt = (
+        select(Assessment, AssessmentVersion)
+        .join(
+            AssessmentVersion,
+            (AssessmentVersion.assessment_id == Assessment.id)
+            & (AssessmentVersion.version == Assessment.current_version),
+        )
+        .where(Assessment.patient_id == patient.id)
+    )
+    if since is not None:
+        astmt = astmt.where(AssessmentVersion.assessed_on >= since)
+    if until is not None:
+        astmt = astmt.where(AssessmentVersion.assessed_on <= until)
+    assessments = [
+        AssessmentRow(
+            id=a.id,
+            instrument=a.instrument,
+            version=v.version,
+            assessed_on=v.assessed_on,
+            phase=v.phase,
+            arm=v.arm,
+            items=dict(v.items),
+            subtotals=dict(v.subtotals),
+            total=int(v.total),
+            assessor=v.assessor,
+            notes=v.notes or "",
+        )
+        for a, v in db.execute(astmt.order_by(AssessmentVersion.assessed_on, Assessment.id))
+    ]
+    site = db.get(Site, patient.site_id)
+    return History(
+        patient=patient,
+        site_code=site.code if site is not None else str(patient.site_id),
+        sessions=sessions,
+        assessments=assessments,
+        since=since,
+        until=until,
+        pseudonymised=pseudonymised,
+        planned_sessions=planned_sessions if planned_sessions is not None else len(sessions),
+    )
+
+
+def age_band(birth_year: int | None, today: date) -> str | None:
+    """Five-year age band, what a pseudonymised export shows instead of a birth year."""
+    if birth_year is None:
+        return None
+    age = today.year - birth_year
+    low = age // 5 * 5
+    return f"{low}-{low + 4}"
+
+
+def months_since(d: date | None, today: date) -> int | None:
+    if d is None:
+        return None
+    return (today.year - d.year) * 12 + today.month - d.month - (today.day < d.day)
