@@ -36,6 +36,9 @@ export interface paths {
         /**
          * Login
          * @description Exchange email and password for a bearer token and a browser cookie.
+         *
+         *     After 5 failed logins for one account within 15 minutes the account answers 429
+         *     (with ``Retry-After``) until the oldest of those failures is 15 minutes old.
          */
         post: operations["login_api_auth_login_post"];
         delete?: never;
@@ -93,13 +96,13 @@ export interface paths {
         };
         /**
          * List Patients
-         * @description Patients, searched by code, paginated.
+         * @description Patients of the sites you may read, searched by code, filtered, paginated.
          */
         get: operations["list_patients_api_patients_get"];
         put?: never;
         /**
          * Create Patient
-         * @description Create a patient.
+         * @description Create a patient in your site.
          */
         post: operations["create_patient_api_patients_post"];
         delete?: never;
@@ -127,9 +130,29 @@ export interface paths {
         head?: never;
         /**
          * Update Patient
-         * @description Change a patient's record.
+         * @description Change a patient's record (null segment lengths are derived again).
          */
         patch: operations["update_patient_api_patients__patient_id__patch"];
+        trace?: never;
+    };
+    "/api/patients/{patient_id}/archive": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        /**
+         * Archive Patient
+         * @description Archive a patient (records are never deleted).
+         */
+        post: operations["archive_patient_api_patients__patient_id__archive_post"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
         trace?: never;
     };
     "/api/protocols": {
@@ -164,6 +187,9 @@ export interface paths {
         /**
          * Create Session
          * @description Queue a session; a worker picks it up.
+         *
+         *     A protocol ``max_pulse_width_us`` above the patient's limit is clipped to that
+         *     limit (recorded as a session event), never refused.
          */
         post: operations["create_session_api_sessions_post"];
         delete?: never;
@@ -315,10 +341,567 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/instruments": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * List Instruments
+         * @description FMA-UE and ARAT: items, allowed values, subtotals, maxima and MCIDs.
+         */
+        get: operations["list_instruments_api_instruments_get"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/patients/{patient_id}/assessments": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * List Assessments
+         * @description A patient's assessments (current versions), oldest first.
+         */
+        get: operations["list_assessments_api_patients__patient_id__assessments_get"];
+        put?: never;
+        /**
+         * Create Assessment
+         * @description Record an FMA-UE or ARAT; totals are computed here. A bad item is a 422 naming it.
+         */
+        post: operations["create_assessment_api_patients__patient_id__assessments_post"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/assessments/{assessment_id}": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Get Assessment
+         * @description The current version of one assessment.
+         */
+        get: operations["get_assessment_api_assessments__assessment_id__get"];
+        /**
+         * Correct Assessment
+         * @description Correct an assessment: a new version; the old one stays readable.
+         */
+        put: operations["correct_assessment_api_assessments__assessment_id__put"];
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/assessments/{assessment_id}/versions": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * List Versions
+         * @description Every version, oldest first, each with who changed what and why.
+         */
+        get: operations["list_versions_api_assessments__assessment_id__versions_get"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/sites": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * List Sites
+         * @description The sites whose records you may read.
+         */
+        get: operations["list_sites_api_sites_get"];
+        put?: never;
+        /**
+         * Create Site
+         * @description Create a site (admins only).
+         */
+        post: operations["create_site_api_sites_post"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/sites/{site_id}": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        /**
+         * Update Site
+         * @description Rename a site (admins only).
+         */
+        patch: operations["update_site_api_sites__site_id__patch"];
+        trace?: never;
+    };
+    "/api/users": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * List Users
+         * @description Every account (admins only), optionally of one site.
+         */
+        get: operations["list_users_api_users_get"];
+        put?: never;
+        /**
+         * Create User
+         * @description Create an account in a site (admins only).
+         */
+        post: operations["create_user_api_users_post"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/users/{user_id}": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        /**
+         * Update User
+         * @description Change an account's role, site, grants, password or active flag (admins only).
+         */
+        patch: operations["update_user_api_users__user_id__patch"];
+        trace?: never;
+    };
+    "/api/audit": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * List Audit
+         * @description Audit rows, newest first (admins only).
+         */
+        get: operations["list_audit_api_audit_get"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/patients/{patient_id}/report.pdf": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Patient Report
+         * @description The patient's progress report (PDF), optionally for a date range.
+         */
+        get: operations["patient_report_api_patients__patient_id__report_pdf_get"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/patients/{patient_id}/trials.csv": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Patient Trials Csv
+         * @description Every trial of the patient, one row each, every metric (units in the header).
+         */
+        get: operations["patient_trials_csv_api_patients__patient_id__trials_csv_get"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/sessions/{session_id}/trials.csv": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Session Trials Csv
+         * @description The session's trials, one row each, every metric (units in the header).
+         */
+        get: operations["session_trials_csv_api_sessions__session_id__trials_csv_get"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/sessions/{session_id}/trials/{index}/samples.csv": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Trial Samples Csv
+         * @description Every stored sample of one trial, the station's documented columns.
+         */
+        get: operations["trial_samples_csv_api_sessions__session_id__trials__index__samples_csv_get"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/patients/{patient_id}/fhir": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Patient Fhir
+         * @description The patient's record as a FHIR R4 Bundle (type collection).
+         */
+        get: operations["patient_fhir_api_patients__patient_id__fhir_get"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/sessions/{session_id}/trials/{index}/replay/": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Replay Page
+         * @description viser's client page; it plays ``recording.viser`` given as ``?playbackPath=``.
+         */
+        get: operations["replay_page_api_sessions__session_id__trials__index__replay__get"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/sessions/{session_id}/trials/{index}/replay/recording.viser": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Replay Recording
+         * @description The trial's viser recording, built from its stored samples (cached).
+         */
+        get: operations["replay_recording_api_sessions__session_id__trials__index__replay_recording_viser_get"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/sessions/{session_id}/trials/{index}/replay.html": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Replay Download
+         * @description A standalone HTML file that plays the trial offline.
+         */
+        get: operations["replay_download_api_sessions__session_id__trials__index__replay_html_get"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
 }
 export type webhooks = Record<string, never>;
 export interface components {
     schemas: {
+        /**
+         * AssessmentCorrection
+         * @description A full new version of the assessment and why it was corrected.
+         */
+        AssessmentCorrection: {
+            /**
+             * Assessed On
+             * Format: date
+             */
+            assessed_on: string;
+            /** Assessor */
+            assessor: string;
+            /**
+             * Phase
+             * @enum {string}
+             */
+            phase: "baseline" | "interim" | "discharge" | "follow_up";
+            /**
+             * Arm
+             * @enum {string}
+             */
+            arm: "left" | "right";
+            /**
+             * Items
+             * @description item key -> score; the server checks allowed values and computes totals. ARAT: items implied by Lyle's shortcut may be left out.
+             */
+            items: {
+                [key: string]: number | null;
+            };
+            /**
+             * Notes
+             * @default
+             */
+            notes: string;
+            /**
+             * Reason
+             * @description why the values changed
+             */
+            reason: string;
+        };
+        /** AssessmentCreate */
+        AssessmentCreate: {
+            /**
+             * Instrument
+             * @enum {string}
+             */
+            instrument: "fmaue" | "arat";
+            /**
+             * Assessed On
+             * Format: date
+             */
+            assessed_on: string;
+            /**
+             * Assessor
+             * @description who assessed (initials)
+             */
+            assessor: string;
+            /**
+             * Phase
+             * @enum {string}
+             */
+            phase: "baseline" | "interim" | "discharge" | "follow_up";
+            /**
+             * Arm
+             * @enum {string}
+             */
+            arm: "left" | "right";
+            /**
+             * Items
+             * @description item key -> score; the server checks allowed values and computes totals. ARAT: items implied by Lyle's shortcut may be left out.
+             */
+            items: {
+                [key: string]: number | null;
+            };
+            /**
+             * Notes
+             * @default
+             */
+            notes: string;
+        };
+        /** AssessmentList */
+        AssessmentList: {
+            /** Data */
+            data: components["schemas"]["AssessmentRead"][];
+            /** Count */
+            count: number;
+        };
+        /** AssessmentRead */
+        AssessmentRead: {
+            /** Id */
+            id: number;
+            /** Patient Id */
+            patient_id: number;
+            /**
+             * Instrument
+             * @enum {string}
+             */
+            instrument: "fmaue" | "arat";
+            /** Version */
+            version: number;
+            /**
+             * Assessed On
+             * Format: date
+             */
+            assessed_on: string;
+            /** Assessor */
+            assessor: string;
+            /**
+             * Phase
+             * @enum {string}
+             */
+            phase: "baseline" | "interim" | "discharge" | "follow_up";
+            /**
+             * Arm
+             * @enum {string}
+             */
+            arm: "left" | "right";
+            /** Items */
+            items: {
+                [key: string]: number;
+            };
+            /**
+             * Implied Items
+             * @description filled by the ARAT shortcut or the A.V rule
+             */
+            implied_items: string[];
+            /** Subtotals */
+            subtotals: {
+                [key: string]: number;
+            };
+            /** Total */
+            total: number;
+            /** Max Total */
+            max_total: number;
+            /** Notes */
+            notes: string | null;
+            /**
+             * Created At
+             * Format: date-time
+             */
+            created_at: string;
+            /**
+             * Changed At
+             * Format: date-time
+             */
+            changed_at: string;
+            /** Changed By Email */
+            changed_by_email: string | null;
+        };
+        /** AuditList */
+        AuditList: {
+            /** Data */
+            data: components["schemas"]["AuditRead"][];
+            /** Count */
+            count: number;
+        };
+        /** AuditRead */
+        AuditRead: {
+            /** Id */
+            id: number;
+            /** Seq */
+            seq: number;
+            /**
+             * At
+             * Format: date-time
+             */
+            at: string;
+            /** User Id */
+            user_id: number | null;
+            /** User Email */
+            user_email: string | null;
+            /** Action */
+            action: string;
+            /** Object Type */
+            object_type: string;
+            /** Object Id */
+            object_id: string | null;
+            /** Site Id */
+            site_id: number | null;
+            /** Old */
+            old: {
+                [key: string]: unknown;
+            } | null;
+            /** New */
+            new: {
+                [key: string]: unknown;
+            } | null;
+            /** Detail */
+            detail: string;
+            /** Hash */
+            hash: string;
+        };
+        /** Change */
+        Change: {
+            /** Field */
+            field: string;
+            /** Old */
+            old?: unknown;
+            /** New */
+            new?: unknown;
+        };
         /** ControlRequest */
         ControlRequest: {
             /**
@@ -354,6 +937,49 @@ export interface components {
         HTTPValidationError: {
             /** Detail */
             detail?: components["schemas"]["ValidationError"][];
+        };
+        /** InstrumentCatalog */
+        InstrumentCatalog: {
+            /** Data */
+            data: components["schemas"]["InstrumentInfo"][];
+        };
+        /** InstrumentInfo */
+        InstrumentInfo: {
+            /**
+             * Instrument
+             * @enum {string}
+             */
+            instrument: "fmaue" | "arat";
+            /** Title */
+            title: string;
+            /** Max Total */
+            max_total: number;
+            /**
+             * Mcid
+             * @description minimal clinically important difference, points
+             */
+            mcid: number;
+            /** Groups */
+            groups: {
+                [key: string]: string;
+            };
+            /** Group Max */
+            group_max: {
+                [key: string]: number;
+            };
+            /** Items */
+            items: components["schemas"]["ItemInfo"][];
+        };
+        /** ItemInfo */
+        ItemInfo: {
+            /** Key */
+            key: string;
+            /** Label */
+            label: string;
+            /** Allowed */
+            allowed: number[];
+            /** Group */
+            group: string;
         };
         /** LoginRequest */
         LoginRequest: {
@@ -409,7 +1035,7 @@ export interface components {
         PatientCreate: {
             /**
              * Code
-             * @description pseudonymous code, no names
+             * @description pseudonymous code, unique within the site, no names
              */
             code: string;
             /**
@@ -417,20 +1043,38 @@ export interface components {
              * @enum {string}
              */
             affected_side: "left" | "right";
+            /** Sex */
+            sex?: ("female" | "male" | "other" | "unknown") | null;
             /** Birth Year */
             birth_year?: number | null;
+            /** Dominant Side */
+            dominant_side?: ("left" | "right") | null;
+            /** Stroke Type */
+            stroke_type?: ("ischemic" | "hemorrhagic" | "unknown") | null;
             /** Stroke Date */
             stroke_date?: string | null;
+            /** Height M */
+            height_m?: number | null;
+            /** Mass Kg */
+            mass_kg?: number | null;
+            /** Upper Arm Length M */
+            upper_arm_length_m?: number | null;
+            /** Forearm Length M */
+            forearm_length_m?: number | null;
+            /** Hand Length M */
+            hand_length_m?: number | null;
             /**
-             * Upper Arm Length M
-             * @default 0.3
+             * Max Pulse Width Us
+             * @description stimulation limit for this patient, us (<= 300)
+             * @default 300
              */
-            upper_arm_length_m: number;
+            max_pulse_width_us: number;
             /**
-             * Forearm Length M
-             * @default 0.27
+             * Notes
+             * @description clinical notes; no names
+             * @default
              */
-            forearm_length_m: number;
+            notes: string;
         };
         /** PatientList */
         PatientList: {
@@ -443,21 +1087,50 @@ export interface components {
         PatientRead: {
             /** Id */
             id: number;
+            /** Site Id */
+            site_id: number;
             /** Code */
             code: string;
+            /** Sex */
+            sex: ("female" | "male" | "other" | "unknown") | null;
+            /** Birth Year */
+            birth_year: number | null;
             /**
              * Affected Side
              * @enum {string}
              */
             affected_side: "left" | "right";
-            /** Birth Year */
-            birth_year: number | null;
+            /** Dominant Side */
+            dominant_side: ("left" | "right") | null;
+            /** Stroke Type */
+            stroke_type: ("ischemic" | "hemorrhagic" | "unknown") | null;
             /** Stroke Date */
             stroke_date: string | null;
+            /** Height M */
+            height_m: number | null;
+            /** Mass Kg */
+            mass_kg: number | null;
             /** Upper Arm Length M */
             upper_arm_length_m: number;
             /** Forearm Length M */
             forearm_length_m: number;
+            /** Hand Length M */
+            hand_length_m: number;
+            /** Upper Arm Estimated */
+            upper_arm_estimated: boolean;
+            /** Forearm Estimated */
+            forearm_estimated: boolean;
+            /** Hand Estimated */
+            hand_estimated: boolean;
+            /** Max Pulse Width Us */
+            max_pulse_width_us: number;
+            /**
+             * Notes
+             * @description null for researchers (pseudonymised view)
+             */
+            notes: string | null;
+            /** Archived At */
+            archived_at: string | null;
             /**
              * Created At
              * Format: date-time
@@ -468,14 +1141,30 @@ export interface components {
         PatientUpdate: {
             /** Affected Side */
             affected_side?: ("left" | "right") | null;
+            /** Sex */
+            sex?: ("female" | "male" | "other" | "unknown") | null;
             /** Birth Year */
             birth_year?: number | null;
+            /** Dominant Side */
+            dominant_side?: ("left" | "right") | null;
+            /** Stroke Type */
+            stroke_type?: ("ischemic" | "hemorrhagic" | "unknown") | null;
             /** Stroke Date */
             stroke_date?: string | null;
+            /** Height M */
+            height_m?: number | null;
+            /** Mass Kg */
+            mass_kg?: number | null;
             /** Upper Arm Length M */
             upper_arm_length_m?: number | null;
             /** Forearm Length M */
             forearm_length_m?: number | null;
+            /** Hand Length M */
+            hand_length_m?: number | null;
+            /** Max Pulse Width Us */
+            max_pulse_width_us?: number | null;
+            /** Notes */
+            notes?: string | null;
         };
         /** ProtocolCatalog */
         ProtocolCatalog: {
@@ -575,6 +1264,39 @@ export interface components {
             /** Detail */
             detail: string | null;
         };
+        /** SiteCreate */
+        SiteCreate: {
+            /** Code */
+            code: string;
+            /** Name */
+            name: string;
+        };
+        /** SiteList */
+        SiteList: {
+            /** Data */
+            data: components["schemas"]["SiteRead"][];
+            /** Count */
+            count: number;
+        };
+        /** SiteRead */
+        SiteRead: {
+            /** Id */
+            id: number;
+            /** Code */
+            code: string;
+            /** Name */
+            name: string;
+            /**
+             * Created At
+             * Format: date-time
+             */
+            created_at: string;
+        };
+        /** SiteUpdate */
+        SiteUpdate: {
+            /** Name */
+            name: string;
+        };
         /** TrialList */
         TrialList: {
             /** Data */
@@ -645,6 +1367,55 @@ export interface components {
                 [key: string]: number[];
             };
         };
+        /** UserAdminRead */
+        UserAdminRead: {
+            /** Id */
+            id: number;
+            /** Email */
+            email: string;
+            /**
+             * Role
+             * @enum {string}
+             */
+            role: "admin" | "therapist" | "researcher";
+            /** Site Id */
+            site_id: number;
+            /** Is Active */
+            is_active: boolean;
+            /**
+             * Created At
+             * Format: date-time
+             */
+            created_at: string;
+            /**
+             * Granted Site Ids
+             * @description researchers: sites they may read
+             */
+            granted_site_ids: number[];
+        };
+        /** UserCreate */
+        UserCreate: {
+            /** Email */
+            email: string;
+            /** Password */
+            password: string;
+            /**
+             * Role
+             * @enum {string}
+             */
+            role: "admin" | "therapist" | "researcher";
+            /** Site Id */
+            site_id: number;
+            /** Granted Site Ids */
+            granted_site_ids?: number[];
+        };
+        /** UserList */
+        UserList: {
+            /** Data */
+            data: components["schemas"]["UserAdminRead"][];
+            /** Count */
+            count: number;
+        };
         /** UserRead */
         UserRead: {
             /** Id */
@@ -656,11 +1427,28 @@ export interface components {
              * @enum {string}
              */
             role: "admin" | "therapist" | "researcher";
+            /** Site Id */
+            site_id: number;
+            /** Is Active */
+            is_active: boolean;
             /**
              * Created At
              * Format: date-time
              */
             created_at: string;
+        };
+        /** UserUpdate */
+        UserUpdate: {
+            /** Role */
+            role?: ("admin" | "therapist" | "researcher") | null;
+            /** Site Id */
+            site_id?: number | null;
+            /** Is Active */
+            is_active?: boolean | null;
+            /** Password */
+            password?: string | null;
+            /** Granted Site Ids */
+            granted_site_ids?: number[] | null;
         };
         /** ValidationError */
         ValidationError: {
@@ -674,6 +1462,61 @@ export interface components {
             input?: unknown;
             /** Context */
             ctx?: Record<string, never>;
+        };
+        /** VersionList */
+        VersionList: {
+            /** Data */
+            data: components["schemas"]["VersionRead"][];
+            /** Count */
+            count: number;
+        };
+        /** VersionRead */
+        VersionRead: {
+            /** Version */
+            version: number;
+            /**
+             * Assessed On
+             * Format: date
+             */
+            assessed_on: string;
+            /** Assessor */
+            assessor: string;
+            /**
+             * Phase
+             * @enum {string}
+             */
+            phase: "baseline" | "interim" | "discharge" | "follow_up";
+            /**
+             * Arm
+             * @enum {string}
+             */
+            arm: "left" | "right";
+            /** Items */
+            items: {
+                [key: string]: number;
+            };
+            /** Subtotals */
+            subtotals: {
+                [key: string]: number;
+            };
+            /** Total */
+            total: number;
+            /** Notes */
+            notes: string | null;
+            /** Reason */
+            reason: string;
+            /**
+             * Changed At
+             * Format: date-time
+             */
+            changed_at: string;
+            /** Changed By Email */
+            changed_by_email: string | null;
+            /**
+             * Changes
+             * @description what differs from the previous version
+             */
+            changes: components["schemas"]["Change"][];
         };
     };
     responses: never;
@@ -737,6 +1580,13 @@ export interface operations {
                     "application/json": components["schemas"]["HTTPValidationError"];
                 };
             };
+            /** @description too many failed logins; see Retry-After */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
         };
     };
     logout_api_auth_logout_post: {
@@ -780,7 +1630,12 @@ export interface operations {
     list_patients_api_patients_get: {
         parameters: {
             query?: {
+                /** @description part of the code */
                 q?: string | null;
+                site_id?: number | null;
+                affected_side?: ("left" | "right") | null;
+                /** @description null: both */
+                archived?: boolean | null;
                 limit?: number;
                 offset?: number;
             };
@@ -812,7 +1667,10 @@ export interface operations {
     };
     create_patient_api_patients_post: {
         parameters: {
-            query?: never;
+            query?: {
+                /** @description admins: the site; default your own */
+                site_id?: number | null;
+            };
             header?: never;
             path?: never;
             cookie?: never;
@@ -888,6 +1746,37 @@ export interface operations {
                 "application/json": components["schemas"]["PatientUpdate"];
             };
         };
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["PatientRead"];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    archive_patient_api_patients__patient_id__archive_post: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                patient_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
         responses: {
             /** @description Successful Response */
             200: {
@@ -1173,6 +2062,685 @@ export interface operations {
                 };
                 content: {
                     "application/json": components["schemas"]["MuscleModelList"];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    list_instruments_api_instruments_get: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["InstrumentCatalog"];
+                };
+            };
+        };
+    };
+    list_assessments_api_patients__patient_id__assessments_get: {
+        parameters: {
+            query?: {
+                instrument?: ("fmaue" | "arat") | null;
+                phase?: ("baseline" | "interim" | "discharge" | "follow_up") | null;
+            };
+            header?: never;
+            path: {
+                patient_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["AssessmentList"];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    create_assessment_api_patients__patient_id__assessments_post: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                patient_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody: {
+            content: {
+                "application/json": components["schemas"]["AssessmentCreate"];
+            };
+        };
+        responses: {
+            /** @description Successful Response */
+            201: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["AssessmentRead"];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    get_assessment_api_assessments__assessment_id__get: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                assessment_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["AssessmentRead"];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    correct_assessment_api_assessments__assessment_id__put: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                assessment_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody: {
+            content: {
+                "application/json": components["schemas"]["AssessmentCorrection"];
+            };
+        };
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["AssessmentRead"];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    list_versions_api_assessments__assessment_id__versions_get: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                assessment_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["VersionList"];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    list_sites_api_sites_get: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["SiteList"];
+                };
+            };
+        };
+    };
+    create_site_api_sites_post: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        requestBody: {
+            content: {
+                "application/json": components["schemas"]["SiteCreate"];
+            };
+        };
+        responses: {
+            /** @description Successful Response */
+            201: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["SiteRead"];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    update_site_api_sites__site_id__patch: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                site_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody: {
+            content: {
+                "application/json": components["schemas"]["SiteUpdate"];
+            };
+        };
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["SiteRead"];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    list_users_api_users_get: {
+        parameters: {
+            query?: {
+                site_id?: number | null;
+                limit?: number;
+                offset?: number;
+            };
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["UserList"];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    create_user_api_users_post: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        requestBody: {
+            content: {
+                "application/json": components["schemas"]["UserCreate"];
+            };
+        };
+        responses: {
+            /** @description Successful Response */
+            201: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["UserAdminRead"];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    update_user_api_users__user_id__patch: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                user_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody: {
+            content: {
+                "application/json": components["schemas"]["UserUpdate"];
+            };
+        };
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["UserAdminRead"];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    list_audit_api_audit_get: {
+        parameters: {
+            query?: {
+                user_id?: number | null;
+                action?: ("create" | "update" | "archive" | "login" | "login_failed" | "logout" | "export" | "session_control" | "permission_denied") | null;
+                object_type?: string | null;
+                object_id?: string | null;
+                /** @description inclusive, ISO 8601 with zone */
+                since?: string | null;
+                /** @description exclusive, ISO 8601 with zone */
+                until?: string | null;
+                limit?: number;
+                offset?: number;
+            };
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["AuditList"];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    patient_report_api_patients__patient_id__report_pdf_get: {
+        parameters: {
+            query?: {
+                /** @description first day included (YYYY-MM-DD) */
+                since?: string | null;
+                /** @description last day included (YYYY-MM-DD) */
+                until?: string | null;
+                /** @description for adherence; default: sessions created */
+                planned_sessions?: number | null;
+            };
+            header?: never;
+            path: {
+                patient_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description the report */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/pdf": unknown;
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    patient_trials_csv_api_patients__patient_id__trials_csv_get: {
+        parameters: {
+            query?: {
+                /** @description first day included (YYYY-MM-DD) */
+                since?: string | null;
+                /** @description last day included (YYYY-MM-DD) */
+                until?: string | null;
+            };
+            header?: never;
+            path: {
+                patient_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description CSV, units in the header */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "text/csv": unknown;
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    session_trials_csv_api_sessions__session_id__trials_csv_get: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                session_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description CSV, units in the header */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "text/csv": unknown;
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    trial_samples_csv_api_sessions__session_id__trials__index__samples_csv_get: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                index: number;
+                session_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description CSV, units in the header */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "text/csv": unknown;
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    patient_fhir_api_patients__patient_id__fhir_get: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                patient_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description FHIR R4 Bundle */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/fhir+json": unknown;
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    replay_page_api_sessions__session_id__trials__index__replay__get: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                index: number;
+                session_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "text/html": string;
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    replay_recording_api_sessions__session_id__trials__index__replay_recording_viser_get: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                index: number;
+                session_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/octet-stream": unknown;
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    replay_download_api_sessions__session_id__trials__index__replay_html_get: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                index: number;
+                session_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description plays offline */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "text/html": unknown;
                 };
             };
             /** @description Validation Error */

@@ -29,6 +29,8 @@ export default function PatientCreateForm() {
       stroke_date: strokeDate === "" ? null : strokeDate,
       upper_arm_length_m: upperArm.trim() === "" ? Number(DEFAULT_UPPER_ARM) : Number(upperArm),
       forearm_length_m: forearm.trim() === "" ? Number(DEFAULT_FOREARM) : Number(forearm),
+      max_pulse_width_us: 300, // the server default (the ceiling)
+      notes: "",
     };
     create.mutate(body, { onSuccess: (p) => navigate(`/patients/${p.id}`) });
   };

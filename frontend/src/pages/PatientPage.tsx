@@ -1,5 +1,6 @@
 import { Link, useParams } from "react-router-dom";
 import { usePatient, usePatientSessions } from "../api/queries";
+import ExportsPanel from "../components/ExportsPanel";
 import SessionsTable from "../components/SessionsTable";
 import StartSessionForm from "../components/StartSessionForm";
 import { fmtDateTime, parseId } from "../format";
@@ -58,6 +59,7 @@ export default function PatientPage() {
           </div>
         </dl>
       </section>
+      <ExportsPanel patientId={p.id} />
       <section className="card" aria-labelledby="sessions-title">
         <h2 id="sessions-title">Sessions</h2>
         {sessions.isError && (

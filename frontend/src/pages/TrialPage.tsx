@@ -3,6 +3,7 @@
 import { Link, useParams } from "react-router-dom";
 import { useSession, useTrialSamples, useTrials, type TrialSamples } from "../api/queries";
 import LineChart from "../components/LineChart";
+import ReplayPanel from "../components/ReplayPanel";
 import { fmtNum, parseId } from "../format";
 import { stationViews } from "../stations";
 
@@ -102,6 +103,7 @@ function TrialBody({ sessionId, index }: { sessionId: number; index: number }) {
         </section>
       )}
       {samples.data && <SampleCharts samples={samples.data} />}
+      <ReplayPanel sessionId={sessionId} index={index} />
     </div>
   );
 }

@@ -1,0 +1,58 @@
+// Download and replay URLs of the export routes (issue 7). Downloads are plain GET links
+// (the session cookie carries the login); each path is checked against the OpenAPI
+// schema, so a renamed route fails the build here rather than at a click.
+import type { paths } from "./schema";
+
+type Path = keyof paths;
+
+function fill<P extends Path>(path: P, params: Record<string, number>, query?: URLSearchParams) {
+  let url: string = path;
+  for (const [name, value] of Object.entries(params)) {
+    url = url.replace(`{${name}}`, encodeURIComponent(String(value)));
+  }
+  const q = query?.toString();
+  return q ? `${url}?${q}` : url;
+}
+
+export interface DateRange {
+  since?: string; // YYYY-MM-DD
+  until?: string;
+}
+
+function rangeQuery(range: DateRange): URLSearchParams {
+  const q = new URLSearchParams();
+  if (range.since) q.set("since", range.since);
+  if (range.until) q.set("until", range.until);
+  return q;
+}
+
+export const exportUrls = {
+  reportPdf: (patientId: number, range: DateRange = {}) =>
+    fill("/api/patients/{patient_id}/report.pdf", { patient_id: patientId }, rangeQuery(range)),
+  patientTrialsCsv: (patientId: number, range: DateRange = {}) =>
+    fill("/api/patients/{patient_id}/trials.csv", { patient_id: patientId }, rangeQuery(range)),
+  fhirBundle: (patientId: number) => fill("/api/patients/{patient_id}/fhir", { patient_id: patientId }),
+  sessionTrialsCsv: (sessionId: number) =>
+    fill("/api/sessions/{session_id}/trials.csv", { session_id: sessionId }),
+  trialSamplesCsv: (sessionId: number, index: number) =>
+    fill("/api/sessions/{session_id}/trials/{index}/samples.csv", { session_id: sessionId, index }),
+  /** viser's client page playing the trial's recording (for an iframe). */
+  replayPlayer: (sessionId: number, index: number) => {
+    const recording = fill("/api/sessions/{session_id}/trials/{index}/replay/recording.viser", {
+      session_id: sessionId,
+      index,
+    });
+    const page = fill("/api/sessions/{session_id}/trials/{index}/replay/", {
+      session_id: sessionId,
+      index,
+    });
+    return `${page}?playbackPath=${encodeURIComponent(recording)}`;
+  },
+  replayRecording: (sessionId: number, index: number) =>
+    fill("/api/sessions/{session_id}/trials/{index}/replay/recording.viser", {
+      session_id: sessionId,
+      index,
+    }),
+  replayHtml: (sessionId: number, index: number) =>
+    fill("/api/sessions/{session_id}/trials/{index}/replay.html", { session_id: sessionId, index }),
+};
