@@ -8,7 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from tests.conftest import require
+from backend.launch import ROOT
+from tests.conftest import ADMIN_EMAIL, ADMIN_PASSWORD, Server, require, wait_for
 from tests.e2e.test_dashboard import CHROMIUM, CHROMIUM_FLAGS
 
 pytestmark = pytest.mark.e2e
@@ -61,5 +62,71 @@ def test_downloaded_replay_plays_offline_with_a_scrub_bar(tmp_path: Path) -> Non
             page.wait_for_timeout(2500)
             shot = page.screenshot(timeout=90_000, path=str(tmp_path / "replay.png"))
             assert len(set(shot[::97])) > 20  # the arm is drawn, not a blank page
+        finally:
+            ctx.close()
+
+
+def test_trial_replay_plays_in_the_dashboard(server: Server, tmp_path: Path) -> None:
+    """A batch trial run by the real worker plays back from the trial page's replay panel."""
+    require("chromium", os.path.exists(CHROMIUM), f"{CHROMIUM} is not installed")
+    require(
+        "dashboard",
+        (ROOT / "backend/static/index.html").exists(),
+        "the dashboard is not built (make ui)",
+    )
+    from playwright.sync_api import sync_playwright
+
+    c = server.client()
+    pid = c.post("/api/patients", json={"code": "E2E-REPLAY", "affected_side": "right"})
+    assert pid.status_code == 201, pid.text
+    r = c.post(
+        "/api/sessions",
+        json={
+            "patient_id": pid.json()["id"],
+            "kind": "exo3d_fes",
+            "pacing": "batch",
+            "protocol": {"trials": 1, "movement_s": 3.0, "padding_s": 0.5},
+        },
+    )
+    assert r.status_code == 201, r.text
+    sid = r.json()["id"]
+    wait_for(
+        lambda: c.get(f"/api/sessions/{sid}").json()["status"] in ("completed", "failed"),
+        timeout=300,
+        what="the replay session to finish",
+    )
+    assert c.get(f"/api/sessions/{sid}").json()["status"] == "completed"
+    with sync_playwright() as pw, tempfile.TemporaryDirectory() as profile:
+        ctx = pw.chromium.launch_persistent_context(
+            profile,
+            executable_path=CHROMIUM,
+            headless=True,
+            args=CHROMIUM_FLAGS,
+            viewport={"width": 1300, "height": 1000},
+            accept_downloads=True,
+        )
+        try:
+            page = ctx.new_page()
+            page.set_default_timeout(90_000)
+            page.goto(server.base_url + "/")
+            page.get_by_test_id("login-email").fill(ADMIN_EMAIL)
+            page.get_by_test_id("login-password").fill(ADMIN_PASSWORD)
+            page.get_by_test_id("login-submit").click()
+            page.wait_for_url(lambda url: "/login" not in url)
+            page.goto(f"{server.base_url}/sessions/{sid}/trials/0")
+            page.get_by_test_id("replay-play").click()
+            frame = page.frame_locator("[data-testid=replay-frame]")
+            frame.locator("canvas").first.wait_for(state="visible")
+            frame.locator("input[type=range], [role=slider]").first.wait_for(state="attached")
+            page.wait_for_timeout(2500)
+            shot = page.get_by_test_id("replay-frame").screenshot(
+                timeout=90_000, path=str(tmp_path / "replay-panel.png")
+            )
+            assert len(set(shot[::97])) > 20
+            with page.expect_download() as download:
+                page.get_by_test_id("replay-download").click()
+            saved = tmp_path / "downloaded.html"
+            download.value.save_as(saved)
+            assert "__VISER_EMBED_DATA__" in saved.read_text()
         finally:
             ctx.close()
