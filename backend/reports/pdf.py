@@ -344,6 +344,12 @@ def _stimulation_trend(h: History) -> list[Flowable]:
     s = [x for x in h.sessions if x.trials]
     if not s:
         return []
+    if all(x.peak_pulse_width_us is None for x in s):
+        kinds = ", ".join(sorted({x.kind for x in s}))
+        return [
+            Paragraph("Stimulation across sessions", H2),
+            Paragraph(f"No stimulation recorded: the station ({kinds}) applies none.", BODY),
+        ]
     nums = [x.number for x in s]
     fig, ax = _figure(8.5, 6.0)
     ax.plot(nums, [x.mean_pulse_width_us for x in s], "o-", color=ACCENT, ms=3, lw=1.2)
@@ -418,17 +424,21 @@ def _convergence(h: History) -> list[Flowable]:
             ]
         )
     table = _table(rows, [0.7 * cm, 1.1 * cm, 1.5 * cm, 1.5 * cm, 1.5 * cm, 1.6 * cm])
+    learns = any(k.startswith("ilc") or k == "algorithm" for x in s for k in x.protocol)
+    note = (
+        "Each line is one session's assisted trials: the iterative learning controller "
+        "lowers the error from trial to trial."
+        if learns
+        else "Each line is one session's training trials (this station has no learning "
+        "controller: changes come from the patient)."
+    )
+    title = "Assisted error by trial (ILC convergence)" if learns else "Error by trial"
     return [
         KeepTogether(
             [
-                Paragraph("Assisted error by trial (ILC convergence)", H2),
+                Paragraph(title, H2),
                 _side_by_side(_image(fig, 8.5, 6.5), table, 8.7 * cm),
-                Paragraph(
-                    "Each line is one session's assisted trials: the iterative learning "
-                    "controller lowers the error from trial to trial. Every trial's value is "
-                    "in the appendix.",
-                    SMALL,
-                ),
+                Paragraph(note + " Every trial's value is in the appendix.", SMALL),
             ]
         )
     ]
