@@ -374,6 +374,13 @@ class Exo3dFesStation(Station):
         i = min(self._i, self._n - 1)
         return np.array(self.reference.hand[i], dtype=np.float64)
 
+    def pose_from_samples(self, samples: dict[str, FloatArray], i: int) -> list[BodyPose]:
+        """Poses from the stored ``q_*`` columns at sample ``i`` (forward kinematics only)."""
+        for k, j in enumerate(JOINT_NAMES):
+            self.data.qpos[self._qidx[k]] = samples[f"q_{j}"][i]
+        mujoco.mj_kinematics(self.model, self.data)
+        return self.body_poses()
+
     def hand_error_m(self) -> float:
         """Current distance from the hand centre to the reference sphere, m."""
         return float(np.linalg.norm(self.data.body("hand").xpos - self.reference_position()))
