@@ -16,6 +16,7 @@ from sqlalchemy.orm import Session
 from backend.auth.models import ROLES, AuthToken, User
 from backend.auth.schemas import UserCreate, UserUpdate
 from backend.db import utcnow
+from backend.errors import unprocessable
 from backend.sites.models import DEFAULT_SITE_CODE, Site, SiteGrant
 
 _hasher = PasswordHasher()
@@ -163,13 +164,9 @@ def _set_grants(db: Session, user: User, site_ids: list[int]) -> None:
     wanted = set(site_ids)
     missing = sorted(s for s in wanted if db.get(Site, s) is None)
     if missing:
-        raise HTTPException(
-            status.HTTP_422_UNPROCESSABLE_CONTENT, f"granted_site_ids: no site {missing}"
-        )
+        raise unprocessable("body", "granted_site_ids", msg=f"no site {missing}")
     if wanted and user.role != "researcher":
-        raise HTTPException(
-            status.HTTP_422_UNPROCESSABLE_CONTENT, "granted_site_ids: only researchers get grants"
-        )
+        raise unprocessable("body", "granted_site_ids", msg="only researchers get grants")
     db.execute(delete(SiteGrant).where(SiteGrant.user_id == user.id))
     for s in sorted(wanted):
         db.add(SiteGrant(user_id=user.id, site_id=s))
@@ -189,8 +186,10 @@ def create_user_audited(*, db: Session, body: UserCreate, by: User | None) -> Us
         )
     except ValueError as exc:
         db.rollback()
-        code = status.HTTP_409_CONFLICT if "exists" in str(exc) else 422
-        raise HTTPException(code, str(exc)) from None
+        if "exists" in str(exc):
+            raise HTTPException(status.HTTP_409_CONFLICT, str(exc)) from None
+        field = "site_id" if "site" in str(exc) else "body"
+        raise unprocessable("body", field, msg=str(exc)) from None
     _set_grants(db, user, body.granted_site_ids)
     db.flush()
     audit.commit_with(
@@ -214,11 +213,11 @@ def update_user_audited(*, db: Session, user: User, body: UserUpdate, by: User) 
     for name in ("role", "is_active"):
         if name in values:
             if values[name] is None:
-                raise HTTPException(422, f"{name} cannot be null")
+                raise unprocessable("body", name, msg=f"{name} cannot be null")
             setattr(user, name, values[name])
     if "site_id" in values:
         if values["site_id"] is None or db.get(Site, values["site_id"]) is None:
-            raise HTTPException(422, f"site_id: no site {values['site_id']}")
+            raise unprocessable("body", "site_id", msg=f"no site {values['site_id']}")
         user.site_id = values["site_id"]
     if values.get("password") is not None:
         user.password_hash = _hasher.hash(values["password"])

@@ -11,6 +11,7 @@ from sqlalchemy.orm import Session
 from backend.audit import service as audit
 from backend.auth.models import User
 from backend.db import utcnow
+from backend.errors import unprocessable
 from backend.patients.models import Patient
 from backend.patients.schemas import PatientCreate, PatientRead, PatientUpdate
 from backend.sites.models import Site
@@ -137,7 +138,7 @@ def update(*, db: Session, patient: Patient, body: PatientUpdate, by: User) -> P
     }
     for name, value in changes.items():
         if value is None and name in _NOT_NULL:
-            raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, f"{name} cannot be null")
+            raise unprocessable("body", name, msg=f"{name} cannot be null")
         segment = name.removesuffix("_length_m")
         if segment in SEGMENT_RATIOS:
             measured[segment] = value  # null: derive it again
