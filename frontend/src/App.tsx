@@ -4,6 +4,9 @@ import LoginPage from "./pages/LoginPage";
 import PatientsPage from "./pages/PatientsPage";
 import PatientPage from "./pages/PatientPage";
 import SessionPage from "./pages/SessionPage";
+import AssessmentPage from "./pages/AssessmentPage";
+import AdminPage from "./pages/AdminPage";
+import AuditPage from "./pages/AuditPage";
 import TrialPage from "./pages/TrialPage";
 
 function NotFound() {
@@ -26,6 +29,9 @@ export default function App() {
         <Route path="patients" element={<PatientsPage />} />
         <Route path="patients/:id" element={<PatientPage />} />
         <Route path="sessions/:id" element={<SessionPage />} />
+        <Route path="assessments/:id" element={<AssessmentPage />} />
+        <Route path="admin" element={<AdminPage />} />
+        <Route path="audit" element={<AuditPage />} />
         <Route path="sessions/:id/trials/:index" element={<TrialPage />} />
         <Route path="index.html" element={<Navigate to="/" replace />} />
         <Route path="*" element={<NotFound />} />

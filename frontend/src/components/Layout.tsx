@@ -10,6 +10,8 @@ function TopBar({ email, role }: { email: string; role: string }) {
       </Link>
       <nav aria-label="Main">
         <NavLink to="/patients">Patients</NavLink>
+        {role === "admin" && <NavLink to="/admin" data-testid="nav-admin">Users &amp; sites</NavLink>}
+        {role === "admin" && <NavLink to="/audit" data-testid="nav-audit">Audit</NavLink>}
       </nav>
       <div className="user" aria-label="Signed-in user">
         <span data-testid="user-email">{email}</span>

@@ -2,6 +2,7 @@ import { Link, useParams } from "react-router-dom";
 import { usePatient, usePatientSessions } from "../api/queries";
 import ExportsPanel from "../components/ExportsPanel";
 import SessionsTable from "../components/SessionsTable";
+import ClinicalPanel from "../components/clinical/ClinicalPanel";
 import StartSessionForm from "../components/StartSessionForm";
 import { fmtDateTime, parseId } from "../format";
 
@@ -47,18 +48,55 @@ export default function PatientPage() {
           </div>
           <div>
             <dt>Upper arm</dt>
-            <dd>{p.upper_arm_length_m.toFixed(3)} m</dd>
+            <dd>
+              {p.upper_arm_length_m.toFixed(3)} m{p.upper_arm_estimated ? " (estimated)" : ""}
+            </dd>
           </div>
           <div>
             <dt>Forearm</dt>
-            <dd>{p.forearm_length_m.toFixed(3)} m</dd>
+            <dd>
+              {p.forearm_length_m.toFixed(3)} m{p.forearm_estimated ? " (estimated)" : ""}
+            </dd>
+          </div>
+          <div>
+            <dt>Hand</dt>
+            <dd>{p.hand_length_m.toFixed(3)} m{p.hand_estimated ? " (estimated)" : ""}</dd>
+          </div>
+          <div>
+            <dt>Sex</dt>
+            <dd>{p.sex ?? "—"}</dd>
+          </div>
+          <div>
+            <dt>Dominant side</dt>
+            <dd>{p.dominant_side ?? "—"}</dd>
+          </div>
+          <div>
+            <dt>Stroke type</dt>
+            <dd>{p.stroke_type ?? "—"}</dd>
+          </div>
+          <div>
+            <dt>Height / mass</dt>
+            <dd>
+              {p.height_m ? `${p.height_m} m` : "—"} / {p.mass_kg ? `${p.mass_kg} kg` : "—"}
+            </dd>
+          </div>
+          <div>
+            <dt>Max pulse width</dt>
+            <dd data-testid="patient-max-pw">{p.max_pulse_width_us} µs</dd>
           </div>
           <div>
             <dt>Registered</dt>
             <dd>{fmtDateTime(p.created_at)}</dd>
           </div>
         </dl>
+        {p.notes ? (
+          <p className="notes" data-testid="patient-notes">
+            {p.notes}
+          </p>
+        ) : null}
+        {p.archived_at ? <p className="hint">Archived {fmtDateTime(p.archived_at)}</p> : null}
       </section>
+      <ClinicalPanel patient={p} />
       <ExportsPanel patientId={p.id} />
       <section className="card" aria-labelledby="sessions-title">
         <h2 id="sessions-title">Sessions</h2>

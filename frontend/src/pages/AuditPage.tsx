@@ -1,0 +1,53 @@
+import { useState } from "react";
+import { useAudit, type AuditFilters } from "../api/clinical";
+import { fmtDateTime } from "../format";
+
+const ACTIONS = ["", "create", "update", "archive", "login", "login_failed", "logout", "export", "session_control", "permission_denied"];
+
+/** Admins: the audit trail, filtered and paginated (newest first). */
+export default function AuditPage() {
+  const [filters, setFilters] = useState<AuditFilters>({ offset: 0 });
+  const audit = useAudit(filters);
+  const set = (patch: Partial<AuditFilters>) => setFilters((f) => ({ ...f, ...patch, offset: 0 }));
+  const count = audit.data?.count ?? 0;
+  return (
+    <section className="card stack">
+      <h1>Audit trail</h1>
+      <div className="row">
+        <label>Action
+          <select value={filters.action ?? ""} onChange={(e) => set({ action: e.target.value || undefined })} data-testid="audit-action">
+            {ACTIONS.map((a) => <option key={a} value={a}>{a || "any"}</option>)}
+          </select>
+        </label>
+        <label>Object type <input value={filters.object_type ?? ""} onChange={(e) => set({ object_type: e.target.value || undefined })} data-testid="audit-object-type" /></label>
+        <label>Object id <input value={filters.object_id ?? ""} onChange={(e) => set({ object_id: e.target.value || undefined })} data-testid="audit-object-id" /></label>
+        <label>User id <input inputMode="numeric" value={filters.user_id ?? ""} onChange={(e) => set({ user_id: Number(e.target.value) || undefined })} /></label>
+        <label>Since <input type="datetime-local" onChange={(e) => set({ since: e.target.value ? new Date(e.target.value).toISOString() : undefined })} /></label>
+        <label>Until <input type="datetime-local" onChange={(e) => set({ until: e.target.value ? new Date(e.target.value).toISOString() : undefined })} /></label>
+      </div>
+      {audit.isError && <p role="alert" className="error">{audit.error.message}</p>}
+      <table data-testid="audit-table">
+        <thead><tr><th>#</th><th>When (UTC)</th><th>Who</th><th>Action</th><th>Object</th><th>Old</th><th>New</th><th>Detail</th></tr></thead>
+        <tbody>
+          {(audit.data?.data ?? []).map((r) => (
+            <tr key={r.id}>
+              <td>{r.seq}</td>
+              <td>{fmtDateTime(r.at)}</td>
+              <td>{r.user_email ?? "—"}</td>
+              <td>{r.action}</td>
+              <td>{r.object_type} {r.object_id}</td>
+              <td><code>{r.old ? JSON.stringify(r.old) : ""}</code></td>
+              <td><code>{r.new ? JSON.stringify(r.new) : ""}</code></td>
+              <td>{r.detail}</td>
+            </tr>
+          ))}
+        </tbody>
+      </table>
+      <p>
+        {count} rows.{" "}
+        <button type="button" disabled={filters.offset === 0} onClick={() => setFilters((f) => ({ ...f, offset: Math.max(0, f.offset - 50) }))}>Newer</button>{" "}
+        <button type="button" disabled={filters.offset + 50 >= count} onClick={() => setFilters((f) => ({ ...f, offset: f.offset + 50 }))}>Older</button>
+      </p>
+    </section>
+  );
+}
