@@ -15,9 +15,12 @@ class Exo3dFesProtocol(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
 
     trials: int = Field(5, ge=1, le=100, description="Number of trials in the session.")
-    task: Literal["front", "side"] = Field(
+    task: Literal["front", "side", "between"] = Field(
         "front",
-        description="End point: maximal reach in front of the patient or to the affected side.",
+        description=(
+            "End point: maximal reach in front of the patient, to the affected side, or the "
+            "point between them (with reach_fraction 0.6/0.8/1.0: the patient's 9 references)."
+        ),
     )
     reach_fraction: float = Field(
         0.8,
@@ -32,7 +35,34 @@ class Exo3dFesProtocol(BaseModel):
         description="Duration of the reaching movement (third-order ramp), s.",
     )
     padding_s: float = Field(
-        2.0, ge=0.0, le=10.0, description="Still reference before and after the movement, s."
+        5.0, ge=0.0, le=10.0, description="Still reference before and after the movement, s."
+    )
+    algorithm: Literal["phase_lead", "newton"] = Field(
+        "phase_lead",
+        description="ILC update: phase-lead (eq. 9) or Newton-method with norm-optimal inside "
+        "(eqs. 12-19).",
+    )
+    feedback_kp: float = Field(
+        10.0, ge=0.0, le=100.0, description="PD feedback K_p on joints b and e, Nm/rad."
+    )
+    feedback_kd: float = Field(
+        2.0, ge=0.0, le=20.0, description="PD feedback K_d on joints b and e, Nm s/rad."
+    )
+    newton_q: float = Field(
+        30.0, gt=0.0, le=1e4, description="Newton ILC: norm-optimal error weight Q (times I)."
+    )
+    newton_r: float = Field(
+        1.0, gt=0.0, le=1e4, description="Newton ILC: norm-optimal input-change weight R (times I)."
+    )
+    newton_max_inner_iterations: int = Field(
+        100, ge=1, le=1000, description="Newton ILC: most norm-optimal iterations per update."
+    )
+    newton_tolerance_rad: float = Field(
+        0.005,
+        ge=0.0,
+        le=0.1,
+        description="Newton ILC: stop the inner iterations when the model's remaining RMS "
+        "error on b and e is below this, rad.",
     )
     ilc_gain: float = Field(
         1.0,
@@ -64,8 +94,31 @@ class Exo3dFesProtocol(BaseModel):
         le=1.0,
         description="Virtual patient's impairment of shoulder flexion and elbow extension, 0-1.",
     )
+    spasticity: float = Field(
+        0.2,
+        ge=0.0,
+        le=1.0,
+        description="Virtual patient's spastic stretch reflex of elbow flexors and shoulder "
+        "extensors, 0 (none) to 1.",
+    )
+    elbow_tone_nm_per_rad: float = Field(
+        4.0,
+        ge=0.0,
+        le=20.0,
+        description="Virtual patient's elbow flexor tone at impairment 1, Nm/rad.",
+    )
+    unassisted_tracking: bool = Field(
+        False,
+        description="Unassisted tracking (no FES) of four standard tasks at the start and end "
+        "of the session.",
+    )
     rest_s: float = Field(2.0, ge=0.0, le=120.0, description="Rest between trials, s.")
     seed: int = Field(0, ge=0, description="Seed of the virtual patient's randomness.")
+
+    @property
+    def planned_trials(self) -> int:
+        """Trials the session runs: the assisted ones and, if asked, 2 x 4 unassisted."""
+        return self.trials + (8 if self.unassisted_tracking else 0)
 
 
 class PlanarTask(BaseModel):

@@ -97,7 +97,66 @@ class SceneStreamer:
         add_items = getattr(station, "add_scene_items", None)
         if callable(add_items):
             add_items(scene)
+        # optional patient-view hooks (paper 003 Fig. 16): a ghost of the start
+        # pose to reset to (``start_poses()``) and a score shown after each
+        # trial (``score_text()``, None while there is none)
+        self._score: tuple[str, viser.LabelHandle] | None = None
+        self._score_position = np.array([0.0, 0.0, 1.8])
+        start_poses = getattr(station, "start_poses", None)
+        if callable(start_poses):
+            self._add_start_ghost(start_poses())
         self.update()
+
+    def _add_start_ghost(self, poses: list[BodyPose]) -> None:
+        """Translucent copies of the moving bodies at their start poses."""
+        m = self.model
+        for pose in poses:
+            b = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, pose.name)
+            if b <= 0 or m.body_weldid[b] == 0:  # static bodies need no ghost
+                continue
+            self.server.scene.add_frame(
+                f"/ghost/{pose.name}", show_axes=False, position=pose.position, wxyz=pose.wxyz
+            )
+            for g in range(m.ngeom):
+                if m.geom_bodyid[g] != b or m.geom_group[g] != 0:
+                    continue
+                size, pos, quat = m.geom_size[g], m.geom_pos[g], m.geom_quat[g]
+                path = f"/ghost/{pose.name}/geom{g}"
+                if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_SPHERE:
+                    self.server.scene.add_icosphere(
+                        path,
+                        radius=float(size[0]),
+                        color=(200, 200, 220),
+                        opacity=0.25,
+                        position=pos,
+                        wxyz=quat,
+                    )
+                elif m.geom_type[g] == mujoco.mjtGeom.mjGEOM_CAPSULE:
+                    verts, faces = capsule_mesh(float(size[0]), float(size[1]))
+                    self.server.scene.add_mesh_simple(
+                        path,
+                        verts,
+                        faces,
+                        color=(200, 200, 220),
+                        opacity=0.25,
+                        position=pos,
+                        wxyz=quat,
+                    )
+        if poses:
+            centre = np.mean([p.position for p in poses], axis=0)
+            self._score_position = centre + np.array([0.0, 0.0, 0.45])
+
+    def _update_score(self) -> None:
+        score_text = getattr(self.station, "score_text", None)
+        text = score_text() if callable(score_text) else None
+        if text is None or (self._score is not None and self._score[0] == text):
+            return
+        if self._score is not None:
+            self._score[1].remove()
+        label = self.server.scene.add_label(
+            "/score", text, position=self._score_position, font_screen_scale=1.6
+        )
+        self._score = (text, label)
 
     def _add_geom(self, path: str, g: int, *, is_hand: bool) -> None:
         m = self.model
@@ -123,8 +182,9 @@ class SceneStreamer:
             self._hand_geoms.append(handle)
 
     def update(self) -> None:
-        """Push the current body poses, reference sphere and hand colour."""
+        """Push the current body poses, reference sphere and hand colour (and the score)."""
         self.show(self.station.body_poses(), self.station.reference_position())
+        self._update_score()
 
     def show(self, poses: list[BodyPose], ref: FloatArray) -> None:
         """Push the given body poses and reference position (live ticks and replays)."""

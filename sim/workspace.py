@@ -26,7 +26,6 @@ from typing import Literal
 import mujoco
 import numpy as np
 import numpy.typing as npt
-from scipy.optimize import minimize
 
 from sim.patient import JOINT_NAMES
 from sim.plants.arm5 import HOME_POSE, JOINT_RANGES, joint_qpos_indices
@@ -127,32 +126,25 @@ def _hand(model: mujoco.MjModel, data: mujoco.MjData, q: FloatArray) -> FloatArr
     return np.array(data.body("hand").xpos, dtype=np.float64)
 
 
-def _max_reach(
-    model: mujoco.MjModel, data: mujoco.MjData, capacity: ReachCapacity, angle: float
-) -> FloatArray:
-    """Pose maximizing the horizontal reach in direction ``angle`` (0 = ahead, + affected side)."""
-    direction = np.array([np.cos(angle), -np.sin(angle)])
-    normal = np.array([np.sin(angle), np.cos(angle)])
-    shoulder = np.array(data.body("upper_arm").xpos[:2], dtype=np.float64)
-    bounds = [capacity.ranges[j] for j in JOINT_NAMES]
+def _max_reach(capacity: ReachCapacity, angle: float) -> FloatArray:
+    """Pose of the maximal horizontal reach in direction ``angle`` (0 = ahead, + affected side).
+
+    Within the capacity the hand goes furthest with the elevation plane turned
+    to the direction (a), the arm raised as close to horizontal as it can (b),
+    no axial rotation (c) and the elbow as straight as it can (e).
+    """
+    r = capacity.ranges
     home = np.array([HOME_POSE[j] for j in JOINT_NAMES])
-
-    def cost(q: FloatArray) -> float:
-        p = _hand(model, data, q)[:2] - shoulder
-        # reach along the direction; stay on the line through the shoulder; a
-        # small posture prior keeps the redundant joints c, d near neutral.
-        return float(
-            -direction @ p + 20.0 * (normal @ p) ** 2 + 1e-3 * (q[2] ** 2 + (q[3] - home[3]) ** 2)
-        )
-
-    x0 = np.array(
+    q = np.array(
         [
-            min(max(angle, lo), hi) if j == "a" else 0.5 * (lo + hi)
-            for j, (lo, hi) in zip(JOINT_NAMES, bounds, strict=True)
+            np.clip(angle, *r["a"]),
+            np.clip(0.5 * np.pi, *r["b"]),
+            np.clip(0.0, *r["c"]),
+            np.clip(home[3], *r["d"]),
+            r["e"][0],
         ]
     )
-    sol = minimize(cost, x0, method="L-BFGS-B", bounds=bounds)
-    return np.asarray(sol.x, dtype=np.float64)
+    return np.asarray(q, dtype=np.float64)
 
 
 def identify_workspace(model: mujoco.MjModel, capacity: ReachCapacity | None = None) -> Workspace:
@@ -176,8 +168,8 @@ def identify_workspace(model: mujoco.MjModel, capacity: ReachCapacity | None = N
     data = mujoco.MjData(model)
     start_q = np.array([HOME_POSE[j] for j in JOINT_NAMES])
     start_point = _hand(model, data, start_q)
-    front = _max_reach(model, data, cap, 0.0)
-    side = _max_reach(model, data, cap, cap.side_angle_rad)
+    front = _max_reach(cap, 0.0)
+    side = _max_reach(cap, cap.side_angle_rad)
     points = {"front": _hand(model, data, front), "side": _hand(model, data, side)}
     points["between"] = 0.5 * (points["front"] + points["side"])
     poses = {"front": front, "side": side, "between": 0.5 * (front + side)}

@@ -14,7 +14,7 @@ from typing import Any
 __all__ = ["STATIONS", "run"]
 
 #: station kinds with a fidelity benchmark (module ``sim.fidelity.<kind>``)
-STATIONS: list[str] = ["planar_hybrid", "planar_fes"]
+STATIONS: list[str] = ["planar_hybrid", "planar_fes", "exo3d_fes"]
 
 
 def run(station: str, **options: Any) -> dict[str, dict[str, Any]]:

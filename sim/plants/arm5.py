@@ -198,6 +198,21 @@ def _add_joint(
     joint.armature = EXO_ARMATURE
 
 
+def _add_exo_rod(
+    body: mujoco.MjsBody, name: str, start: list[float], end: list[float], radius: float = 0.012
+) -> None:
+    """A visual-only exoskeleton segment (geom group 1, no contact, no mass)."""
+    geom = body.add_geom()
+    geom.name = name
+    geom.type = mujoco.mjtGeom.mjGEOM_CAPSULE
+    geom.fromto = [*start, *end]
+    geom.size = [radius, 0.0, 0.0]
+    geom.contype = 0
+    geom.conaffinity = 0
+    geom.group = 1
+    geom.rgba = [0.55, 0.58, 0.62, 1.0]
+
+
 def _add_capsule(body: mujoco.MjsBody, name: str, length: float, radius: float) -> None:
     geom = body.add_geom()
     geom.name = name
@@ -268,6 +283,12 @@ def build_arm5(
     trunk.rgba = [0.5, 0.55, 0.65, 1.0]
 
     lu, lf = arm.upper_arm_length_m, arm.forearm_length_m
+    # exoskeleton: a post behind the shoulder and an arm over it (visual only)
+    sx, sy, sz = SHOULDER_POS
+    _add_exo_rod(thorax, "exo_post", [sx - 0.2, sy - 0.15, -0.35], [sx - 0.2, sy - 0.15, sz - 0.9])
+    _add_exo_rod(
+        thorax, "exo_boom", [sx - 0.2, sy - 0.15, sz - 0.9], [sx, sy - 0.08, sz - 1.05 + 0.1]
+    )
     upper = world.add_body()
     upper.name = "upper_arm"
     upper.pos = list(SHOULDER_POS)
@@ -280,6 +301,7 @@ def build_arm5(
     _add_joint(upper, "b", deltoid_axis(deltoid_axis_tilt))
     _add_joint(upper, "c")
     _add_capsule(upper, "upper_arm_geom", lu, 0.045)
+    _add_exo_rod(upper, "exo_upper", [0.0, -0.075, 0.0], [0.0, -0.075, -0.9 * lu])
 
     fore = upper.add_body()
     fore.name = "forearm"
@@ -291,6 +313,8 @@ def build_arm5(
     fore.gravcomp = support_fraction
     _add_joint(fore, "e")
     _add_capsule(fore, "forearm_geom", lf, 0.035)
+    _add_exo_rod(fore, "exo_forearm", [0.0, -0.065, -0.05], [0.0, -0.065, -0.95 * lf])
+    _add_exo_rod(fore, "exo_cuff", [0.0, -0.065, -0.6 * lf], [0.0, 0.04, -0.6 * lf], 0.01)
 
     hand = fore.add_body()
     hand.name = "hand"

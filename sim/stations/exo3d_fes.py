@@ -1,63 +1,104 @@
 """Station ``exo3d_fes``: 5-DOF arm in an unweighing exoskeleton with FES (paper 003, 3-D).
 
+The plant (:mod:`sim.plants.arm5`, eq. 11) is the "true" patient: its
+Hammerstein muscles (anterior deltoid on joint b, triceps on joint e; IRC, LAD
+with delay, ``F_m`` and fatigue), its anterior deltoid axis, spastic reflexes and
+voluntary effort differ from what the controller knows. The controller knows
+the *identified* model: muscle parameters with identification error, the
+deltoid axis fitted from elbow positions under deltoid stimulation
+(:meth:`Exo3dFesStation.identify_deltoid_axis`), nominal patient effort.
+
 Per control period (40 Hz, the stimulation pulse rate) the station
 
-1. reads the joint angles (with resolver noise) from the plant of eq. (11);
-2. runs PD feedback on joints b and e around the ILC-modified reference
-   ``v_k`` (the serial arrangement of paper 003, Fig. 18: the ILC output is the
-   reference of the feedback loop, so the learning acts on the closed loop
-   ``P = CG / (1 + CG)``): ``tau* = K_p (v - q) + K_d (v' - q')``;
-3. turns the desired torque into pulse width through the inverse recruitment
-   curve of each muscle (anterior deltoid on b, triceps on e, which can only
-   extend), lets the safety supervisor clip it to the patient's maximum, and
-   drives the Hammerstein muscles;
-4. sets the virtual patient's voluntary drive on all joints (its stiffness and
-   damping act inside the physics, see ``sim.plants.arm5``) and advances the
-   physics one period (``mj_step(..., nstep=10)``).
+1. reads the joint angles (with resolver noise) and rates;
+2. runs PD feedback on joints b and e around the ILC input ``v_k`` (the serial
+   arrangement of paper 003, Fig. 18: the ILC output is the reference of the
+   feedback loop): ``tau* = K_p (v - q) + K_d (q*' - q')``;
+3. turns the desired torque into pulse width through the *identified* inverse
+   recruitment curve of each muscle (the triceps can only extend), lets the
+   safety supervisor clip it to the patient's maximum, and drives the true
+   Hammerstein muscles;
+4. applies the spastic stretch reflexes, sets the virtual patient's voluntary
+   drive on all joints (enough on a, c, d to do the task; impaired on b, e) and
+   advances the physics one period.
 
-After each trial the phase-lead law (eq. 9) with the mask ``diag{0,1,0,0,1}``
-updates ``v``: ``v_{k+1}(t) = v_k(t) + L e_k(t + lambda)``, ``e_k = q* - q_k``.
+After each trial the ILC updates ``v`` (only b and e: mask ``diag{0,1,0,0,1}``):
+
+- ``phase_lead``: eq. (9), ``v_{k+1}(t) = v_k(t) + L e_k(t + lambda)``;
+- ``newton``: eqs. (12)-(19): the closed loop (12) of the identified model
+  (:class:`sim.stations.exo3d_loop.Exo3dClosedLoop`) is linearized along the
+  recorded trial (16)-(17) and ``e_k = g'(v_k) dv`` (18) is solved by
+  norm-optimal ILC (19) on it (:class:`sim.ilc_newton.NewtonILC`).
 """
 
 from __future__ import annotations
 
 import threading
+import time
 
 import mujoco
 import numpy as np
 
 from sim.ilc import PhaseLead
-from sim.muscle import HammersteinMuscle
+from sim.ilc_newton import NewtonILC
+from sim.muscle import FatigueModel, ForceLengthVelocity, HammersteinMuscle, SpasticReflex
 from sim.patient import JOINT_NAMES, ArmAnthropometrics, VirtualPatient
 from sim.plants.arm5 import (
     FES_ACTUATORS,
+    HOME_POSE,
     VOLUNTARY_ACTUATORS,
     build_arm5,
+    deltoid_axis,
     joint_dof_indices,
     joint_qpos_indices,
     set_voluntary_impedance,
+    spring_support_fraction,
 )
 from sim.protocol import Exo3dFesProtocol
 from sim.safety import SafetyLimits, SafetySupervisor
 from sim.station import BodyPose, FloatArray, SafetyEvent, Station, Tick, TrialResult
-from sim.trajectories import reach_reference
+from sim.stations.exo3d_loop import Exo3dClosedLoop, MuscleModel
+from sim.trajectories import ReachReference, reach_reference
+from sim.workspace import (
+    DeltoidAxisFit,
+    ReachCapacity,
+    fit_deltoid_axis,
+    identify_workspace,
+    tilt_from_axis,
+)
 
-__all__ = ["Exo3dFesStation", "run_batch"]
+__all__ = ["Exo3dFesStation", "run_batch", "run_trial"]
 
 CONTROL_PERIOD_S = 0.025
 #: Peak stimulated torques, Nm (defaults; paper 003 gives no figure).
 DELTOID_PEAK_TORQUE_NM = 10.0
 TRICEPS_PEAK_TORQUE_NM = 6.0
-#: FES feedback gains on b and e (paper 003 planar: K_p = 10, K_d = 2).
-FEEDBACK_KP = {"b": 10.0, "e": 10.0}  # Nm/rad
-FEEDBACK_KD = {"b": 2.0, "e": 1.0}  # Nm s/rad
 #: The ILC may shift the feedback reference at most this far from q*, rad (anti-windup).
 MAX_REFERENCE_SHIFT_RAD = 1.0
 ILC_MASK = (0.0, 1.0, 0.0, 0.0, 1.0)
-#: Zero-phase Q-filter cut-off on the ILC error, Hz (stops the growth of ~1 Hz
-#: components seen over 5+ trials without it).
+#: Zero-phase Q-filter cut-off on the phase-lead ILC error, Hz (stops the growth
+#: of ~1 Hz components seen over 5+ trials without it).
 ILC_CUTOFF_HZ = 0.5
+#: Physics step of the controller's model of the arm, s (the plant uses 2.5 ms).
+MODEL_TIMESTEP_S = 0.0125
+#: Spread of the true patient around the nominal values (defaults): relative SD
+#: of peak torques and LAD frequency, SD of the deltoid axis tilt (rad), and the
+#: relative identification error of the muscle model.
+TRUE_SPREAD = 0.15
+AXIS_TILT_SD_RAD = 0.08
+IDENTIFICATION_ERROR = 0.08
+#: Hand-to-sphere distance at which the patient's score for a sample is zero, m.
+SCORE_ZERO_AT_M = 0.05
+#: The standardized unassisted tracking tasks at the start and end of a session
+#: (paper 003: four, recorded with no FES); this choice of four is a default.
+UNASSISTED_TASKS: tuple[tuple[str, float], ...] = (
+    ("front", 0.8),
+    ("side", 0.8),
+    ("between", 0.8),
+    ("front", 1.0),
+)
 _B, _E = 1, 4
+_BE = [_B, _E]
 _PHASES = ("wait", "move", "hold")
 
 
@@ -67,12 +108,14 @@ def _build_schema() -> dict[str, tuple[str, str]]:
         schema[f"q_ref_{j}"] = ("rad", f"reference angle of joint {j} (q*)")
     for j in JOINT_NAMES:
         schema[f"q_{j}"] = ("rad", f"measured angle of joint {j}")
+    for j in JOINT_NAMES:
+        schema[f"qd_{j}"] = ("rad/s", f"angular rate of joint {j}")
     for ax in "xyz":
         schema[f"hand_{ax}"] = ("m", f"hand centre {ax}, world frame")
     for ax in "xyz":
         schema[f"ref_{ax}"] = ("m", f"reference sphere {ax}, world frame")
-    schema["ilc_v_b"] = ("rad", "ILC-modified feedback reference of joint b (v_k)")
-    schema["ilc_v_e"] = ("rad", "ILC-modified feedback reference of joint e (v_k)")
+    schema["ilc_v_b"] = ("rad", "ILC input of joint b: its feedback reference (v_k)")
+    schema["ilc_v_e"] = ("rad", "ILC input of joint e: its feedback reference (v_k)")
     schema["pw_deltoid_us"] = ("us", "anterior deltoid pulse width applied")
     schema["pw_triceps_us"] = ("us", "triceps pulse width applied")
     schema["tau_fes_b"] = ("Nm", "stimulated torque on joint b (shoulder flexion +)")
@@ -80,8 +123,12 @@ def _build_schema() -> dict[str, tuple[str, str]]:
     return schema
 
 
+def _spread(rng: np.random.Generator, sd: float) -> float:
+    return float(np.clip(1.0 + sd * rng.standard_normal(), 1.0 - 2.5 * sd, 1.0 + 2.5 * sd))
+
+
 class Exo3dFesStation(Station):
-    """The 3-D FES station with PD feedback and phase-lead ILC (paper 003).
+    """The 3-D FES station: PD feedback with phase-lead or Newton-method ILC (paper 003).
 
     Parameters
     ----------
@@ -98,6 +145,12 @@ class Exo3dFesStation(Station):
         The plant (public so a viewer can read its geoms).
     data : mujoco.MjData
         The plant's state.
+    control_model : mujoco.MjModel
+        The controller's (identified) arm model.
+    workspace : sim.workspace.Workspace
+        The patient's identified workspace (end points of the nine references).
+    reference : sim.trajectories.ReachReference
+        The task of this session.
     """
 
     kind = "exo3d_fes"
@@ -110,75 +163,268 @@ class Exo3dFesStation(Station):
             raise ValueError(f"seed must be >= 0, got {seed!r}")
         self.protocol = protocol
         self.arm = arm
-        self.model = build_arm5(arm, protocol.support_fraction)
+        entropy = np.random.SeedSequence([int(seed), int(protocol.seed)])
+        patient_seed, truth_seed = (int(s) for s in entropy.generate_state(2))
+        truth = np.random.default_rng(truth_seed)
+
+        # ---- the true patient (the plant)
+        self.true_axis_tilt = (
+            float(AXIS_TILT_SD_RAD * truth.standard_normal()),
+            float(AXIS_TILT_SD_RAD * truth.standard_normal()),
+        )
+        self.support_fraction = spring_support_fraction(arm, protocol.support_fraction)
+        self.model = build_arm5(arm, self.support_fraction, deltoid_axis_tilt=self.true_axis_tilt)
         self.data = mujoco.MjData(self.model)
         self._qidx = joint_qpos_indices(self.model)
         self._didx = joint_dof_indices(self.model)
         self._fes_ids = np.array([self.model.actuator(n).id for n in FES_ACTUATORS])
         self._vol_ids = np.array([self.model.actuator(n).id for n in VOLUNTARY_ACTUATORS])
         self._body_ids = list(range(1, self.model.nbody))
-        self._arm_body_ids = [self.model.body(n).id for n in ("upper_arm", "forearm", "hand")]
         self._nstep = max(1, round(CONTROL_PERIOD_S / self.model.opt.timestep))
-        self.reference = reach_reference(
-            self.model,
-            task=protocol.task,
-            reach_fraction=protocol.reach_fraction,
-            movement_s=protocol.movement_s,
-            padding_s=protocol.padding_s,
-            control_period_s=CONTROL_PERIOD_S,
-        )
-        entropy = np.random.SeedSequence([int(seed), int(protocol.seed)])
+        wn = HammersteinMuscle(1.0).natural_frequency_rad_s
+        self._true_params = {
+            name: {
+                "peak_torque_nm": peak
+                * _spread(truth, TRUE_SPREAD)
+                * (1 - 0.3 * protocol.impairment),
+                "threshold_us": float(truth.uniform(30.0, 60.0)),
+                "saturation_us": float(truth.uniform(210.0, 260.0)),
+                "natural_frequency_rad_s": wn * _spread(truth, TRUE_SPREAD),
+                "delay_s": float(truth.uniform(0.015, 0.022)),
+            }
+            for name, peak in (
+                ("deltoid", DELTOID_PEAK_TORQUE_NM),
+                ("triceps", TRICEPS_PEAK_TORQUE_NM),
+            )
+        }
+        self._fm = {
+            "deltoid": ForceLengthVelocity(optimal_angle_rad=1.2, width_rad=1.8),
+            "triceps": ForceLengthVelocity(optimal_angle_rad=1.4, width_rad=1.8),
+        }
+        self.deltoid = self._true_muscle("deltoid")
+        self.triceps = self._true_muscle("triceps")
+        self.reflex = {
+            "b": SpasticReflex(gain_nm_s_per_rad=1.5 * protocol.spasticity, threshold_rad_s=0.3),
+            "e": SpasticReflex(gain_nm_s_per_rad=3.0 * protocol.spasticity, threshold_rad_s=0.2),
+        }
         self.patient = VirtualPatient(
-            protocol.impairment, int(entropy.generate_state(1)[0]), trial_variation=0.1
+            protocol.impairment,
+            patient_seed,
+            trial_variation=0.1,
+            tone_stiffness_nm_per_rad=protocol.elbow_tone_nm_per_rad,
         )
-        self.deltoid = HammersteinMuscle(DELTOID_PEAK_TORQUE_NM)
-        self.triceps = HammersteinMuscle(TRICEPS_PEAK_TORQUE_NM)
+
+        # ---- what the controller knows (identified model)
+        self.identified = {
+            name: {
+                k: (v * _spread(truth, IDENTIFICATION_ERROR) if k != "delay_s" else v)
+                for k, v in params.items()
+            }
+            for name, params in self._true_params.items()
+        }
+        self.id_deltoid = HammersteinMuscle.from_params(self.identified["deltoid"])
+        self.id_triceps = HammersteinMuscle.from_params(self.identified["triceps"])
+        self.axis_fit = self.identify_deltoid_axis()
+        self.identified_axis_tilt = tilt_from_axis(self.axis_fit.axis)
+        self.control_model = build_arm5(
+            arm,
+            self.support_fraction,
+            deltoid_axis_tilt=self.identified_axis_tilt,
+            timestep=MODEL_TIMESTEP_S,
+        )
+        self.workspace = identify_workspace(
+            self.control_model, ReachCapacity.for_impairment(protocol.impairment)
+        )
+        self._references: dict[tuple[str, float], tuple[ReachReference, FloatArray]] = {}
+        #: the trained task (ILC memory ``v`` belongs to it)
+        self.assisted_reference, self._assisted_gravity = self._reference_for(
+            protocol.task, protocol.reach_fraction
+        )
+        self.reference = self.assisted_reference
+        self._gravity_ref = self._assisted_gravity
+        self._n = self.reference.t.shape[0]
+        #: (label, task, reach fraction) of every trial of the session
+        self.schedule: list[tuple[str, str, float]] = [
+            ("assisted", protocol.task, protocol.reach_fraction)
+        ] * protocol.trials
+        if protocol.unassisted_tracking:
+            tests = [("unassisted", task, f) for task, f in UNASSISTED_TASKS]
+            self.schedule = tests + self.schedule + tests
         self.supervisor = SafetySupervisor(
             SafetyLimits(max_pulse_width_us=protocol.max_pulse_width_us)
         )
-        self.ilc = PhaseLead(
+        self._kp = np.array([protocol.feedback_kp, protocol.feedback_kp])
+        self._kd = np.array([protocol.feedback_kd, protocol.feedback_kd])
+        self.phase_lead = PhaseLead(
             protocol.ilc_gain,
             protocol.ilc_lead_samples,
             mask=ILC_MASK,
             cutoff_hz=ILC_CUTOFF_HZ,
             sample_rate_hz=1.0 / CONTROL_PERIOD_S,
         )
+        self.newton = NewtonILC(
+            protocol.newton_q,
+            protocol.newton_r,
+            max_inner_iterations=protocol.newton_max_inner_iterations,
+            absolute_tolerance=protocol.newton_tolerance_rad,
+        )
+        self._loop: Exo3dClosedLoop | None = None
+
+        self._label = "assisted"
         self._v = self.reference.q.copy()
-        self._vd = self._rate(self._v)
         self._trials_learned = 0
         self._lock = threading.Lock()
         self._applied_pw = {"pw_deltoid_us": 0.0, "pw_triceps_us": 0.0}
-        self._n = self.reference.t.shape[0]
+        self._drive = np.zeros((self._n, 5))
         self._i = 0
         self._index = -1
         self._active = False
         self._tripped = False
         self._cols: dict[str, FloatArray] = {}
+        self._last_score: float | None = None
+        self._last_update_s = 0.0
+        self._last_update_cpu_s = 0.0
+        self.last_newton_inner_iterations: int | None = None
+        self._home()
+
+    # ----------------------------------------------------------------- helpers
+    def _true_muscle(self, name: str) -> HammersteinMuscle:
+        p = self._true_params[name]
+        return HammersteinMuscle(
+            p["peak_torque_nm"],
+            threshold_us=p["threshold_us"],
+            saturation_us=p["saturation_us"],
+            natural_frequency_rad_s=p["natural_frequency_rad_s"],
+            delay_s=p["delay_s"],
+            force_length_velocity=self._fm[name],
+            fatigue=FatigueModel(),
+        )
+
+    def _home(self) -> None:
         mujoco.mj_resetDataKeyframe(self.model, self.data, self.model.key("home").id)
         mujoco.mj_forward(self.model, self.data)
 
-    # ----------------------------------------------------------------- helpers
-    def _rate(self, v: FloatArray) -> FloatArray:
-        return np.asarray(np.gradient(v, CONTROL_PERIOD_S, axis=0), dtype=np.float64)
+    def _residual_gravity(self, q: FloatArray) -> FloatArray:
+        """Gravity load left by the springs, ``G_u + K_u`` of eq. (11), at poses ``q`` (N, 5)."""
+        m = self.control_model
+        d = mujoco.MjData(m)
+        qidx, didx = joint_qpos_indices(m), joint_dof_indices(m)
+        out = np.zeros((q.shape[0], 5))
+        for i, qi in enumerate(q):
+            d.qpos[qidx] = qi
+            mujoco.mj_forward(m, d)
+            out[i] = (d.qfrc_bias - d.qfrc_gravcomp)[didx]  # zero velocity: gravity only
+        return out
 
-    def _gravity_load(self) -> FloatArray:
-        """Gravity load G_u(q) of eq. (11) at joints a..e, Nm (the torque that holds the arm)."""
-        jac = np.zeros((3, self.model.nv))
-        load = np.zeros(self.model.nv)
-        g = -self.model.opt.gravity
-        for bid in self._arm_body_ids:
-            mujoco.mj_jacBodyCom(self.model, self.data, jac, None, bid)
-            load += self.model.body_mass[bid] * (jac.T @ g)
-        return np.asarray(load[self._didx], dtype=np.float64)
+    def _reference_for(self, task: str, fraction: float) -> tuple[ReachReference, FloatArray]:
+        """The reference of one of the patient's nine tasks and its residual gravity load."""
+        key = (task, float(fraction))
+        if key not in self._references:
+            ref = reach_reference(
+                self.control_model,
+                task=task,  # type: ignore[arg-type]
+                reach_fraction=fraction,
+                movement_s=self.protocol.movement_s,
+                padding_s=self.protocol.padding_s,
+                control_period_s=CONTROL_PERIOD_S,
+                workspace=self.workspace,
+            )
+            self._references[key] = (ref, self._residual_gravity(ref.q))
+        return self._references[key]
+
+    @property
+    def planned_trials(self) -> int | None:
+        """All trials of the session when unassisted tracking is added, else ``None``."""
+        return len(self.schedule) if self.protocol.unassisted_tracking else None
+
+    def trial_label(self, index: int) -> str:
+        """``assisted`` or ``unassisted`` (no stimulation, no learning) for trial ``index``."""
+        return self.schedule[min(max(index, 0), len(self.schedule) - 1)][0]
+
+    def _muscle_model(self, name: str) -> MuscleModel:
+        p = self.identified[name]
+        muscle = self.id_deltoid if name == "deltoid" else self.id_triceps
+        return MuscleModel(
+            peak_torque_nm=p["peak_torque_nm"],
+            natural_frequency_rad_s=p["natural_frequency_rad_s"],
+            delay_s=p["delay_s"],
+            max_activation=float(muscle.recruitment(self.supervisor.limits.pulse_width_limit_us)),
+            force_length_velocity=self._fm[name],
+        )
+
+    def closed_loop_model(self) -> Exo3dClosedLoop:
+        """The identified closed loop (eq. 12) of this session's reference, built once."""
+        if self._loop is None:
+            nominal = VirtualPatient(
+                self.protocol.impairment,
+                0,
+                trial_variation=0.0,
+                tone_stiffness_nm_per_rad=self.protocol.elbow_tone_nm_per_rad,
+            )
+            set_voluntary_impedance(self.control_model, nominal.stiffness, nominal.damping)
+            ref = self.assisted_reference
+            drive = np.array(
+                [
+                    nominal.drive(ref.q[i], ref.qd[i], self._assisted_gravity[i])
+                    for i in range(self._n)
+                ]
+            )
+            self._loop = Exo3dClosedLoop(
+                self.control_model,
+                CONTROL_PERIOD_S,
+                ref.qd,
+                drive,
+                self._kp,
+                self._kd,
+                self._muscle_model("deltoid"),
+                self._muscle_model("triceps"),
+            )
+        return self._loop
+
+    def identify_deltoid_axis(self, seconds: float = 3.0) -> DeltoidAxisFit:
+        """Stimulate the anterior deltoid alone and fit a plane to the elbow positions.
+
+        The exoskeleton holds joints a, c, d, e (stiff impedance) while a ramp of
+        deltoid stimulation raises the arm; the elbow positions (with 2 mm
+        measurement noise) are fitted by :func:`sim.workspace.fit_deltoid_axis`.
+        Runs on a copy of the plant's state; returns the fit.
+        """
+        model, data = self.model, mujoco.MjData(self.model)
+        mujoco.mj_resetDataKeyframe(model, data, model.key("home").id)
+        hold = np.array([40.0, 0.0, 40.0, 5.0, 40.0])
+        set_voluntary_impedance(model, hold, 0.2 * hold)
+        home = np.array([HOME_POSE[j] for j in JOINT_NAMES])
+        muscle = self._true_muscle("deltoid")
+        rng = np.random.default_rng(self.protocol.seed + 17)
+        points = []
+        n = round(seconds / CONTROL_PERIOD_S)
+        for k in range(n):
+            pw = 60.0 + 180.0 * k / n
+            q = data.qpos[self._qidx]
+            qd = data.qvel[self._didx]
+            data.ctrl[self._fes_ids] = [muscle.step(pw, CONTROL_PERIOD_S, q[_B], qd[_B]), 0.0]
+            data.ctrl[self._vol_ids] = hold * home
+            mujoco.mj_step(model, data, nstep=self._nstep)
+            points.append(data.body("forearm").xpos + 0.002 * rng.standard_normal(3))
+        set_voluntary_impedance(model, np.zeros(5), np.zeros(5))
+        return fit_deltoid_axis(np.array(points), deltoid_axis())
 
     # ---------------------------------------------------------------- trials
     def begin_trial(self, index: int) -> None:
-        mujoco.mj_resetDataKeyframe(self.model, self.data, self.model.key("home").id)
-        mujoco.mj_forward(self.model, self.data)
-        self.deltoid.reset()
-        self.triceps.reset()
+        self._home()
+        rest = self.protocol.rest_s if index > 0 else 0.0
+        self.deltoid.rest(rest)
+        self.triceps.rest(rest)
+        for reflex in self.reflex.values():
+            reflex.reset()
         self.patient.begin_trial(index)
         set_voluntary_impedance(self.model, self.patient.stiffness, self.patient.damping)
+        self._label, task, fraction = self.schedule[min(max(index, 0), len(self.schedule) - 1)]
+        self.reference, self._gravity_ref = self._reference_for(task, fraction)
+        ref = self.reference
+        self._drive = np.array(
+            [self.patient.drive(ref.q[i], ref.qd[i], self._gravity_ref[i]) for i in range(self._n)]
+        )
         self._cols = {name: np.zeros(self._n) for name in self.sample_schema}
         self._i = 0
         self._index = int(index)
@@ -204,18 +450,19 @@ class Exo3dFesStation(Station):
         q_true = self.data.qpos[self._qidx].copy()
         qd = self.data.qvel[self._didx].copy()
         q_meas = self.patient.measure(q_true)
-        v, vd = self._v[i], self._vd[i]
+        v = self._v[i]
 
-        tau_b = FEEDBACK_KP["b"] * (v[_B] - q_meas[_B]) + FEEDBACK_KD["b"] * (vd[_B] - qd[_B])
-        tau_e = FEEDBACK_KP["e"] * (v[_E] - q_meas[_E]) + FEEDBACK_KD["e"] * (vd[_E] - qd[_E])
+        tau = self._kp * (v[_BE] - q_meas[_BE]) + self._kd * (ref.qd[i, _BE] - qd[_BE])
         wanted = {
             "pw_deltoid_us": float(
-                self.deltoid.inverse_recruitment(tau_b / self.deltoid.peak_torque_nm)
+                self.id_deltoid.inverse_recruitment(tau[0] / self.id_deltoid.peak_torque_nm)
             ),
             "pw_triceps_us": float(
-                self.triceps.inverse_recruitment(-tau_e / self.triceps.peak_torque_nm)
+                self.id_triceps.inverse_recruitment(-tau[1] / self.id_triceps.peak_torque_nm)
             ),
         }
+        if self._label == "unassisted":
+            wanted = {name: 0.0 for name in wanted}
         with self._lock:
             commands, events = self.supervisor.filter(wanted, t=t, joint_speeds=qd)
             if self.supervisor.latched:
@@ -226,21 +473,29 @@ class Exo3dFesStation(Station):
             else:
                 torque = np.array(
                     [
-                        self.deltoid.step(commands["pw_deltoid_us"], CONTROL_PERIOD_S),
-                        self.triceps.step(commands["pw_triceps_us"], CONTROL_PERIOD_S),
+                        self.deltoid.step(
+                            commands["pw_deltoid_us"], CONTROL_PERIOD_S, q_true[_B], qd[_B]
+                        ),
+                        self.triceps.step(
+                            commands["pw_triceps_us"], CONTROL_PERIOD_S, q_true[_E], -qd[_E]
+                        ),
                     ]
                 )
             self.data.ctrl[self._fes_ids] = torque
             self._applied_pw = dict(commands)
 
-        residual = (1.0 - self.protocol.support_fraction) * self._gravity_load()
-        self.data.ctrl[self._vol_ids] = self.patient.drive(ref.q[i], ref.qd[i], residual)
+        # spastic stretch reflexes: shoulder extensors resist elevation (b up),
+        # elbow flexors resist extension (e down)
+        self.data.qfrc_applied[self._didx[_B]] = self.reflex["b"].step(qd[_B], CONTROL_PERIOD_S)
+        self.data.qfrc_applied[self._didx[_E]] = -self.reflex["e"].step(-qd[_E], CONTROL_PERIOD_S)
+        self.data.ctrl[self._vol_ids] = self._drive[i]
 
         cols = self._cols
         cols["t"][i] = t
         for k, j in enumerate(JOINT_NAMES):
             cols[f"q_ref_{j}"][i] = ref.q[i, k]
             cols[f"q_{j}"][i] = q_meas[k]
+            cols[f"qd_{j}"][i] = qd[k]
         hand = self.data.body("hand").xpos
         for k, ax in enumerate("xyz"):
             cols[f"hand_{ax}"][i] = hand[k]
@@ -253,7 +508,7 @@ class Exo3dFesStation(Station):
         cols["tau_fes_e"][i] = -torque[1]
 
         mujoco.mj_step(self.model, self.data, nstep=self._nstep)
-        mujoco.mj_forward(self.model, self.data)
+        mujoco.mj_kinematics(self.model, self.data)
         self._i += 1
         err = float(np.hypot(ref.q[i, _B] - q_meas[_B], ref.q[i, _E] - q_meas[_E]))
         return Tick(
@@ -264,6 +519,34 @@ class Exo3dFesStation(Station):
             events=list(events),
         )
 
+    def _learn(self, cols: dict[str, FloatArray], err: FloatArray) -> None:
+        start, cpu_start = time.perf_counter(), time.process_time()
+        if self.protocol.algorithm == "newton":
+            loop = self.closed_loop_model()
+            q = np.stack([cols[f"q_{j}"] for j in JOINT_NAMES], axis=1)
+            qd = np.stack([cols[f"qd_{j}"] for j in JOINT_NAMES], axis=1)
+            w = np.stack(
+                [
+                    self.id_deltoid.recruitment(cols["pw_deltoid_us"]),
+                    self.id_triceps.recruitment(cols["pw_triceps_us"]),
+                ],
+                axis=1,
+            )
+            xs = loop.states_from_trial(q, qd, w)
+            a, b = loop.linearize(xs, self._v[:, _BE])
+            step = self.newton.solve((a, b, loop.C, loop.D), err[:, _BE])
+            v_next = self._v.copy()
+            v_next[:, _BE] += step.dv
+            self.last_newton_inner_iterations = step.inner_iterations
+        else:
+            v_next = self.phase_lead.update(self._v, err)
+        lo = self.assisted_reference.q - MAX_REFERENCE_SHIFT_RAD
+        hi = self.assisted_reference.q + MAX_REFERENCE_SHIFT_RAD
+        self._v = np.clip(v_next, lo, hi)
+        self._trials_learned += 1
+        self._last_update_s = time.perf_counter() - start
+        self._last_update_cpu_s = time.process_time() - cpu_start
+
     def end_trial(self) -> TrialResult:
         if not self.trial_finished:
             raise RuntimeError("end_trial() before the trial finished")
@@ -272,31 +555,33 @@ class Exo3dFesStation(Station):
         q_ref = np.stack([cols[f"q_ref_{j}"] for j in JOINT_NAMES], axis=1)
         q = np.stack([cols[f"q_{j}"] for j in JOINT_NAMES], axis=1)
         err = q_ref - q
+        # paper 003 eq. (20), per joint
         joint_rms = {j: float(np.sqrt(np.mean(err[:, k] ** 2))) for k, j in enumerate(JOINT_NAMES)}
-        rms = 0.5 * (joint_rms["b"] + joint_rms["e"])  # paper 003 eq. (20), mean of b and e
+        rms = 0.5 * (joint_rms["b"] + joint_rms["e"])
         hand = np.stack([cols[f"hand_{ax}"] for ax in "xyz"], axis=1)
         ref_hand = np.stack([cols[f"ref_{ax}"] for ax in "xyz"], axis=1)
-        hand_rms = float(np.sqrt(np.mean(np.sum((hand - ref_hand) ** 2, axis=1))))
+        distance = np.linalg.norm(hand - ref_hand, axis=1)
+        hand_rms = float(np.sqrt(np.mean(distance**2)))
+        score = float(100.0 * np.mean(np.clip(1.0 - distance / SCORE_ZERO_AT_M, 0.0, 1.0)))
+        self._last_score = score
         pw_d, pw_t = cols["pw_deltoid_us"], cols["pw_triceps_us"]
-        learned = not self._tripped
+        learned = not self._tripped and self._label == "assisted"
         if learned:
-            v_next = self.ilc.update(self._v, err)
-            lo = self.reference.q - MAX_REFERENCE_SHIFT_RAD
-            hi = self.reference.q + MAX_REFERENCE_SHIFT_RAD
-            self._v = np.clip(v_next, lo, hi)
-            self._vd = self._rate(self._v)
-            self._trials_learned += 1
+            self._learn(cols, err)
         metrics = {
             "rms_error_b_rad": joint_rms["b"],
             "rms_error_e_rad": joint_rms["e"],
             "hand_rms_error_m": hand_rms,
             "final_hand_error_m": float(np.linalg.norm(hand[-1] - ref_hand[-1])),
+            "score_percent": score,
             "mean_pulse_width_deltoid_us": float(np.mean(pw_d)),
             "mean_pulse_width_triceps_us": float(np.mean(pw_t)),
             "peak_pulse_width_us": float(max(np.max(pw_d), np.max(pw_t))),
             "mean_fes_torque_b_nm": float(np.mean(cols["tau_fes_b"])),
             "mean_fes_torque_e_nm": float(np.mean(cols["tau_fes_e"])),
             "ilc_updated": 1.0 if learned else 0.0,
+            "ilc_update_s": self._last_update_s if learned else 0.0,
+            "ilc_update_cpu_s": self._last_update_cpu_s if learned else 0.0,
         }
         return TrialResult(
             index=self._index,
@@ -305,6 +590,7 @@ class Exo3dFesStation(Station):
             metrics=metrics,
             samples=cols,
             duration_s=float(self._n * CONTROL_PERIOD_S),
+            label=self._label,
         )
 
     def abort_trial(self) -> None:
@@ -343,9 +629,11 @@ class Exo3dFesStation(Station):
 
     # ---------------------------------------------------------------- memory
     def get_state(self) -> dict[str, FloatArray]:
+        fatigue = [m.fatigue.fitness if m.fatigue else 1.0 for m in (self.deltoid, self.triceps)]
         return {
             "ilc_v": self._v.copy(),
             "trials_learned": np.array([float(self._trials_learned)]),
+            "muscle_fitness": np.array(fatigue, dtype=np.float64),
         }
 
     def set_state(self, state: dict[str, FloatArray]) -> None:
@@ -355,9 +643,13 @@ class Exo3dFesStation(Station):
         if not np.all(np.isfinite(v)):
             raise ValueError("ilc_v must be finite")
         self._v = v.copy()
-        self._vd = self._rate(self._v)
         learned = state.get("trials_learned")
         self._trials_learned = int(np.asarray(learned).ravel()[0]) if learned is not None else 0
+        fitness = state.get("muscle_fitness")
+        if fitness is not None:
+            for muscle, mu in zip((self.deltoid, self.triceps), np.ravel(fitness), strict=False):
+                if muscle.fatigue is not None and 0.0 <= float(mu) <= 1.0:
+                    muscle.fatigue.fitness = float(mu)
 
     # ---------------------------------------------------------------- viewer
     def body_poses(self) -> list[BodyPose]:
@@ -366,6 +658,20 @@ class Exo3dFesStation(Station):
                 name=self.model.body(b).name,
                 position=np.array(self.data.xpos[b], dtype=np.float64),
                 wxyz=np.array(self.data.xquat[b], dtype=np.float64),
+            )
+            for b in self._body_ids
+        ]
+
+    def start_poses(self) -> list[BodyPose]:
+        """Body poses of the start pose, for the patient's reset ghost (paper 003 Fig. 16)."""
+        d = mujoco.MjData(self.model)
+        mujoco.mj_resetDataKeyframe(self.model, d, self.model.key("home").id)
+        mujoco.mj_kinematics(self.model, d)
+        return [
+            BodyPose(
+                name=self.model.body(b).name,
+                position=np.array(d.xpos[b], dtype=np.float64),
+                wxyz=np.array(d.xquat[b], dtype=np.float64),
             )
             for b in self._body_ids
         ]
@@ -384,6 +690,12 @@ class Exo3dFesStation(Station):
     def hand_error_m(self) -> float:
         """Current distance from the hand centre to the reference sphere, m."""
         return float(np.linalg.norm(self.data.body("hand").xpos - self.reference_position()))
+
+    def score_text(self) -> str | None:
+        """The patient's error percentage score of the last trial (Fig. 16), or None."""
+        if self._last_score is None:
+            return None
+        return f"Score {self._last_score:.0f} %"
 
 
 def run_trial(station: Station, index: int) -> tuple[TrialResult, list[SafetyEvent]]:

@@ -91,8 +91,9 @@ def test_batch_planar_hybrid_session_runs_through_the_worker(server: Server) -> 
     assert r.status_code == 201, r.text
     sid = r.json()["id"]
     done = wait_for(
-        lambda: (s := c.get(f"/api/sessions/{sid}").json())["status"] in ("completed", "failed")
-        and s,
+        lambda: (
+            (s := c.get(f"/api/sessions/{sid}").json())["status"] in ("completed", "failed") and s
+        ),
         what="planar_hybrid session end",
     )
     assert done["status"] == "completed", done

@@ -144,3 +144,28 @@ def test_batch_speed_is_reported(arm: ArmAnthropometrics) -> None:
         f"exo3d_fes batch: {simulated:.1f} s simulated in {wall:.2f} s, "
         f"realtime factor {simulated / wall:.0f}"
     )
+
+
+def test_unassisted_tracking_runs_four_tasks_before_and_after_without_stimulation(
+    arm: ArmAnthropometrics,
+) -> None:
+    p = Exo3dFesProtocol(trials=1, movement_s=2.0, padding_s=0.5, unassisted_tracking=True)
+    station = Exo3dFesStation(p, arm, 0)
+    assert station.planned_trials == p.planned_trials == 9
+    v_before = station.get_state()["ilc_v"]
+    labels = []
+    for k in range(9):
+        result, _ = run_trial(station, k)
+        labels.append(result.label)
+        if result.label == "unassisted":
+            assert result.metrics["peak_pulse_width_us"] == 0.0
+            assert result.metrics["ilc_updated"] == 0.0
+    assert labels == ["unassisted"] * 4 + ["assisted"] + ["unassisted"] * 4
+    assert not np.array_equal(station.get_state()["ilc_v"], v_before)  # only the assisted learned
+
+
+def test_newton_algorithm_runs_and_reports_its_update_time(arm: ArmAnthropometrics) -> None:
+    p = Exo3dFesProtocol(trials=2, movement_s=2.0, padding_s=0.5, algorithm="newton")
+    results = run_batch(p, arm, seed=0)
+    assert results[1].rms_error < results[0].rms_error
+    assert all(r.metrics["ilc_update_s"] > 0 for r in results)

@@ -38,3 +38,24 @@ def test_streamer_follows_body_poses_and_reference() -> None:
         np.testing.assert_allclose(streamer.reference.position, station.reference_position())
     finally:
         server.stop()
+
+
+def test_patient_view_shows_start_ghost_and_score_after_a_trial() -> None:
+    from sim.stations.exo3d_fes import run_trial
+
+    station = Exo3dFesStation(
+        Exo3dFesProtocol(movement_s=2.0, padding_s=0.0), ArmAnthropometrics(), 0
+    )
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    try:
+        streamer = SceneStreamer(server, station, station.model)
+        assert streamer._score is None  # no score before the first trial
+        run_trial(station, 0)
+        streamer.update()
+        assert streamer._score is not None and streamer._score[0].startswith("Score ")
+        assert streamer._score[0].endswith("%")
+        ghost = {p.name: p for p in station.start_poses()}
+        # the sphere starts at the ghost hand (up to the identified deltoid axis error)
+        assert np.linalg.norm(ghost["hand"].position - station.reference.hand[0]) < 0.03
+    finally:
+        server.stop()

@@ -2,6 +2,7 @@
 // live panel (from the stream's frames) and to the trial page (from its samples).
 import type { FC } from "react";
 import type { LiveFrame, TrialSamples } from "../api/queries";
+import { exo3dFesView } from "./exo3d_fes";
 import { planarFesView } from "./planar_fes";
 import { planarHybridView } from "./planar_hybrid";
 
@@ -20,6 +21,7 @@ export interface StationView {
 }
 
 export const stationViews: Record<string, StationView> = {
+  exo3d_fes: exo3dFesView,
   planar_fes: planarFesView,
   planar_hybrid: planarHybridView,
 };
