@@ -16,6 +16,7 @@ from typing import Literal
 
 import numpy as np
 import numpy.typing as npt
+from scipy.linalg import toeplitz
 from scipy.signal import butter, sosfiltfilt
 
 __all__ = ["Adjoint", "NormOptimal", "PhaseLead", "StateSpace"]
@@ -252,8 +253,75 @@ class StateSpace:
                 g[:, j * m + k] = self.simulate(u).ravel()
         return g
 
+    def markov(self, n: int) -> FloatArray:
+        """LTI Markov parameters ``(n, p, m)``: :math:`D, CB, CAB, \\ldots`."""
+        if self.time_varying:
+            raise ValueError("Markov parameters are defined for LTI models only")
+        a, b, c, d = self.at(0)
+        out = np.zeros((n, self.n_outputs, self.n_inputs))
+        out[0] = d
+        x = b
+        for k in range(1, n):
+            out[k] = c @ x
+            x = a @ x
+        return out
+
+    def hinf_norm(self, points: int = 4096) -> float:
+        """LTI: :math:`\\sup_\\omega \\bar\\sigma(P(e^{j\\omega}))` on a frequency grid.
+
+        An upper bound on the lifted :math:`\\|G\\|` for every trial length (the
+        condition of paper 003's "monotonic convergence over all frequencies").
+        """
+        if self.time_varying:
+            raise ValueError("the frequency response is defined for LTI models only")
+        a, b, c, d = self.at(0)
+        z = np.exp(1j * np.linspace(0.0, np.pi, points))
+        eye = np.eye(self.n_states)
+        resolvent = np.linalg.solve(
+            z[:, None, None] * eye[None] - a[None], np.broadcast_to(b, (points, *b.shape))
+        )
+        resp = c[None] @ resolvent + d[None]
+        gains = np.linalg.svd(resp, compute_uv=False)[:, 0]
+        k = int(np.argmax(gains))
+        # refine around the grid maximum
+        lo, hi = np.pi * max(k - 1, 0) / (points - 1), np.pi * min(k + 1, points - 1) / (points - 1)
+        zf = np.exp(1j * np.linspace(lo, hi, 257))
+        res_f = np.linalg.solve(
+            zf[:, None, None] * eye[None] - a[None], np.broadcast_to(b, (257, *b.shape))
+        )
+        fine = np.linalg.svd(c[None] @ res_f + d[None], compute_uv=False)[:, 0]
+        return float(max(gains.max(), fine.max()))
+
     def operator_norm(self, n: int, iterations: int = 200, seed: int = 0) -> float:
-        """Largest singular value of the lifted :math:`G` (power iteration on :math:`G^T G`)."""
+        """Largest singular value of the lifted :math:`G`.
+
+        LTI models of moderate size: exact, from the block-Toeplitz lifted matrix
+        built from the Markov parameters; otherwise power iteration on
+        :math:`G^T G`.
+        """
+        if not self.time_varying and n * max(self.n_inputs, self.n_outputs) <= 2000:
+            h = self.markov(n)
+            m, p = self.n_inputs, self.n_outputs
+            if m == p == 1:
+                g = toeplitz(h[:, 0, 0], np.zeros(n))
+            else:
+                g = np.zeros((n * p, n * m))
+                for k in range(n):
+                    for j in range(n - k):
+                        g[(j + k) * p : (j + k + 1) * p, j * m : (j + 1) * m] = h[k]
+            if g.shape[0] * g.shape[1] <= 90_000:
+                return float(np.linalg.norm(g, 2))
+            gram = g.T @ g  # power iteration on G^T G with matrix products
+            v = np.random.default_rng(seed).standard_normal(gram.shape[0])
+            lam = 0.0
+            for _ in range(20 * iterations):
+                w = gram @ v
+                new = float(np.linalg.norm(w))
+                v = w / (new or 1.0)
+                if abs(new - lam) <= 1e-12 * max(new, 1.0):
+                    break
+                lam = new
+            return float(np.sqrt(new))
         rng = np.random.default_rng(seed)
         u = rng.standard_normal((n, self.n_inputs))
         sigma = 0.0
@@ -280,7 +348,8 @@ class Adjoint:
     transpose of its lifted matrix, computed by a backward recursion
     (:meth:`StateSpace.adjoint`). On the nominal plant the error evolves as
     :math:`e_{k+1} = (I - K P P^*) e_k`, which converges monotonically in the
-    2-norm iff :math:`0 < K < 2 / \\|P\\|^2`.
+    2-norm iff :math:`0 < K < 2 / \\|P\\|^2` (lifted norm); for LTI plants the
+    check uses the frequency-response peak, a bound valid for every trial length.
 
     Parameters
     ----------
@@ -315,9 +384,17 @@ class Adjoint:
             self.check_gain(int(n))
 
     def gain_bound(self, n: int) -> float:
-        """:math:`2 / \\|P\\|^2` for trials of ``n`` samples."""
+        """:math:`2 / \\|P\\|^2` for trials of ``n`` samples.
+
+        LTI plants: with :math:`\\|P\\|` the peak gain of the frequency response
+        (:meth:`StateSpace.hinf_norm`), which bounds the lifted norm for every
+        trial length (slightly conservative); LTV plants: the lifted norm itself.
+        """
         if n not in self._checked:
-            norm = self.plant.operator_norm(n)
+            if self.plant.time_varying or max(abs(np.linalg.eigvals(self.plant.at(0)[0]))) >= 1:
+                norm = self.plant.operator_norm(n)
+            else:
+                norm = self.plant.hinf_norm()
             self._checked[n] = float("inf") if norm == 0 else 2.0 / norm**2
         return self._checked[n]
 

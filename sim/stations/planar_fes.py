@@ -307,7 +307,7 @@ class PlanarFesStation(Station):
         self._index = -1
         self._active = False
         self._tripped = False
-        self._cols: dict[str, FloatArray] = {}
+        self._buf = np.zeros((0, len(self.sample_schema)))
         self._trials_learned = 0
         self._last_trial_index = -1
         mujoco.mj_resetDataKeyframe(self.model, self.data, self.model.key("home").id)
@@ -402,11 +402,16 @@ class PlanarFesStation(Station):
         self.data.ctrl[self._act["robot_shoulder"]] = self.data.qpos[0]
         mujoco.mj_forward(self.model, self.data)
         self._place_robot()
-        self._cols = {name: np.zeros(self._n) for name in self.sample_schema}
+        self._buf = np.zeros((self._n, len(self.sample_schema)))
         self._i = 0
         self._index = int(index)
         self._active = True
         self._tripped = self.supervisor.latched
+
+    @property
+    def _cols(self) -> dict[str, FloatArray]:
+        """The trial's sample columns (views into the row buffer)."""
+        return {name: self._buf[:, j] for j, name in enumerate(self.sample_schema)}
 
     @property
     def trial_finished(self) -> bool:
@@ -490,22 +495,27 @@ class PlanarFesStation(Station):
 
         hand = self.kin.hand_xy(float(q[0]), float(q[1]))
         err_mm = 1000.0 * math.hypot(hand[0] - ref.hand[i, 0], hand[1] - ref.hand[i, 1])
-        cols = self._cols
-        cols["t"][i] = t
-        cols["ref_x"][i], cols["ref_y"][i] = ref.hand[i]
-        cols["hand_x"][i], cols["hand_y"][i] = hand
-        cols["shoulder_ref"][i] = ref.shoulder[i]
-        cols["shoulder"][i] = q_meas[0]
-        cols["elbow_ref"][i] = ref.elbow[i]
-        cols["elbow"][i] = elbow
-        cols["ilc_v"][i] = v
-        cols["pw_triceps_us"][i] = pw
-        cols["tau_fes_nm"][i] = tau_fes
-        cols["tau_voluntary_nm"][i] = -tau_vol
-        cols["tau_involuntary_nm"][i] = -tau_inv
         fatigue = self.patient.triceps.fatigue
-        cols["fitness"][i] = fatigue.fitness if fatigue is not None else 1.0
-        cols["error_mm"][i] = err_mm
+        # one row in sample_schema order (a single assignment keeps the tick cheap)
+        self._buf[i] = (
+            t,
+            ref.hand[i, 0],
+            ref.hand[i, 1],
+            hand[0],
+            hand[1],
+            ref.shoulder[i],
+            q_meas[0],
+            ref.elbow[i],
+            elbow,
+            v,
+            pw,
+            tau_fes,
+            -tau_vol,
+            -tau_inv,
+            0.0,
+            fatigue.fitness if fatigue is not None else 1.0,
+            err_mm,
+        )
 
         mujoco.mj_step(self.model, self.data, nstep=self._nstep)
         self._i += 1

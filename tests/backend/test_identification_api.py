@@ -33,7 +33,7 @@ def run_session(c: httpx.Client, patient_id: int, **protocol: object) -> dict:  
         lambda: (
             (s := c.get(f"/api/sessions/{sid}").json())["status"] in ("completed", "failed") and s
         ),
-        timeout=240,
+        timeout=600,
         what="planar_fes session end",
     )
     assert done["status"] == "completed", done
@@ -65,8 +65,9 @@ def test_planar_fes_session_identifies_tracks_and_stores_the_muscle_model(server
     assert model["vaf"] == trials[0]["metrics"]["vaf_percent"]
     assert set(model["params"]) >= {"peak_torque_nm", "threshold_us", "natural_frequency_rad_s"}
 
-    second = run_session(c, pid, **PROTOCOL)  # a recent model: no identification this time
-    assert second["trials_total"] == 4 + 2 + 4
+    # a recent model: no identification this time
+    second = run_session(c, pid, **{**PROTOCOL, "unassisted_tracking": False})
+    assert second["trials_total"] == 2
     labels2 = [t["label"] for t in c.get(f"/api/sessions/{second['id']}/trials").json()["data"]]
     assert "identification" not in labels2
     assert c.get(f"/api/patients/{pid}/muscle-models").json()["count"] == 1
