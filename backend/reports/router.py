@@ -11,7 +11,7 @@ import json
 from datetime import date
 from typing import Annotated, Any
 
-from fastapi import APIRouter, HTTPException, Query, status
+from fastapi import APIRouter, HTTPException, Path, Query, status
 from fastapi.responses import HTMLResponse, Response
 
 from backend.audit import service as audit
@@ -27,6 +27,7 @@ router = APIRouter(tags=["reports"])
 
 Since = Annotated[date | None, Query(description="first day included (YYYY-MM-DD)")]
 Until = Annotated[date | None, Query(description="last day included (YYYY-MM-DD)")]
+TrialIndex = Annotated[int, Path(ge=0, le=2**31 - 1, description="0-based trial index")]
 
 
 def _audit(
@@ -173,7 +174,7 @@ def session_trials_csv(
     responses=CSV_RESPONSE,
 )
 def trial_samples_csv(
-    row: SessionRowDep, index: int, db: SessionDep, access: AccessDep, user: CurrentUser
+    row: SessionRowDep, index: TrialIndex, db: SessionDep, access: AccessDep, user: CurrentUser
 ) -> Response:
     """Every stored sample of one trial, the station's documented columns."""
     trial = sessions.get_trial_or_raise(db=db, session_id=row.id, index=index)
@@ -230,7 +231,7 @@ def _recording(db: SessionDep, row: Any, index: int) -> tuple[bytes, Any]:
 
 
 @router.get("/sessions/{session_id}/trials/{index}/replay/", response_class=HTMLResponse)
-def replay_page(row: SessionRowDep, index: int, db: SessionDep) -> HTMLResponse:
+def replay_page(row: SessionRowDep, index: TrialIndex, db: SessionDep) -> HTMLResponse:
     """viser's client page; it plays ``recording.viser`` given as ``?playbackPath=``."""
     sessions.get_trial_or_raise(db=db, session_id=row.id, index=index)
     return HTMLResponse(replay.client_page(), headers={"Cache-Control": "no-store"})
@@ -241,7 +242,7 @@ def replay_page(row: SessionRowDep, index: int, db: SessionDep) -> HTMLResponse:
     response_class=Response,
     responses={200: {"content": {"application/octet-stream": {}}}},
 )
-def replay_recording(row: SessionRowDep, index: int, db: SessionDep) -> Response:
+def replay_recording(row: SessionRowDep, index: TrialIndex, db: SessionDep) -> Response:
     """The trial's viser recording, built from its stored samples (cached)."""
     data, _ = _recording(db, row, index)
     return Response(
@@ -257,7 +258,7 @@ def replay_recording(row: SessionRowDep, index: int, db: SessionDep) -> Response
     responses={200: {"content": {"text/html": {}}, "description": "plays offline"}},
 )
 def replay_download(
-    row: SessionRowDep, index: int, db: SessionDep, access: AccessDep, user: CurrentUser
+    row: SessionRowDep, index: TrialIndex, db: SessionDep, access: AccessDep, user: CurrentUser
 ) -> Response:
     """A standalone HTML file that plays the trial offline."""
     data, patient = _recording(db, row, index)
