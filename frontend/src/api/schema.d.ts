@@ -2600,6 +2600,7 @@ export interface operations {
             query?: never;
             header?: never;
             path: {
+                /** @description 0-based trial index */
                 index: number;
                 session_id: number;
             };
@@ -2663,6 +2664,7 @@ export interface operations {
             query?: never;
             header?: never;
             path: {
+                /** @description 0-based trial index */
                 index: number;
                 session_id: number;
             };
@@ -2695,6 +2697,7 @@ export interface operations {
             query?: never;
             header?: never;
             path: {
+                /** @description 0-based trial index */
                 index: number;
                 session_id: number;
             };
@@ -2727,6 +2730,7 @@ export interface operations {
             query?: never;
             header?: never;
             path: {
+                /** @description 0-based trial index */
                 index: number;
                 session_id: number;
             };
