@@ -398,3 +398,58 @@ def test_every_export_route_needs_a_login_and_hides_other_sites(world: World) ->
         f"/api/sessions/{world.session_ids[0]}/trials/99/samples.csv", headers=world.therapist
     )
     assert no_trial.status_code == 404
+
+
+def test_demo_builds_accounts_a_programme_of_real_trials_and_simulated_assessments(
+    app_client: TestClient, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from sqlalchemy import func, select
+
+    from backend import db as dbmod
+    from backend.assessments.models import Assessment, AssessmentVersion
+    from backend.patients.models import Patient
+    from backend.reports import demo
+    from backend.sessions.models import RehabSession, Trial
+
+    monkeypatch.setitem(demo.DEMO_PROTOCOL, "trials", 2)  # keep the test short
+    out = io.StringIO()
+    with dbmod.get_sessionmaker()() as db:
+        creds = demo.run_demo(db=db, out=out, patients=1)
+        with pytest.raises(ValueError, match="exists already"):
+            demo.run_demo(db=db, out=io.StringIO(), patients=1)
+    assert set(creds) == {"therapist@demo.example.org", "researcher@demo.example.org"}
+    assert "18/18 sessions" in out.getvalue()  # the progress bar reached the end
+    for email, password in creds.items():
+        r = app_client.post("/api/auth/login", json={"email": email, "password": password})
+        assert r.status_code == 200, r.text
+    with dbmod.get_sessionmaker()() as db:
+        patient = db.scalar(select(Patient).where(Patient.code == "DEMO-01"))
+        assert patient is not None
+        sessions = list(
+            db.scalars(select(RehabSession).where(RehabSession.patient_id == patient.id))
+        )
+        assert len(sessions) == demo.SESSIONS
+        assert {s.status for s in sessions} == {"completed"} and {s.pacing for s in sessions} == {
+            "batch"
+        }
+        trials = list(db.scalars(select(Trial).where(Trial.session_id == sessions[0].id)))
+        assert len(trials) == sessions[0].trials_total >= 2
+        assert all(len(t.samples) > 1000 and t.rms_error > 0 for t in trials)  # real samples
+        versions = list(
+            db.scalars(
+                select(AssessmentVersion)
+                .join(Assessment, Assessment.id == AssessmentVersion.assessment_id)
+                .where(Assessment.patient_id == patient.id)
+            )
+        )
+        assert (
+            sorted(v.phase for v in versions)
+            == ["baseline"] * 2 + ["discharge"] * 2 + ["interim"] * 2
+        )
+        assert all(v.assessor == demo.SIMULATED and "[simulated]" in v.notes for v in versions)
+        assert (
+            db.scalar(
+                select(func.count()).select_from(Patient).where(Patient.site_id == patient.site_id)
+            )
+            == 1
+        )

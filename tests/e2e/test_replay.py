@@ -130,3 +130,45 @@ def test_trial_replay_plays_in_the_dashboard(server: Server, tmp_path: Path) -> 
             assert "__VISER_EMBED_DATA__" in saved.read_text()
         finally:
             ctx.close()
+
+
+def test_patient_page_downloads_the_progress_report(server: Server, tmp_path: Path) -> None:
+    require("chromium", os.path.exists(CHROMIUM), f"{CHROMIUM} is not installed")
+    require(
+        "dashboard",
+        (ROOT / "backend/static/index.html").exists(),
+        "the dashboard is not built (make ui)",
+    )
+    from playwright.sync_api import sync_playwright
+    from pypdf import PdfReader
+
+    c = server.client()
+    r = c.post("/api/patients", json={"code": "E2E-REPORT", "affected_side": "left"})
+    assert r.status_code == 201, r.text
+    pid = r.json()["id"]
+    with sync_playwright() as pw, tempfile.TemporaryDirectory() as profile:
+        ctx = pw.chromium.launch_persistent_context(
+            profile,
+            executable_path=CHROMIUM,
+            headless=True,
+            args=CHROMIUM_FLAGS,
+            accept_downloads=True,
+        )
+        try:
+            page = ctx.new_page()
+            page.set_default_timeout(60_000)
+            page.goto(server.base_url + "/")
+            page.get_by_test_id("login-email").fill(ADMIN_EMAIL)
+            page.get_by_test_id("login-password").fill(ADMIN_PASSWORD)
+            page.get_by_test_id("login-submit").click()
+            page.wait_for_url(lambda url: "/login" not in url)
+            page.goto(f"{server.base_url}/patients/{pid}")
+            with page.expect_download() as download:
+                page.get_by_test_id("report-pdf").click()
+            saved = tmp_path / download.value.suggested_filename
+            download.value.save_as(saved)
+        finally:
+            ctx.close()
+    assert saved.name == "report-E2E-REPORT.pdf"
+    text = "\n".join(p.extract_text() for p in PdfReader(saved).pages)
+    assert "Progress report: patient E2E-REPORT" in text
