@@ -190,6 +190,7 @@ def _build_schema() -> dict[str, tuple[str, str]]:
         "torque_measured_nm": ("Nm", "isometric elbow torque (identification trials)"),
         "fitness": ("1", "triceps fitness under fatigue (1 = fresh)"),
         "error_mm": ("mm", "distance from the hand to the target spot"),
+        "ref_z": ("m", "target spot height (table plane), world frame; x, y as ref_x, ref_y"),
     }
 
 
@@ -515,6 +516,7 @@ class PlanarFesStation(Station):
             0.0,
             fatigue.fitness if fatigue is not None else 1.0,
             err_mm,
+            TABLE_HEIGHT_M,
         )
 
         mujoco.mj_step(self.model, self.data, nstep=self._nstep)
@@ -552,6 +554,7 @@ class PlanarFesStation(Station):
         cols["pw_triceps_us"][i] = pw
         cols["tau_fes_nm"][i] = tau
         cols["torque_measured_nm"][i] = measured
+        cols["ref_z"][i] = TABLE_HEIGHT_M
         fatigue = self.patient.triceps.fatigue
         cols["fitness"][i] = fatigue.fitness if fatigue is not None else 1.0
         self._i += 1
@@ -763,6 +766,11 @@ class PlanarFesStation(Station):
         if self._current.label == "identification":
             x, y = self.kin.hand_xy(float(self.data.qpos[0]), float(self.data.qpos[1]))
         return np.array([x, y, TABLE_HEIGHT_M], dtype=np.float64)
+
+    def pose_from_samples(self, samples: dict[str, FloatArray], i: int) -> list[BodyPose]:
+        """Poses from the stored ``shoulder`` and ``elbow`` columns at sample ``i`` (replays)."""
+        self.data.qpos[:] = [samples["shoulder"][i], samples["elbow"][i]]
+        return self.body_poses()
 
     def add_scene_items(self, scene: Any) -> None:
         """Draw the reference lines of every task of the session (``sim.viz`` hook)."""

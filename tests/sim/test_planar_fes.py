@@ -219,3 +219,15 @@ def test_no_input_disturbance_or_model_error_exceeds_the_patient_maximum(
         tick = station.tick()
         assert 0.0 <= tick.commands["pw_triceps_us"] <= limit
     assert station._cols["pw_triceps_us"].max() <= limit
+
+
+def test_replay_poses_follow_the_stored_angles() -> None:
+    protocol = PlanarFesProtocol(trials=1, unassisted_tracking=False, identification="never")
+    station = PlanarFesStation(protocol, ARM, seed=0, context={"muscle_model": MODEL})
+    result, _ = run_trial(station, 0)
+    s = result.samples
+    for i in (0, 250, len(s["t"]) - 1):
+        hand = next(p for p in station.pose_from_samples(s, i) if p.name == "hand")
+        # stored angles are the measured (noisy) ones: within encoder noise of the hand
+        assert np.hypot(hand.position[0] - s["hand_x"][i], hand.position[1] - s["hand_y"][i]) < 3e-3
+        assert hand.position[2] == pytest.approx(s["ref_z"][i])
