@@ -88,7 +88,7 @@ def _table(
                 ("BACKGROUND", (0, 0), (-1, 0), HEAD_BG),
                 ("LINEBELOW", (0, 0), (-1, 0), 0.6, RULE),
                 ("LINEBELOW", (0, -1), (-1, -1), 0.6, RULE),
-                ("ALIGN", (align_right_from, 1), (-1, -1), "RIGHT"),
+                ("ALIGN", (align_right_from, 0), (-1, -1), "RIGHT"),
                 ("VALIGN", (0, 0), (-1, -1), "TOP"),
                 ("TOPPADDING", (0, 0), (-1, -1), 1.5),
                 ("BOTTOMPADDING", (0, 0), (-1, -1), 1.5),
