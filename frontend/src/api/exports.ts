@@ -1,6 +1,8 @@
 // Download and replay URLs of the export routes (issue 7). Downloads are plain GET links
 // (the session cookie carries the login); each path is checked against the OpenAPI
 // schema, so a renamed route fails the build here rather than at a click.
+import { useQuery } from "@tanstack/react-query";
+import { ApiError } from "./client";
 import type { paths } from "./schema";
 
 type Path = keyof paths;
@@ -56,3 +58,31 @@ export const exportUrls = {
   replayHtml: (sessionId: number, index: number) =>
     fill("/api/sessions/{session_id}/trials/{index}/replay.html", { session_id: sessionId, index }),
 };
+
+/**
+ * Build (or fetch the cached) replay recording before the player opens it, so that a
+ * trial that cannot be replayed says why instead of showing an empty player.
+ */
+export function useReplayCheck(sessionId: number, index: number, enabled: boolean) {
+  return useQuery({
+    queryKey: ["replay", sessionId, index],
+    enabled,
+    retry: false,
+    staleTime: Infinity,
+    queryFn: async () => {
+      const response = await fetch(exportUrls.replayRecording(sessionId, index), {
+        credentials: "same-origin",
+      });
+      if (!response.ok) {
+        let body: unknown = undefined;
+        try {
+          body = await response.json();
+        } catch {
+          body = undefined;
+        }
+        throw new ApiError(response.status, body);
+      }
+      return response.headers.get("content-length") ?? "";
+    },
+  });
+}
