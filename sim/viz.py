@@ -101,6 +101,7 @@ class SceneStreamer:
         # pose to reset to (``start_poses()``) and a score shown after each
         # trial (``score_text()``, None while there is none)
         self._score: tuple[str, viser.LabelHandle] | None = None
+        self._score_panel: viser.GuiMarkdownHandle | None = None
         self._score_position = np.array([0.0, 0.0, 1.8])
         start_poses = getattr(station, "start_poses", None)
         if callable(start_poses):
@@ -157,6 +158,11 @@ class SceneStreamer:
             "/score", text, position=self._score_position, font_screen_scale=1.6
         )
         self._score = (text, label)
+        # the same in the side panel, where the page shows it as text
+        if self._score_panel is None:
+            self._score_panel = self.server.gui.add_markdown(f"**{text}**")
+        else:
+            self._score_panel.content = f"**{text}**"
 
     def _add_geom(self, path: str, g: int, *, is_hand: bool) -> None:
         m = self.model

@@ -149,10 +149,12 @@ def run(
     metrics: dict[str, dict[str, Any]] = {}
     for algorithm in ("newton", "phase_lead"):
         mine = [r for r in results if r["algorithm"] == algorithm]
+        reached = [_trials_to(r, THRESHOLD_RAD) for r in mine]
         metrics[f"{algorithm}_trials_to_0_05_rad"] = {
-            "value": float(statistics.median(_trials_to(r, THRESHOLD_RAD) for r in mine)),
+            "value": float(statistics.median(reached)),
             "unit": "trials",
-            "sd": float(np.std([_trials_to(r, THRESHOLD_RAD) for r in mine], ddof=1)),
+            "sd": float(np.std(reached, ddof=1)),
+            "per_series": reached,  # front (participants 0-5), then side; trials + 1 = never
         }
         for joint, key in (("shoulder", "b"), ("elbow", "e")):
             metrics[f"{algorithm}_best_rms_{joint}_rad"] = _metric(
