@@ -1,5 +1,5 @@
 import { Link, useParams } from "react-router-dom";
-import { usePatient, usePatientSessions } from "../api/queries";
+import { useMe, usePatient, usePatientSessions } from "../api/queries";
 import ExportsPanel from "../components/ExportsPanel";
 import SessionsTable from "../components/SessionsTable";
 import ClinicalPanel from "../components/clinical/ClinicalPanel";
@@ -10,6 +10,8 @@ export default function PatientPage() {
   const id = parseId(useParams().id);
   const patient = usePatient(id);
   const sessions = usePatientSessions(id);
+  const role = useMe().data?.role;
+  const canWrite = role === "admin" || role === "therapist";
 
   if (!Number.isFinite(id)) return <p className="error">Invalid patient id.</p>;
   if (patient.isPending) return <p className="page-status">Loading patient…</p>;
@@ -107,7 +109,7 @@ export default function PatientPage() {
         )}
         {sessions.data && <SessionsTable sessions={sessions.data.data} />}
       </section>
-      <StartSessionForm patientId={p.id} />
+      {canWrite && !p.archived_at && <StartSessionForm patientId={p.id} />}
     </div>
   );
 }

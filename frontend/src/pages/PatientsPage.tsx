@@ -1,6 +1,6 @@
 import { useEffect, useState } from "react";
 import { Link } from "react-router-dom";
-import { usePatients } from "../api/queries";
+import { useMe, usePatients } from "../api/queries";
 import PatientCreateForm from "../components/PatientCreateForm";
 import { fmtDateTime } from "../format";
 
@@ -16,6 +16,8 @@ function useDebounced<T>(value: T, ms: number): T {
 }
 
 export default function PatientsPage() {
+  const role = useMe().data?.role;
+  const canWrite = role === "admin" || role === "therapist";
   const [search, setSearch] = useState("");
   const q = useDebounced(search.trim(), 250);
   const [offset, setOffset] = useState(0);
@@ -104,9 +106,11 @@ export default function PatientsPage() {
           </button>
         </div>
       </section>
-      <aside>
-        <PatientCreateForm />
-      </aside>
+      {canWrite && (
+        <aside>
+          <PatientCreateForm />
+        </aside>
+      )}
     </div>
   );
 }
