@@ -112,7 +112,13 @@ class Exo3dFesProtocol(BaseModel):
         description="Unassisted tracking (no FES) of four standard tasks at the start and end "
         "of the session.",
     )
-    rest_s: float = Field(2.0, ge=0.0, le=120.0, description="Rest between trials, s.")
+    rest_s: float = Field(
+        20.0,
+        ge=0.0,
+        le=120.0,
+        description="Rest between trials, s: the muscles recover from fatigue, the ILC "
+        "update runs.",
+    )
     seed: int = Field(0, ge=0, description="Seed of the virtual patient's randomness.")
 
     @property

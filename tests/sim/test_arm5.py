@@ -12,10 +12,11 @@ from sim.plants.arm5 import HOME_POSE, build_arm5, joint_dof_indices, joint_qpos
 
 @pytest.mark.parametrize("support", [0.0, 0.5, 1.0])
 @pytest.mark.parametrize("arm", [ArmAnthropometrics(), ArmAnthropometrics(0.25, 0.22, 0.16, 50.0)])
+@pytest.mark.parametrize("timestep", [0.0025, 0.0125])  # the plant and the controller's model
 def test_model_steps_with_random_controls_without_warnings(
-    arm: ArmAnthropometrics, support: float
+    arm: ArmAnthropometrics, support: float, timestep: float
 ) -> None:
-    model = build_arm5(arm, support)
+    model = build_arm5(arm, support, deltoid_axis_tilt=(0.05, -0.08), timestep=timestep)
     data = mujoco.MjData(model)
     mujoco.mj_resetDataKeyframe(model, data, model.key("home").id)
     rng = np.random.default_rng(0)
