@@ -22,6 +22,9 @@ from sim.stations import PROTOCOLS
 PROTOCOL_TITLES = {
     "planar_fes": "Planar reaching with FES of the triceps and ILC (paper 003, planar)",
     "exo3d_fes": "3-D reaching with FES of anterior deltoid and triceps (paper 003, 3-D)",
+    "planar_hybrid": (
+        "Planar paths on a five-bar robot, hybrid fuzzy position/force control (paper 001)"
+    ),
 }
 
 
