@@ -89,22 +89,26 @@ def realtime_factor(c: httpx.Client, pid: int, trials: int = 5) -> tuple[float, 
     return statistics.fmean(ratios), statistics.stdev(ratios) if len(ratios) > 1 else 0.0
 
 
-def estop_latencies(c: httpx.Client, pid: int, n: int) -> list[float]:
-    """ms from sending the e-stop request to the session process zeroing the commands."""
+def estop_latencies(c: httpx.Client, pid: int, n: int) -> tuple[list[float], list[float]]:
+    """ms from sending the e-stop request to the session process zeroing the commands,
+    and (second list) from the session process receiving it to the commands zeroed."""
     sid = _session(c, pid, "live", trials=1, movement_s=30.0, padding_s=5.0)
     _wait(c, sid, lambda s: s["current_trial"] is not None and s["status"] == "running", 120)
     out: list[float] = []
+    inside: list[float] = []
     rng = random.Random(1)
     for _ in range(n):
         time.sleep(0.05 + rng.random() * 0.05)  # land anywhere within a control period
         sent = time.time()
         r = c.post(f"/api/sessions/{sid}/control", json={"command": "estop"})
         r.raise_for_status()
-        out.append((float(r.headers["X-Commands-Zeroed-At"]) - sent) * 1000.0)
+        zeroed = float(r.headers["X-Commands-Zeroed-At"])
+        out.append((zeroed - sent) * 1000.0)
+        inside.append((zeroed - float(r.headers["X-Command-Received-At"])) * 1000.0)
         c.post(f"/api/sessions/{sid}/control", json={"command": "reset"}).raise_for_status()
         c.post(f"/api/sessions/{sid}/control", json={"command": "resume"}).raise_for_status()
     c.post(f"/api/sessions/{sid}/control", json={"command": "stop"})
-    return out
+    return out, inside
 
 
 def measure(dep: Deployment, n_estop: int, suffix: str, metrics: dict[str, Any]) -> None:
@@ -119,13 +123,19 @@ def measure(dep: Deployment, n_estop: int, suffix: str, metrics: dict[str, Any])
             "unit": "x",
             "sd": round(sd, 1),
         }
-    lat = np.array(estop_latencies(c, pid, n_estop))
+    sent_to_zero, received_to_zero = estop_latencies(c, pid, n_estop)
+    lat = np.array(sent_to_zero)
     metrics[f"estop_latency_p50_ms{suffix}"] = {
         "value": round(float(np.percentile(lat, 50)), 2),
         "unit": "ms",
     }
     metrics[f"estop_latency_p99_ms{suffix}"] = {
         "value": round(float(np.percentile(lat, 99)), 2),
+        "unit": "ms",
+    }
+    # the session process's own part: command received -> every command zeroed
+    metrics[f"estop_in_process_p99_ms{suffix}"] = {
+        "value": round(float(np.percentile(received_to_zero, 99)), 3),
         "unit": "ms",
     }
 

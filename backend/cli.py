@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import os
 import secrets
@@ -57,6 +58,8 @@ def cmd_serve(args: argparse.Namespace) -> int:
     from backend.config import get_settings
 
     settings = get_settings()  # refuses a weak secret in production before anything starts
+    # short GIL switch interval: a control request is not held up behind other threads
+    sys.setswitchinterval(0.0005)
     migrate()
     _bootstrap_admin()
     worker: subprocess.Popen[bytes] | None = None
@@ -65,8 +68,13 @@ def cmd_serve(args: argparse.Namespace) -> int:
     try:
         from backend.app import create_app
 
+        app = create_app()
+        # Move everything loaded so far out of the collector's way: fewer long GC pauses
+        # in the middle of a request (an e-stop among them).
+        gc.collect()
+        gc.freeze()
         uvicorn.run(
-            create_app(),
+            app,
             host=args.host or settings.host,
             port=args.port or settings.port,
             ws="websockets-sansio",
@@ -232,7 +240,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     b.add_argument("--station", default=None, help="with `fidelity`: the station kind")
     b.add_argument("--json", action="store_true", help="JSON on stdout (the only format)")
-    b.add_argument("--estop-samples", type=int, default=40)
+    b.add_argument("--estop-samples", type=int, default=100)
     b.add_argument("--skip-scaled", action="store_true")
     b.set_defaults(func=cmd_bench)
 

@@ -191,6 +191,7 @@ def control_session(
     )
     if "zeroed_at" in ack:
         response.headers["X-Commands-Zeroed-At"] = repr(float(ack["zeroed_at"]))
+        response.headers["X-Command-Received-At"] = repr(float(ack["received_at"]))
     return service.session_read(row)
 
 

@@ -10,9 +10,11 @@ commands after it.
 
 from __future__ import annotations
 
+import gc
 import io
 import logging
 import os
+import sys
 import threading
 import time
 import traceback
@@ -51,7 +53,10 @@ def decode_state(blob: bytes) -> dict[str, Any]:
 
 
 TELEMETRY_HZ = 20.0
+CONTROL_SWITCH_INTERVAL_S = 0.0005
 BATCH_VIEW_HZ = 10.0
+# live 3-D view rate: smooth to the eye, and it keeps the GIL free for control commands
+LIVE_VIEW_HZ = 20.0
 
 # which command fits which state, and where it leads
 TRANSITIONS: dict[str, dict[str, str]] = {
@@ -191,6 +196,7 @@ class SessionRun:
 
     def on_control(self, command: str) -> Ack:
         """Called from the bus thread for each command; returns the ack."""
+        received_at = time.time()
         if command not in TRANSITIONS:
             return {"ok": False, "error": f"unknown command {command!r}", "status": self.state}
         with self.lock:
@@ -226,6 +232,7 @@ class SessionRun:
         ack: Ack = {"ok": True, "status": self._public_state()}
         if zeroed_at is not None:
             ack["zeroed_at"] = zeroed_at
+            ack["received_at"] = received_at
         return ack
 
     def _public_state(self) -> str:
@@ -376,7 +383,8 @@ class SessionRun:
                         phase=tick.phase, t=tick.t, error=tick.error, commands=tick.commands
                     )
                 )
-            if self.streamer is not None and (live or now - last_view >= 1.0 / BATCH_VIEW_HZ):
+            view_hz = LIVE_VIEW_HZ if live else BATCH_VIEW_HZ
+            if self.streamer is not None and now - last_view >= 1.0 / view_hz:
                 last_view = now
                 self.streamer.update()
             if live:
@@ -488,11 +496,18 @@ class SessionRun:
 
 
 def main(session_id: int, worker_id: str) -> None:
+    # The control listener must get the GIL at once when an e-stop arrives, not after
+    # the default 5 ms switch interval of whichever thread (loop, viser) holds it.
+    sys.setswitchinterval(CONTROL_SWITCH_INTERVAL_S)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s session-%(process)d %(message)s")
     settings = get_settings()
     run = SessionRun(session_id, worker_id, settings)
     try:
         run.setup()
+        # Freeze what setup loaded (MuJoCo, viser, the station) so the collector's
+        # occasional full passes stay short: a pause here would delay an e-stop.
+        gc.collect()
+        gc.freeze()
         run.run()
     except Exception as exc:
         log.exception("session %s failed", session_id)
