@@ -9,10 +9,14 @@ fast 10 s), ``TRIALS`` trials of phase-lead ILC (eq. 9, L = 0.2, lambda = 35)
 and, separately, of adjoint ILC (eq. 10, K = 0.2), PD K_p = 10, K_d = 2, no
 assist-as-needed scaling, 30 s rest between trials (fatigue recovers partly).
 
-Assumption (not from the paper): the subjects' voluntary participation is 0.2
-(they were not shown the trajectory and the stimulation drove the task), with
-0.3 s reaction delay, 10 % trial-to-trial effort variation and 0.05 Nm
-low-pass torque noise, encoder noise 2 mrad.
+Voluntary participation is 0: the paper's subjects were not shown the
+trajectory before or during the test, so they cannot track the moving spot
+(and the robot holds the shoulder). A voluntary tracker of the spot would also
+act as a second feedback loop on the task's reference, in parallel with the PD
+on the ILC's ``v``: it lowers the DC gain of the loop ILC learns on, P(1) =
+K_p / (K_p + eta K_v), and so slows phase-lead learning to 1 - L P(1) per
+trial. Assumptions (not from the paper): 0.05 Nm low-pass involuntary torque
+noise (not repeating), encoder noise 2 mrad.
 
 Reported: RMS error per trial and the last trial's mean (sd) beside Table 1;
 the share of subjects whose adjoint RMS falls monotonically over trials 1-5
@@ -50,7 +54,7 @@ TABLE_1 = {
     "fast_20": (12.18, 6.94),
     "fast_40": (12.93, 6.87),
 }
-PARTICIPATION = 0.2
+PARTICIPATION = 0.0
 REST_S = 30.0
 LAWS = {"phase_lead": {"ilc_gain": 0.2, "ilc_lead_samples": 35}, "adjoint": {"ilc_gain": 0.2}}
 
