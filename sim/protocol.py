@@ -9,6 +9,10 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validat
 __all__ = ["Exo3dFesProtocol", "PlanarFesProtocol", "PlanarHybridProtocol", "PlanarTask"]
 
 
+#: largest seed a protocol takes (numpy's 32-bit seed range; also exact in JSON)
+SEED_MAX = 2**32 - 1
+
+
 class Exo3dFesProtocol(BaseModel):
     """Protocol of the ``exo3d_fes`` station (paper 003, 3-D system)."""
 
@@ -119,7 +123,7 @@ class Exo3dFesProtocol(BaseModel):
         description="Rest between trials, s: the muscles recover from fatigue, the ILC "
         "update runs.",
     )
-    seed: int = Field(0, ge=0, description="Seed of the virtual patient's randomness.")
+    seed: int = Field(0, ge=0, le=SEED_MAX, description="Seed of the virtual patient's randomness.")
 
     @property
     def planned_trials(self) -> int:
@@ -207,7 +211,7 @@ class PlanarFesProtocol(BaseModel):
         1.0, ge=0.0, le=1.0, description="How much the virtual patient tries to follow, 0-1."
     )
     rest_s: float = Field(10.0, ge=0.0, le=300.0, description="Rest between trials, s.")
-    seed: int = Field(0, ge=0, description="Seed of the virtual patient's randomness.")
+    seed: int = Field(0, ge=0, le=SEED_MAX, description="Seed of the virtual patient's randomness.")
 
     @field_validator("tasks")
     @classmethod
@@ -283,4 +287,4 @@ class PlanarHybridProtocol(BaseModel):
         80.0, gt=0.0, le=150.0, description="Protective stop above this interaction force, N."
     )
     rest_s: float = Field(2.0, ge=0.0, le=120.0, description="Rest between trials, s.")
-    seed: int = Field(0, ge=0, description="Seed of the virtual subject's randomness.")
+    seed: int = Field(0, ge=0, le=SEED_MAX, description="Seed of the virtual subject's randomness.")

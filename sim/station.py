@@ -41,7 +41,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["BodyPose", "SafetyEvent", "Station", "Tick", "TrialResult"]
+__all__ = ["BodyPose", "SafetyEvent", "Station", "Tick", "TrialResult", "run_trial"]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -163,12 +163,21 @@ class Station(abc.ABC):
     def reference_position(self) -> FloatArray:
         """Where the reference sphere is now (world frame, m)."""
 
+    @abc.abstractmethod
     def pose_from_samples(self, samples: dict[str, FloatArray], i: int) -> list[BodyPose]:
-        """Body poses at stored sample ``i`` of a trial (optional hook, for replays).
+        """Body poses at stored sample ``i`` of a trial (for replays).
 
         ``samples`` are the columns of ``TrialResult.samples`` (``sample_schema``).
-        A station that can replay sets its plant from the stored joint columns and
+        A station sets its plant from the stored joint columns and
         returns ``body_poses()``; it may use its own ``MjData``, so never call this on
         a station that is running a trial.
         """
-        raise NotImplementedError(f"station {self.kind!r} cannot replay stored samples")
+
+
+def run_trial(station: Station, index: int) -> tuple[TrialResult, list[SafetyEvent]]:
+    """Run one trial as the session process does; return it and its safety events."""
+    station.begin_trial(index)
+    events: list[SafetyEvent] = []
+    while not station.trial_finished:
+        events.extend(station.tick().events)
+    return station.end_trial(), events

@@ -61,6 +61,19 @@ def error_colour(error_m: float, good_m: float = 0.01, bad_m: float = 0.05) -> t
     return (round(40 + 215 * x), round(200 - 160 * x), 60)
 
 
+def frame_camera(server: viser.ViserServer, poses: list[BodyPose]) -> None:
+    """Point new clients' camera at the bodies, from the front-right, all in view."""
+    positions = np.array([p.position for p in poses])
+    if positions.size == 0:
+        return
+    centre = positions.mean(axis=0)
+    extent = max(0.6, float(np.ptp(positions, axis=0).max()))
+    server.initial_camera.look_at = tuple(float(x) for x in centre)
+    server.initial_camera.position = tuple(
+        float(x) for x in centre + np.array([1.1, -1.3, 0.7]) * extent
+    )
+
+
 class SceneStreamer:
     """Mirror a station's MuJoCo bodies and its reference sphere in a viser scene.
 

@@ -61,7 +61,7 @@ def _reference(samples: dict[str, FloatArray], i: int) -> FloatArray | None:
 
 def build_recording(*, session: RehabSession, patient: Patient, trial: Trial) -> bytes:
     """The ``.viser`` recording of one trial (rebuilt from its stored samples)."""
-    from sim.viz import SceneStreamer
+    from sim.viz import SceneStreamer, frame_camera
 
     if session.kind not in PROTOCOLS:
         raise ReplayUnavailable(f"station kind {session.kind!r} is not installed")
@@ -79,8 +79,6 @@ def build_recording(*, session: RehabSession, patient: Patient, trial: Trial) ->
         raise ReplayUnavailable(f"trial {trial.index} has no samples")
     try:
         station.pose_from_samples(samples, 0)
-    except NotImplementedError as exc:
-        raise ReplayUnavailable(str(exc)) from None
     except KeyError as exc:
         raise ReplayUnavailable(f"trial {trial.index} lacks the column {exc}") from None
     t = samples.get("t")
@@ -94,14 +92,7 @@ def build_recording(*, session: RehabSession, patient: Patient, trial: Trial) ->
         server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
         try:
             server.gui.configure_theme(show_share_button=False, show_logo=False)
-            poses = station.pose_from_samples(samples, 0)
-            positions = np.array([p.position for p in poses])
-            centre = positions.mean(axis=0)
-            extent = max(0.6, float(np.ptp(positions, axis=0).max()))
-            server.initial_camera.look_at = tuple(float(x) for x in centre)
-            server.initial_camera.position = tuple(
-                float(x) for x in centre + np.array([1.1, -1.3, 0.7]) * extent
-            )
+            frame_camera(server, station.pose_from_samples(samples, 0))
             streamer = SceneStreamer(server, station, getattr(station, "model"))  # noqa: B009
             rec = server.get_scene_serializer()
             last_t = float(times[0])

@@ -28,9 +28,6 @@ PROTOCOL_TITLES = {
 }
 
 
-JSON_SAFE_INT = 2**53 - 1
-
-
 def protocol_model(kind: str) -> type[BaseModel]:
     try:
         return PROTOCOLS[kind]
@@ -58,14 +55,6 @@ def validate_protocol(kind: str, protocol: dict[str, Any]) -> BaseModel:
             for err in exc.errors(include_url=False, include_context=False, include_input=False)
         ]
         raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, detail) from None
-    # Integers beyond 2**53 do not survive a round trip through the browser's JSON.
-    huge = [
-        {"loc": ["body", "protocol", name], "msg": "integer too large", "type": "too_large"}
-        for name, value in validated.model_dump().items()
-        if isinstance(value, int) and not isinstance(value, bool) and abs(value) > JSON_SAFE_INT
-    ]
-    if huge:
-        raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, huge)
     return validated
 
 

@@ -156,7 +156,7 @@ class SessionRun:
         try:
             import viser
 
-            from sim.viz import SceneStreamer
+            from sim.viz import SceneStreamer, frame_camera
 
             self.viewer = viser.ViserServer(
                 host=self.settings.viser_bind_host, port=0, verbose=False
@@ -164,25 +164,13 @@ class SessionRun:
             self.viewer.gui.configure_theme(
                 control_layout="collapsible", show_share_button=False, show_logo=False
             )
-            self._frame_camera()
+            frame_camera(self.viewer, self.station.body_poses())
             self.streamer = SceneStreamer(self.viewer, self.station, self.station.model)  # type: ignore[attr-defined]
             return f"{self.settings.advertised_host}:{self.viewer.get_port()}"
         except Exception:  # the session runs without its 3-D view rather than not at all
             log.exception("session %s: viewer failed to start", self.session_id)
             self.viewer = self.streamer = None
             return None
-
-    def _frame_camera(self) -> None:
-        """Start the camera looking at the station from the front-right, arm in view."""
-        positions = np.array([p.position for p in self.station.body_poses()])
-        if positions.size == 0:
-            return
-        centre = positions.mean(axis=0)
-        extent = max(0.6, float(np.ptp(positions, axis=0).max()))
-        self.viewer.initial_camera.look_at = tuple(float(x) for x in centre)
-        self.viewer.initial_camera.position = tuple(
-            float(x) for x in centre + np.array([1.1, -1.3, 0.7]) * extent
-        )
 
     def teardown(self) -> None:
         self.endpoint.close()

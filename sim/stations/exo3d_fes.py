@@ -56,7 +56,7 @@ from sim.plants.arm5 import (
 )
 from sim.protocol import Exo3dFesProtocol
 from sim.safety import SafetyLimits, SafetySupervisor
-from sim.station import BodyPose, FloatArray, SafetyEvent, Station, Tick, TrialResult
+from sim.station import BodyPose, FloatArray, Station, Tick, TrialResult, run_trial
 from sim.stations.exo3d_loop import Exo3dClosedLoop, MuscleModel
 from sim.trajectories import ReachReference, reach_reference
 from sim.workspace import (
@@ -696,15 +696,6 @@ class Exo3dFesStation(Station):
         if self._last_score is None:
             return None
         return f"Score {self._last_score:.0f} %"
-
-
-def run_trial(station: Station, index: int) -> tuple[TrialResult, list[SafetyEvent]]:
-    """Run one trial as the session process does; return it and its safety events."""
-    station.begin_trial(index)
-    events: list[SafetyEvent] = []
-    while not station.trial_finished:
-        events.extend(station.tick().events)
-    return station.end_trial(), events
 
 
 def run_batch(

@@ -61,7 +61,7 @@ from sim.plants.planar_arm import (
 )
 from sim.protocol import PlanarFesProtocol
 from sim.safety import SafetyLimits, SafetySupervisor
-from sim.station import BodyPose, FloatArray, SafetyEvent, Station, Tick, TrialResult
+from sim.station import BodyPose, FloatArray, SafetyEvent, Station, Tick, TrialResult, run_trial
 
 __all__ = [
     "NOMINAL_MUSCLE",
@@ -71,6 +71,7 @@ __all__ = [
     "TrialPlan",
     "planar_reference",
     "run_batch",
+    "run_trial",
 ]
 
 CONTROL_PERIOD_S = 0.025
@@ -785,15 +786,6 @@ class PlanarFesStation(Station):
         """End points of the current reference line, (2, 3) world frame, m."""
         line = self._ref.line
         return np.column_stack([line, np.full(2, TABLE_HEIGHT_M)])
-
-
-def run_trial(station: Station, index: int) -> tuple[TrialResult, list[SafetyEvent]]:
-    """Run one trial as the session process does; return it and its safety events."""
-    station.begin_trial(index)
-    events: list[SafetyEvent] = []
-    while not station.trial_finished:
-        events.extend(station.tick().events)
-    return station.end_trial(), events
 
 
 def run_batch(

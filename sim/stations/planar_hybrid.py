@@ -43,9 +43,9 @@ from sim.plants.five_bar import (
 )
 from sim.protocol import PlanarHybridProtocol
 from sim.safety import MotionLimits, SafetyLimits, SafetySupervisor, check_motion
-from sim.station import BodyPose, FloatArray, SafetyEvent, Station, Tick, TrialResult
+from sim.station import BodyPose, FloatArray, Station, Tick, TrialResult, run_trial
 
-__all__ = ["PlanarHybridStation", "run_batch", "shoulder_position"]
+__all__ = ["PlanarHybridStation", "run_batch", "run_trial", "shoulder_position"]
 
 CONTROL_PERIOD_S = 0.02
 #: The subject's hand, like the paths, lies in this box (robot plane, m).
@@ -525,15 +525,6 @@ class PlanarHybridStation(Station):
             "/path", segments, (40, 90, 220), thickness=0.004
         )
         self.scene_items.append(handle)
-
-
-def run_trial(station: Station, index: int) -> tuple[TrialResult, list[SafetyEvent]]:
-    """Run one trial as the session process does; return it and its safety events."""
-    station.begin_trial(index)
-    events: list[SafetyEvent] = []
-    while not station.trial_finished:
-        events.extend(station.tick().events)
-    return station.end_trial(), events
 
 
 def run_batch(

@@ -121,21 +121,6 @@ function unwrap<T>(result: FetchResult<T>): T {
   return result.data as T;
 }
 
-// Endpoints with an id in the path: the generated spec may call the placeholder
-// {id}, {patient_id} or {session_id}. The id is put into the URL here, so these
-// calls go through the same openapi-fetch client (and middleware) whatever the
-// parameter is named; the result types come from the named component schemas.
-type LooseInit = { body?: unknown };
-type LooseCall = (url: string, init?: LooseInit) => Promise<FetchResult<unknown>>;
-const looseGet = client.GET as unknown as LooseCall;
-const loosePost = client.POST as unknown as LooseCall;
-const idUrl = (prefix: string, id: number, suffix = "") =>
-  `${prefix}/${encodeURIComponent(String(id))}${suffix}`;
-
-async function getById<T>(prefix: string, id: number, suffix = ""): Promise<T> {
-  return unwrap((await looseGet(idUrl(prefix, id, suffix))) as FetchResult<T>);
-}
-
 export const api = {
   async login(body: LoginRequest): Promise<LoginResponse> {
     return unwrap(await client.POST("/api/auth/login", { body }));
@@ -157,21 +142,51 @@ export const api = {
   async createPatient(body: PatientCreate): Promise<PatientRead> {
     return unwrap(await client.POST("/api/patients", { body }));
   },
-  getPatient: (id: number) => getById<PatientRead>("/api/patients", id),
-  patientSessions: (id: number) => getById<SessionList>("/api/patients", id, "/sessions"),
+  async getPatient(id: number): Promise<PatientRead> {
+    return unwrap(
+      await client.GET("/api/patients/{patient_id}", { params: { path: { patient_id: id } } }),
+    );
+  },
+  async patientSessions(id: number): Promise<SessionList> {
+    return unwrap(
+      await client.GET("/api/patients/{patient_id}/sessions", {
+        params: { path: { patient_id: id } },
+      }),
+    );
+  },
   async protocols(): Promise<ProtocolCatalog> {
     return unwrap(await client.GET("/api/protocols"));
   },
   async createSession(body: SessionCreate): Promise<SessionRead> {
     return unwrap(await client.POST("/api/sessions", { body }));
   },
-  getSession: (id: number) => getById<SessionRead>("/api/sessions", id),
-  sessionTrials: (id: number) => getById<TrialList>("/api/sessions", id, "/trials"),
-  sessionEvents: (id: number) => getById<EventList>("/api/sessions", id, "/events"),
+  async getSession(id: number): Promise<SessionRead> {
+    return unwrap(
+      await client.GET("/api/sessions/{session_id}", { params: { path: { session_id: id } } }),
+    );
+  },
+  async sessionTrials(id: number): Promise<TrialList> {
+    return unwrap(
+      await client.GET("/api/sessions/{session_id}/trials", {
+        params: { path: { session_id: id } },
+      }),
+    );
+  },
+  async sessionEvents(id: number): Promise<EventList> {
+    return unwrap(
+      await client.GET("/api/sessions/{session_id}/events", {
+        params: { path: { session_id: id } },
+      }),
+    );
+  },
   async control(id: number, command: ControlCommand): Promise<SessionRead> {
     const body: ControlRequest = { command };
-    const result = await loosePost(idUrl("/api/sessions", id, "/control"), { body });
-    return unwrap(result as FetchResult<SessionRead>);
+    return unwrap(
+      await client.POST("/api/sessions/{session_id}/control", {
+        params: { path: { session_id: id } },
+        body,
+      }),
+    );
   },
 };
 
