@@ -14,7 +14,8 @@ normal ``n`` (:meth:`sim.paths.PlanarPath.nearest`), the selection matrices
   the fuzzy PI tuner (eq. 8) turns it into ``tau_F``; the desired force itself
   is fed forward through ``J^T``;
 * friction compensation adds eq. (4) with the nominal ``b_f``, ``tau_c`` (the
-  Coulomb sign smoothed over a small speed band).
+  Coulomb sign smoothed over a small speed band) for the joint speeds of the
+  end point's motion along the path (see ``HybridGains.friction_along_path``).
 
 The baseline (``controller="pi"``) replaces the fuzzy position controller by a
 conventional PI on ``tau_N`` with the same gains as the force loop, and turns
@@ -61,6 +62,12 @@ class HybridGains:
         Nominal friction used for compensation, eq. (4).
     friction_speed_band : float
         Joint speed over which the Coulomb compensation ramps in, rad/s.
+    friction_along_path : bool
+        Compensate friction for the end point's motion along the planned path
+        (the tangential part of the measured velocity, through ``J^-1``) rather
+        than for the measured joint speeds. Near a joint's reversal the normal
+        part (the position loop's small corrections) would flip the Coulomb term
+        back and forth every period (chatter). False: eq. (4) on the encoders.
     """
 
     k_s: float = 1000.0
@@ -74,6 +81,7 @@ class HybridGains:
     friction_b_f: float = 0.5
     friction_tau_c: float = 0.8
     friction_speed_band: float = 0.005
+    friction_along_path: bool = True
 
     def __post_init__(self) -> None:
         for name, value in self.__dict__.items():
@@ -227,10 +235,11 @@ class HybridController:
             for k in range(2):
                 tau[k] += self._tuners[k].step(tau_t[k], self.period_s)
 
-        # friction compensation, eq. (4)
+        # friction compensation, eq. (4), for the motion along the path
+        speeds = self._friction_speeds(dtheta, (j11, j12, j21, j22), det, (tx, ty))
         band = max(g.friction_speed_band, 1e-9)
         for k in range(2):
-            v = dtheta[k]
+            v = speeds[k]
             tau[k] += g.friction_b_f * v + g.friction_tau_c * math.tanh(v / band)
             tau[k] = min(max(tau[k], -MAX_JOINT_TORQUE_NM), MAX_JOINT_TORQUE_NM)
         return HybridOutput(
@@ -242,3 +251,19 @@ class HybridController:
             desired_t_n=desired_t_n,
             tangent=near.tangent,
         )
+
+    def _friction_speeds(
+        self,
+        dtheta: tuple[float, float],
+        jac: tuple[float, float, float, float],
+        det: float,
+        tangent: tuple[float, float],
+    ) -> tuple[float, float]:
+        """Joint speeds for the friction compensation (see ``friction_along_path``)."""
+        if not self.gains.friction_along_path or det == 0.0:
+            return dtheta
+        j11, j12, j21, j22 = jac
+        tx, ty = tangent
+        v_t = (j11 * dtheta[0] + j12 * dtheta[1]) * tx + (j21 * dtheta[0] + j22 * dtheta[1]) * ty
+        wx, wy = v_t * tx, v_t * ty
+        return ((j22 * wx - j12 * wy) / det, (-j21 * wx + j11 * wy) / det)

@@ -27,6 +27,7 @@ import threading
 
 import mujoco
 import numpy as np
+from scipy.linalg import expm, solve_discrete_lyapunov
 
 from sim.control.hybrid import HybridController, HybridGains
 from sim.paths import PlanarPath, planar_path
@@ -45,7 +46,7 @@ from sim.protocol import PlanarHybridProtocol
 from sim.safety import MotionLimits, SafetyLimits, SafetySupervisor, check_motion
 from sim.station import BodyPose, FloatArray, Station, Tick, TrialResult, run_trial
 
-__all__ = ["PlanarHybridStation", "run_batch", "run_trial", "shoulder_position"]
+__all__ = ["MovementNoise", "PlanarHybridStation", "run_batch", "run_trial", "shoulder_position"]
 
 CONTROL_PERIOD_S = 0.02
 #: The subject's hand, like the paths, lies in this box (robot plane, m).
@@ -56,11 +57,16 @@ GUIDE_DAMPING = 40.0
 GUIDE_LIMIT_N = 30.0
 GUIDE_RAMP_S = 0.4
 HOLD_S = 0.5
-#: Active subject (*defaults*): speed-keeping gain N s/m, movement noise N, s.
+#: Active subject (*defaults*): speed-keeping gain N s/m, movement noise sd N,
+#: correlation time of the neural drive's variability s.
 SUBJECT_SPEED_GAIN = 100.0
 SUBJECT_LATERAL_NOISE_N = 1.5
 SUBJECT_TANGENTIAL_NOISE_N = 0.8
 SUBJECT_NOISE_TIME_S = 0.15
+#: The muscles turn that drive into force through their activation dynamics, a
+#: critically damped double pole; cat muscle: 1.55-2.8 Hz (Baratta & Solomonow
+#: 1990, MODELS.md), the middle taken here. Human force has no step changes.
+SUBJECT_ACTIVATION_HZ = 2.2
 SUBJECT_SPEED_SD = 0.05
 #: Spasticity: stretch-reflex gain at spasticity 1 (Nm s/rad), threshold (rad/s), delay (s).
 SPASTIC_GAIN = 3.0
@@ -69,6 +75,61 @@ SPASTIC_DELAY_S = 0.1
 FORCE_SENSOR_NOISE_N = 0.05
 #: Trial-to-trial variation of the robot's joint friction (relative sd, *default*).
 FRICTION_SD = 0.15
+
+
+class MovementNoise:
+    """The active subject's force variability: drive noise through muscle activation.
+
+    The neural drive's variability is an Ornstein-Uhlenbeck process (correlation
+    time ``drive_time_s``); the force it produces passes through the muscles'
+    critically damped activation dynamics ``wn^2 / (s + wn)^2`` (``wn = 2 pi
+    activation_hz``), discretized exactly over one control period. The output is
+    scaled so its stationary standard deviation is ``sd`` (one column per
+    channel).
+
+    Parameters
+    ----------
+    sd : sequence of float
+        Stationary standard deviation of each channel, N.
+    period_s, drive_time_s, activation_hz : float
+    """
+
+    def __init__(
+        self,
+        sd: tuple[float, ...],
+        period_s: float = CONTROL_PERIOD_S,
+        drive_time_s: float = SUBJECT_NOISE_TIME_S,
+        activation_hz: float = SUBJECT_ACTIVATION_HZ,
+    ) -> None:
+        if not (period_s > 0 and drive_time_s > 0 and activation_hz > 0):
+            raise ValueError("period_s, drive_time_s and activation_hz must be > 0")
+        if not all(v >= 0 for v in sd):
+            raise ValueError(f"sd must be >= 0, got {sd!r}")
+        wn = 2.0 * math.pi * activation_hz
+        # [a, a'] driven by the drive d (held over the period): a'' = wn^2 (d - a) - 2 wn a'
+        cont = np.zeros((3, 3))
+        cont[0:2, 0:2] = [[0.0, 1.0], [-wn * wn, -2.0 * wn]]
+        cont[1, 2] = wn * wn
+        disc = expm(cont * period_s)
+        phi = math.exp(-period_s / drive_time_s)
+        a = np.zeros((3, 3))  # state [d, a, a']
+        a[0, 0] = phi
+        a[1:3, 1:3] = disc[0:2, 0:2]
+        a[1:3, 0] = disc[0:2, 2]
+        b = np.array([math.sqrt(1.0 - phi * phi), 0.0, 0.0])
+        cov = solve_discrete_lyapunov(a, np.outer(b, b))
+        self._a = a
+        self._b = b
+        self._gain = np.asarray(sd, dtype=np.float64) / math.sqrt(float(cov[1, 1]))
+        self._x = np.zeros((3, len(sd)))
+
+    def reset(self) -> None:
+        self._x[:] = 0.0
+
+    def step(self, white: FloatArray) -> FloatArray:
+        """Advance one period with standard normal ``white`` (one per channel); force, N."""
+        self._x = self._a @ self._x + np.outer(self._b, white)
+        return np.asarray(self._gain * self._x[1], dtype=np.float64)
 
 
 def shoulder_position(arm: ArmAnthropometrics, reach_fraction: float = 0.88) -> tuple[float, float]:
@@ -204,6 +265,7 @@ class PlanarHybridStation(Station):
         self._delay = max(1, round(SPASTIC_DELAY_S / CONTROL_PERIOD_S))
         set_pose(m, self.data, self.path.start, self.robot, self.shoulder, self._arm_or_none)
         self._rng = np.random.default_rng(0)
+        self._noise = MovementNoise((SUBJECT_LATERAL_NOISE_N, SUBJECT_TANGENTIAL_NOISE_N))
         self._replay: mujoco.MjData | None = None
         self.scene_items: list[object] = []
 
@@ -226,7 +288,7 @@ class PlanarHybridStation(Station):
         self._pref_speed = self.protocol.speed_m_s * (
             1.0 + SUBJECT_SPEED_SD * float(self._rng.standard_normal())
         )
-        self._noise = [0.0, 0.0]
+        self._noise.reset()
         self._arm_v_hist: list[tuple[float, float]] = [(0.0, 0.0)] * self._delay
         self._cols = {name: np.zeros(self._n_max) for name in self.sample_schema}
         self._i = 0
@@ -386,12 +448,8 @@ class PlanarHybridStation(Station):
             v = self._pref_speed * min(1.0, 0.3 + s / 0.03, (remaining + 0.004) / 0.05)
             load = self.protocol.load_n
             expect = load if self.protocol.load_kind == "resist" else -load
-            # movement noise: Ornstein-Uhlenbeck on the lateral and tangential force
-            k = CONTROL_PERIOD_S / SUBJECT_NOISE_TIME_S
-            amp = math.sqrt(2.0 * k)
-            lateral = self._noise[0] * (1.0 - k) + amp * SUBJECT_LATERAL_NOISE_N * float(noise[2])
-            along = self._noise[1] * (1.0 - k) + amp * SUBJECT_TANGENTIAL_NOISE_N * float(noise[3])
-            self._noise = [lateral, along]
+            # movement noise on the lateral and tangential force (MovementNoise)
+            lateral, along = (float(v) for v in self._noise.step(noise[2:4]))
             # an active subject carries their own arm's passive spring
             rest = self._subject.rest_angles
             tau0 += self._subject.stiffness * (a - rest[0])

@@ -7,14 +7,20 @@ import math
 import numpy as np
 import pytest
 
-from sim.control.hybrid import HybridController
+from sim.control.hybrid import HybridController, HybridGains
 from sim.paths import planar_path
 from sim.patient import ArmAnthropometrics
 from sim.plants.five_bar import FiveBarParams, inverse_kinematics, jacobian
 from sim.protocol import PlanarHybridProtocol
 from sim.safety import MotionLimits, SafetySupervisor, check_motion
 from sim.stations import make_station
-from sim.stations.planar_hybrid import PlanarHybridStation, run_trial
+from sim.stations.planar_hybrid import (
+    CONTROL_PERIOD_S,
+    SUBJECT_NOISE_TIME_S,
+    MovementNoise,
+    PlanarHybridStation,
+    run_trial,
+)
 
 
 def test_active_circle_trial_follows_the_path_and_holds_the_load(
@@ -164,3 +170,57 @@ def test_viewer_shows_robot_links_arm_path_and_target(arm: ArmAnthropometrics) -
         np.testing.assert_allclose(streamer.reference.position, station.reference_position())
     finally:
         server.stop()
+
+
+def test_movement_noise_has_its_sd_and_no_steps() -> None:
+    """Drive noise through activation dynamics: the set sd, and far smoother than an OU."""
+    sd = (1.5, 0.8)
+    noise = MovementNoise(sd)
+    rng = np.random.default_rng(3)
+    n = 40_000
+    white = rng.standard_normal((n, 2))
+    out = np.array([noise.step(w) for w in white])[2000:]
+    assert np.std(out, axis=0) == pytest.approx(sd, rel=0.1)
+    # an Ornstein-Uhlenbeck force of the same sd and correlation time jumps each period
+    k = CONTROL_PERIOD_S / SUBJECT_NOISE_TIME_S
+    ou = np.zeros(n)
+    for i in range(1, n):
+        ou[i] = ou[i - 1] * (1.0 - k) + math.sqrt(2.0 * k) * sd[1] * white[i, 1]
+    smooth_step = float(np.std(np.diff(out[:, 1])))
+    ou_step = float(np.std(np.diff(ou[2000:])))
+    assert smooth_step < 0.25 * ou_step
+    noise.reset()
+    assert np.all(noise.step(np.zeros(2)) == 0.0)
+    with pytest.raises(ValueError, match="sd"):
+        MovementNoise((-1.0,))
+
+
+def test_friction_compensation_does_not_chatter_on_normal_corrections_at_a_reversal() -> None:
+    """Near a joint reversal a 5 mm/s correction across the path must not flip the Coulomb term."""
+    robot = FiveBarParams()
+    path = planar_path("circle", "ccw")
+    qd = []
+    for i in range(path.points.shape[0]):
+        th = inverse_kinematics(path.points[i], robot)
+        qd.append(np.linalg.solve(jacobian(th[0], th[1], robot), 0.10 * path.tangents[i]))
+    speeds = np.array(qd)
+    flips = [i for i in range(50, speeds.shape[0] - 50) if speeds[i, 1] * speeds[i + 1, 1] < 0]
+    assert flips
+    before = range(flips[0] - 200, flips[0] + 1)
+    i = min(before, key=lambda k: abs(abs(speeds[k, 1]) - 0.003))  # joint 2 about to turn over
+    th = inverse_kinematics(path.points[i], robot)
+    jac = jacobian(th[0], th[1], robot)
+    tau_c = HybridGains().friction_tau_c
+    for along_path, chatter in ((True, False), (False, True)):
+        taus = []
+        for sign in (1.0, -1.0):
+            v = 0.10 * path.tangents[i] + sign * 0.005 * path.normals[i]
+            dth = np.linalg.solve(jac, v)
+            ctrl = HybridController(
+                path, robot, "fuzzy", HybridGains(friction_along_path=along_path)
+            )
+            ctrl.reset(i)
+            out = ctrl.step(th, (float(dth[0]), float(dth[1])), (0.0, 0.0), 0.0, force_loop=False)
+            taus.append(out.tau[1])
+        flipped = abs(taus[0] - taus[1]) > tau_c
+        assert flipped == chatter, (along_path, taus)
