@@ -113,6 +113,28 @@ class PlanarArmKinematics:
         shoulder = beta - np.arctan2(self.l_f * np.sin(elbow), self.l_u + self.l_f * np.cos(elbow))
         return shoulder, elbow
 
+    def shoulder_on_line(
+        self, elbow: float, elbow_rate: float, line_angle_rad: float
+    ) -> tuple[float, float]:
+        """Shoulder angle (and its rate) that puts the hand on a line through the shoulder.
+
+        Paper 003, eq. (6): the robot's shoulder reference :math:`\\hat\\vartheta_u` is
+        set by :math:`\\hat x`, "the point of intersection of the reference path and
+        a line extending along the forearm": a pull along the forearm has no moment
+        about the elbow, so the robot assists the upper arm only and brings the hand
+        onto the path at whatever radius the current elbow flexion gives; FES moves
+        it along the path. For the radial reference lines of the planar task, at
+        ``elbow`` flexion the hand lies on the line at direction ``line_angle_rad``
+        (from the x axis) when the shoulder is at the returned angle. The rate
+        follows from ``elbow_rate``.
+        """
+        lu, lf = self.l_u, self.l_f
+        c, s = math.cos(elbow), math.sin(elbow)
+        r2 = lu * lu + lf * lf + 2.0 * lu * lf * c
+        shoulder = line_angle_rad - math.atan2(lf * s, lu + lf * c)
+        rate = -lf * (lf + lu * c) / r2 * elbow_rate
+        return shoulder, rate
+
 
 def robot_links(hand_xy: npt.ArrayLike) -> tuple[FloatArray, FloatArray]:
     """Elbow point of the display robot (base :data:`ROBOT_BASE`) reaching ``hand_xy``."""

@@ -303,6 +303,7 @@ class PlanarFesStation(Station):
         self._applied_pw = 0.0
         self._excitation = np.zeros(0)
         self._ref = self._reference(20, "slow")
+        self._line_angle = math.pi / 2 + math.radians(20)
         self._current = self.plan[0]
         self._n = self._ref.n
         self._i = 0
@@ -396,6 +397,8 @@ class PlanarFesStation(Station):
         else:
             self._ref = self._reference(plan.angle_deg, plan.speed)
             self._n = self._ref.n
+            d = self._ref.line[1] - self._ref.line[0]
+            self._line_angle = math.atan2(float(d[1]), float(d[0]))
             self.data.qpos[:] = [self._ref.shoulder[0], self._ref.elbow[0]]
             if plan.label == "assisted" and plan.task_key not in self._v:
                 self._v[plan.task_key] = self._ref.elbow.copy()
@@ -489,11 +492,14 @@ class PlanarFesStation(Station):
         self.data.ctrl[self._act_pe] = tau_vol + tau_inv
         self.data.ctrl[self._act_ps] = max(-20.0, min(20.0, float(tau_sh)))
         # K_u (ctrl - q) - B_u q' with ctrl = ref + (B_u / K_u) ref': the impedance of eq. (6)
-        # about the shoulder reference, damping relative to the reference's rate
-        assist = plan.label == "assisted"
-        self.data.ctrl[self._act["robot_shoulder"]] = ref.shoulder[i] + (
-            ROBOT_B_U / ROBOT_K_U * ref.shoulder_rate[i] if assist else 0.0
-        )
+        # about the shoulder reference, damping relative to the reference's rate. The
+        # reference puts the hand on the task line at the measured elbow flexion (x-hat of
+        # eq. 6: the forearm line meets the path), so the robot corrects only across the line
+        if plan.label == "assisted":
+            sh_ref, sh_rate = self.kin.shoulder_on_line(elbow, float(qd[1]), self._line_angle)
+            self.data.ctrl[self._act["robot_shoulder"]] = sh_ref + ROBOT_B_U / ROBOT_K_U * sh_rate
+        else:
+            self.data.ctrl[self._act["robot_shoulder"]] = ref.shoulder[i]
 
         hand = self.kin.hand_xy(float(q[0]), float(q[1]))
         err_mm = 1000.0 * math.hypot(hand[0] - ref.hand[i, 0], hand[1] - ref.hand[i, 1])

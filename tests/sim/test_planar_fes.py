@@ -45,6 +45,35 @@ def test_reference_runs_from_55_to_95_percent_of_the_arm_after_a_5_s_wait() -> N
     assert angle == pytest.approx(20.0)
 
 
+@pytest.mark.parametrize("angle_deg", [20, 40])
+def test_shoulder_on_line_puts_the_hand_on_the_task_line_at_any_elbow(angle_deg: int) -> None:
+    kin = PlanarArmKinematics(ARM)
+    line = np.radians(90 + angle_deg)
+    for elbow in np.linspace(0.3, 2.2, 12):
+        shoulder, rate = kin.shoulder_on_line(float(elbow), 0.7, line)
+        x, y = kin.hand_xy(shoulder, float(elbow))
+        assert np.arctan2(y, x) == pytest.approx(line, abs=1e-12)
+        ahead, _ = kin.shoulder_on_line(float(elbow) + 1e-6, 0.0, line)
+        assert rate == pytest.approx(0.7 * (ahead - shoulder) / 1e-6, rel=1e-4)
+
+
+def test_robot_keeps_the_hand_on_the_line_while_fes_lags_along_it() -> None:
+    """Eq. (6): the shoulder reference is the point where the forearm line meets the path."""
+    protocol = PlanarFesProtocol(
+        trials=1, unassisted_tracking=False, identification="never", impairment=0.0
+    )
+    station = PlanarFesStation(protocol, ARM, seed=0, context={"muscle_model": MODEL})
+    result, _ = run_trial(station, 0)
+    s = result.samples
+    a = np.radians(20)
+    along = np.array([-np.sin(a), np.cos(a)])
+    offset = np.column_stack([s["hand_x"] - s["ref_x"], s["hand_y"] - s["ref_y"]])
+    along_mm = 1000 * np.sqrt(np.mean((offset @ along) ** 2))
+    across_mm = 1000 * np.sqrt(np.mean((offset @ np.array([along[1], -along[0]])) ** 2))
+    assert along_mm > 15.0  # the first trial (feedback only) lags along the line
+    assert across_mm < 0.2 * along_mm
+
+
 def test_plan_identifies_only_without_a_recent_model_and_counts_trials() -> None:
     protocol = PlanarFesProtocol(
         trials=4, tasks=[{"angle_deg": 20}, {"angle_deg": 40, "speed": "fast"}]
