@@ -1,0 +1,88 @@
+"""The four plots of paper 001's Fig. 12 for a planar_hybrid session in a real Chromium:
+path over the planned path, speed, tangential force and |normal force|, live while the
+trial runs and again on the stored trial's page."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from tests.conftest import ADMIN_EMAIL, ADMIN_PASSWORD, Server
+from tests.e2e.test_dashboard import browser  # noqa: F401  (the Chromium fixture)
+
+pytestmark = pytest.mark.e2e
+
+PLOTS = ("path", "speed", "force-t", "force-n")
+
+
+def _points(page: Any, prefix: str) -> dict[str, int]:
+    return {
+        name: int(page.get_by_test_id(f"{prefix}-{name}").get_attribute("data-points") or 0)
+        for name in PLOTS
+    }
+
+
+def test_fig12_plots_live_and_on_the_trial_page(
+    server: Server,
+    browser: Any,  # noqa: F811
+    tmp_path: Path,
+) -> None:
+    page = browser.new_page()
+    page.set_default_timeout(60_000)
+    page.goto(server.base_url + "/")
+    page.get_by_test_id("login-email").fill(ADMIN_EMAIL)
+    page.get_by_test_id("login-password").fill(ADMIN_PASSWORD)
+    page.get_by_test_id("login-submit").click()
+    page.get_by_test_id("patient-code").fill("E2E-FIG12")
+    page.get_by_test_id("patient-side").select_option("right")
+    page.get_by_test_id("patient-create").click()
+    page.get_by_test_id("patient-code-heading").wait_for()
+
+    page.get_by_test_id("session-kind").select_option("planar_hybrid")
+    page.get_by_test_id("protocol-trajectory").wait_for()
+    page.get_by_test_id("session-pacing").select_option("live")
+    page.get_by_test_id("protocol-trials").fill("1")
+    page.get_by_test_id("protocol-trajectory").select_option("circle")
+    page.get_by_test_id("protocol-mode").select_option("active")
+    page.get_by_test_id("protocol-load_n").fill("10")
+    page.get_by_test_id("session-start").click()
+    page.wait_for_function(
+        "() => document.querySelector('[data-testid=session-status]')?.textContent === 'running'"
+    )
+
+    # live: all four plots fill as the frames arrive
+    page.get_by_test_id("live-fig12").wait_for()
+    page.wait_for_function(
+        "() => Number(document.querySelector('[data-testid=live-force-t]')"
+        "?.getAttribute('data-points')) > 10"
+    )
+    before = _points(page, "live")
+    page.wait_for_timeout(1500)
+    after = _points(page, "live")
+    assert all(after[k] > before[k] > 0 for k in PLOTS), (before, after)
+    page.get_by_test_id("live-fig12").screenshot(path=str(tmp_path / "fig12_live.png"))
+
+    # the one circle (~9 s at 10 cm/s) finishes; its stored trial shows the same four plots
+    page.wait_for_function(
+        "() => document.querySelector('[data-testid=session-status]')?.textContent === 'completed'",
+        timeout=120_000,
+    )
+    session_url = page.url
+    page.goto(session_url.rstrip("/") + "/trials/0")
+    page.get_by_test_id("trial-fig12").wait_for()
+    page.wait_for_function(
+        "() => Number(document.querySelector('[data-testid=trial-force-n]')"
+        "?.getAttribute('data-points')) > 100"
+    )
+    stored = _points(page, "trial")
+    assert all(n > 100 for n in stored.values()), stored
+    # the path plot draws the planned circle and the end point's trace (two lines)
+    lines = page.get_by_test_id("trial-path").locator("polyline")
+    assert lines.count() == 2
+    for k in range(2):
+        assert len((lines.nth(k).get_attribute("points") or "").split()) > 100
+    # a set load of 10 N against the movement is named on the tangential force plot
+    assert "-10.0 N" in page.get_by_test_id("trial-fig12").inner_text()
+    page.get_by_test_id("trial-fig12").screenshot(path=str(tmp_path / "fig12_trial.png"))
