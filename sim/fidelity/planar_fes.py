@@ -8,6 +8,8 @@ use only the fit. Then, for each of the four tasks (20 / 40 deg, slow 12.5 s /
 fast 10 s), ``TRIALS`` trials of phase-lead ILC (eq. 9, L = 0.2, lambda = 35)
 and, separately, of adjoint ILC (eq. 10, K = 0.2), PD K_p = 10, K_d = 2, no
 assist-as-needed scaling, 30 s rest between trials (fatigue recovers partly).
+Norm-optimal ILC (S7-S10, Q = 30, R = 1) runs as a third condition beside
+them; the paper's planar study did not use it.
 
 Voluntary participation is 0: the paper's subjects were not shown the
 trajectory before or during the test, so they cannot track the moving spot
@@ -21,7 +23,8 @@ noise (not repeating), encoder noise 2 mrad.
 Reported: RMS error per trial and the last trial's mean (sd) beside Table 1;
 the share of subjects whose adjoint RMS falls monotonically over trials 1-5
 (Fig. 11: "convergence within five trials"); phase-lead minimum RMS (Fig. 8:
-3.2 mm); first- and last-trial pulse width and saturation (Fig. 10); the fitted
+3.2 mm); first- and last-trial pulse width and saturation (Fig. 10), split into
+the 5 s wait and the movement, with the mean FES torque; the fitted
 IRC and LAD against the true ones; the cost of one norm-optimal update (N = 500)
 and the batch real-time factor.
 """
@@ -40,7 +43,7 @@ from sim.ilc import NormOptimal
 from sim.patient import ArmAnthropometrics
 from sim.protocol import PlanarFesProtocol
 from sim.station import TrialResult
-from sim.stations.planar_fes import PlanarFesStation
+from sim.stations.planar_fes import WAIT_S, PlanarFesStation
 
 __all__ = ["SUBJECTS", "TRIALS", "run"]
 
@@ -56,7 +59,14 @@ TABLE_1 = {
 }
 PARTICIPATION = 0.0
 REST_S = 30.0
-LAWS = {"phase_lead": {"ilc_gain": 0.2, "ilc_lead_samples": 35}, "adjoint": {"ilc_gain": 0.2}}
+LAWS = {
+    "phase_lead": {"ilc_gain": 0.2, "ilc_lead_samples": 35},
+    "adjoint": {"ilc_gain": 0.2},
+    # not in paper 003's planar study; its 3-D Newton ILC uses Q = 30 I, R = I inside
+    "norm_optimal": {"norm_optimal_q": 30.0},
+}
+#: The laws of the paper's planar results (Figs. 8-11, Table 1): the pulse-width figures.
+PAPER_LAWS = ("phase_lead", "adjoint")
 
 
 class _Clock:
@@ -182,6 +192,7 @@ def run(subjects: int = SUBJECTS) -> dict[str, dict[str, Any]]:
     rms: dict[tuple[str, str], list[list[float]]] = {}
     pw_first: list[float] = []
     pw_last: list[float] = []
+    pw_parts: dict[str, list[float]] = {}
     peak_first: list[float] = []
     sat_first: list[float] = []
     sat_last: list[float] = []
@@ -192,6 +203,15 @@ def run(subjects: int = SUBJECTS) -> dict[str, dict[str, Any]]:
             for k in range(subjects):
                 results = _session(k, fits[k][0], law, speed, angle, clock)
                 runs.append([r.rms_error for r in results])
+                if law not in PAPER_LAWS:
+                    continue
+                for when, r in (("first", results[0]), ("last", results[-1])):
+                    wait = r.samples["t"] < WAIT_S
+                    pw = r.samples["pw_triceps_us"]
+                    pw_parts.setdefault(f"wait_{when}", []).append(float(np.mean(pw[wait])))
+                    pw_parts.setdefault(f"movement_{when}", []).append(float(np.mean(pw[~wait])))
+                    torque = float(np.mean(r.samples["tau_fes_nm"]))
+                    pw_parts.setdefault(f"torque_{when}", []).append(torque)
                 pw_first.append(results[0].metrics["mean_pulse_width_us"])
                 pw_last.append(results[-1].metrics["mean_pulse_width_us"])
                 peak_first.append(results[0].metrics["peak_pulse_width_us"])
@@ -223,10 +243,21 @@ def run(subjects: int = SUBJECTS) -> dict[str, dict[str, Any]]:
         metrics[f"phase_lead_min_rms_mm_{cond}"] = _stat(
             [min(r) for r in pl], "mm", 3.2 if cond == "slow_20" else None
         )
+        nopt = rms[("norm_optimal", cond)]
+        metrics[f"norm_optimal_last_rms_mm_{cond}"] = _stat(
+            [r[-1] for r in nopt],
+            "mm",
+            by_trial=[float(np.mean([r[i] for r in nopt])) for i in range(TRIALS)],
+            note="Q = 30, R = 1 on the nominal closed loop; not in the paper's planar study",
+        )
         metrics[f"first_trial_rms_mm_{cond}"] = _stat([r[0] for r in adj + pl], "mm")
     metrics["pulse_width_first_trial_us"] = _stat(pw_first, "us")
     metrics["pulse_width_last_trial_us"] = _stat(pw_last, "us")
     metrics["pulse_width_peak_first_trial_us"] = _stat(peak_first, "us", 300.0)
+    for when in ("first", "last"):
+        metrics[f"pulse_width_wait_{when}_trial_us"] = _stat(pw_parts[f"wait_{when}"], "us")
+        metrics[f"pulse_width_movement_{when}_trial_us"] = _stat(pw_parts[f"movement_{when}"], "us")
+        metrics[f"fes_torque_{when}_trial_nm"] = _stat(pw_parts[f"torque_{when}"], "Nm")
     metrics["saturation_share_first_trial"] = _stat(sat_first, "1")
     metrics["saturation_share_last_trial"] = _stat(sat_last, "1")
     metrics["irc_identification_error_pct"] = _stat(
