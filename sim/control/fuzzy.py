@@ -43,14 +43,17 @@ POSITION_RULES: tuple[tuple[str, ...], ...] = (
     ("LP", "LP", "LP", "LP", "LP"),  # E = LP
 )
 
-#: Fuzzy PI tuner, P part (not printed in paper 001; *default*). Rows E, columns
-#: EC; output in units of K_P / 2. Far from the set point the proportional gain
-#: rises (faster rise); close to it while the error is closing fast it falls
-#: (the joint coasts in: less overshoot); still at the set point it is unchanged.
+#: Fuzzy PI tuner, P part (not printed in paper 001; *default*, chosen so the
+#: tuner does what the paper says it does: Fig. 7(b) faster with less overshoot,
+#: Fig. 8 less error under disturbance). Rows E, columns EC; output in units of
+#: K_P / 2. Far from the set point the proportional gain rises (faster rise);
+#: close to it while the error is closing fast it falls (the joint coasts in:
+#: less overshoot); settled at the set point it is raised by half (SP), so the
+#: loop is stiffer against the subject's disturbing force.
 TUNER_P_RULES: tuple[tuple[str, ...], ...] = (
     ("LP", "LP", "LP", "LP", "SP"),  # E = LN
     ("LP", "SP", "SP", "ZE", "SN"),  # E = SN
-    ("LN", "SN", "ZE", "SN", "LN"),  # E = ZE
+    ("LN", "SN", "SP", "SN", "LN"),  # E = ZE
     ("SN", "ZE", "SP", "SP", "LP"),  # E = SP
     ("SP", "LP", "LP", "LP", "LP"),  # E = LP
 )

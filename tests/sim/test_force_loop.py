@@ -34,6 +34,19 @@ def test_disturbance_is_seeded_and_raises_the_error() -> None:
     assert step_metrics(a)["rms_error_late_n"] > quiet
 
 
+def test_fuzzy_tuner_lowers_the_error_under_gaussian_disturbance() -> None:
+    """Fig. 8: with the tuner the loop holds the force better against a 2 Nm disturbance."""
+
+    def late_rms(fuzzy: bool) -> float:
+        runs = [
+            step_response(fuzzy=fuzzy, disturbance_sd_nm=2.0, seed=s, duration_s=30.0)
+            for s in range(6)
+        ]
+        return float(np.mean([step_metrics(r)["rms_error_late_n"] for r in runs]))
+
+    assert late_rms(True) < 0.9 * late_rms(False)
+
+
 def test_saturation_describing_function_of_eq13() -> None:
     assert saturation_df(2.0) == 1.0  # amplitude below the limit: linear
     assert saturation_df(1.0) == pytest.approx(1.0)
