@@ -118,18 +118,24 @@ class MovementNoise:
         a[1:3, 0] = disc[0:2, 2]
         b = np.array([math.sqrt(1.0 - phi * phi), 0.0, 0.0])
         cov = solve_discrete_lyapunov(a, np.outer(b, b))
-        self._a = a
-        self._b = b
-        self._gain = np.asarray(sd, dtype=np.float64) / math.sqrt(float(cov[1, 1]))
-        self._x = np.zeros((3, len(sd)))
+        self._coef = [float(v) for v in (*a[0:3, 0:3].ravel(), b[0])]
+        self._gain = [v / math.sqrt(float(cov[1, 1])) for v in sd]
+        self._x = [[0.0, 0.0, 0.0] for _ in sd]
 
     def reset(self) -> None:
-        self._x[:] = 0.0
+        self._x = [[0.0, 0.0, 0.0] for _ in self._gain]
 
-    def step(self, white: FloatArray) -> FloatArray:
+    def step(self, white: FloatArray) -> list[float]:
         """Advance one period with standard normal ``white`` (one per channel); force, N."""
-        self._x = self._a @ self._x + np.outer(self._b, white)
-        return np.asarray(self._gain * self._x[1], dtype=np.float64)
+        a00, _, _, a10, a11, a12, a20, a21, a22, b0 = self._coef
+        out = []
+        for k, x in enumerate(self._x):
+            d, f, fd = x
+            x[0] = a00 * d + b0 * float(white[k])
+            x[1] = a10 * d + a11 * f + a12 * fd
+            x[2] = a20 * d + a21 * f + a22 * fd
+            out.append(self._gain[k] * x[1])
+        return out
 
 
 def shoulder_position(arm: ArmAnthropometrics, reach_fraction: float = 0.88) -> tuple[float, float]:
@@ -449,7 +455,7 @@ class PlanarHybridStation(Station):
             load = self.protocol.load_n
             expect = load if self.protocol.load_kind == "resist" else -load
             # movement noise on the lateral and tangential force (MovementNoise)
-            lateral, along = (float(v) for v in self._noise.step(noise[2:4]))
+            lateral, along = self._noise.step(noise[2:4])
             # an active subject carries their own arm's passive spring
             rest = self._subject.rest_angles
             tau0 += self._subject.stiffness * (a - rest[0])

@@ -190,7 +190,7 @@ def test_movement_noise_has_its_sd_and_no_steps() -> None:
     ou_step = float(np.std(np.diff(ou[2000:])))
     assert smooth_step < 0.25 * ou_step
     noise.reset()
-    assert np.all(noise.step(np.zeros(2)) == 0.0)
+    assert noise.step(np.zeros(2)) == [0.0, 0.0]
     with pytest.raises(ValueError, match="sd"):
         MovementNoise((-1.0,))
 
