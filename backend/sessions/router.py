@@ -47,6 +47,7 @@ from backend.sessions.schemas import (
     TrialList,
     TrialRead,
     TrialSamples,
+    UnassistedList,
 )
 from backend.worker import bus
 from sim.stations import PROTOCOLS
@@ -126,6 +127,13 @@ def list_patient_sessions(patient: PatientDep, db: SessionDep) -> SessionList:
     """A patient's sessions, newest first."""
     rows, count = service.list_for_patient(db=db, patient_id=patient.id)
     return SessionList(data=[service.session_read(r) for r in rows], count=count)
+
+
+@router.get("/patients/{patient_id}/unassisted-tracking", response_model=UnassistedList)
+def list_unassisted_tracking(patient: PatientDep, db: SessionDep) -> UnassistedList:
+    """Unassisted tracking errors at the start and end of each of the patient's sessions."""
+    rows = service.unassisted_tracking(db=db, patient_id=patient.id)
+    return UnassistedList(data=rows, count=len(rows))
 
 
 @router.get("/sessions/{session_id}/trials", response_model=TrialList)

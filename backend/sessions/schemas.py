@@ -83,6 +83,34 @@ class TrialList(BaseModel):
     count: int
 
 
+class UnassistedTask(BaseModel):
+    """One unassisted tracking task (no FES, no robot help) of a session's start or end block."""
+
+    trial_index: int
+    angle_deg: float | None = Field(description="task line from the y axis, deg")
+    movement_s: float | None = Field(description="movement time after the wait, s")
+    rms_error: float
+
+
+class UnassistedSession(BaseModel):
+    """A session's unassisted tracking errors at its start and end (paper 003, Fig. 13)."""
+
+    session_id: int
+    kind: str
+    status: Status
+    created_at: datetime
+    error_unit: str
+    start: list[UnassistedTask]
+    end: list[UnassistedTask]
+    start_mean: float | None = Field(description="mean RMS error of the start block")
+    end_mean: float | None = Field(description="mean RMS error of the end block")
+
+
+class UnassistedList(BaseModel):
+    data: list[UnassistedSession]
+    count: int
+
+
 class EventRead(BaseModel):
     model_config = ConfigDict(from_attributes=True)
     id: int

@@ -14,7 +14,13 @@ from backend.config import get_settings
 from backend.db import utcnow
 from backend.patients import service as patients
 from backend.sessions.models import ACTIVE_STATUSES, RehabSession, SessionEvent, Trial
-from backend.sessions.schemas import SessionCreate, SessionRead, TrialSamples
+from backend.sessions.schemas import (
+    SessionCreate,
+    SessionRead,
+    TrialSamples,
+    UnassistedSession,
+    UnassistedTask,
+)
 from backend.worker import bus
 from sim import samples as sample_codec
 from sim.stations import PROTOCOLS
@@ -116,6 +122,65 @@ def list_for_patient(*, db: Session, patient_id: int) -> tuple[list[RehabSession
     stmt = select(RehabSession).where(RehabSession.patient_id == patient_id)
     rows = list(db.scalars(stmt.order_by(RehabSession.created_at.desc(), RehabSession.id.desc())))
     return rows, len(rows)
+
+
+#: ``metrics["unassisted_block"]`` of an unassisted trial: 0 start of the session, 1 end.
+_BLOCKS = {0.0: "start", 1.0: "end"}
+
+
+def unassisted_tracking(*, db: Session, patient_id: int) -> list[UnassistedSession]:
+    """Per session (oldest first), the unassisted tracking errors of its start and end blocks.
+
+    Sessions without unassisted trials are left out; the sample blobs are not read.
+    """
+    stmt = (
+        select(
+            RehabSession.id,
+            RehabSession.kind,
+            RehabSession.status,
+            RehabSession.created_at,
+            Trial.error_unit,
+            Trial.index,
+            Trial.rms_error,
+            Trial.metrics,
+        )
+        .join(Trial, Trial.session_id == RehabSession.id)
+        .where(RehabSession.patient_id == patient_id, Trial.label == "unassisted")
+        .order_by(RehabSession.created_at, RehabSession.id, Trial.index)
+    )
+    out: dict[int, UnassistedSession] = {}
+    for sid, kind, state, created_at, unit, index, rms, metrics in db.execute(stmt):
+        block = _BLOCKS.get(float(metrics.get("unassisted_block", -1.0)))
+        if block is None:
+            continue
+        row = out.get(sid)
+        if row is None:
+            row = out[sid] = UnassistedSession(
+                session_id=sid,
+                kind=kind,
+                status=state,
+                created_at=created_at,
+                error_unit=unit,
+                start=[],
+                end=[],
+                start_mean=None,
+                end_mean=None,
+            )
+        task = UnassistedTask(
+            trial_index=index,
+            angle_deg=metrics.get("task_angle_deg"),
+            movement_s=metrics.get("task_movement_s"),
+            rms_error=rms,
+        )
+        getattr(row, block).append(task)
+    for row in out.values():
+        row.start_mean = _mean_rms(row.start)
+        row.end_mean = _mean_rms(row.end)
+    return list(out.values())
+
+
+def _mean_rms(tasks: list[UnassistedTask]) -> float | None:
+    return sum(t.rms_error for t in tasks) / len(tasks) if tasks else None
 
 
 def trials(*, db: Session, session_id: int) -> list[Trial]:

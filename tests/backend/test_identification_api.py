@@ -1,10 +1,12 @@
 """planar_fes through the real worker: identification, unassisted and assisted trials are
 committed with their labels, the fitted muscle model is stored and listed for the patient,
-the next session reuses it (no identification) and continues the patient's recovery."""
+the next session reuses it (no identification) and continues the patient's recovery; the
+patient's unassisted errors at the start and end of each session are listed."""
 
 from __future__ import annotations
 
 import httpx
+import pytest
 
 from tests.conftest import Server, wait_for
 
@@ -72,10 +74,27 @@ def test_planar_fes_session_identifies_tracks_and_stores_the_muscle_model(server
     assert "identification" not in labels2
     assert c.get(f"/api/patients/{pid}/muscle-models").json()["count"] == 1
 
+    # the patient page's unassisted errors: only the first session tracked unassisted
+    tracking = c.get(f"/api/patients/{pid}/unassisted-tracking").json()
+    assert tracking["count"] == len(tracking["data"]) == 1
+    row = tracking["data"][0]
+    assert (row["session_id"], row["kind"], row["error_unit"]) == (first["id"], "planar_fes", "mm")
+    unassisted = [t for t in trials if t["label"] == "unassisted"]
+    standard = {(20.0, 7.5), (20.0, 5.0), (40.0, 7.5), (40.0, 5.0)}
+    for block, expected in (("start", unassisted[:4]), ("end", unassisted[4:])):
+        got = row[block]
+        assert [t["trial_index"] for t in got] == [t["index"] for t in expected]
+        assert [t["rms_error"] for t in got] == [t["rms_error"] for t in expected]
+        assert {(t["angle_deg"], t["movement_s"]) for t in got} == standard
+        mean = sum(t["rms_error"] for t in expected) / 4
+        assert row[f"{block}_mean"] == pytest.approx(mean) and mean > 0
+
 
 def test_muscle_models_need_a_login_and_an_existing_patient(server: Server) -> None:
     assert httpx.get(f"{server.base_url}/api/patients/1/muscle-models").status_code == 401
     assert server.client().get("/api/patients/999999/muscle-models").status_code == 404
+    assert httpx.get(f"{server.base_url}/api/patients/1/unassisted-tracking").status_code == 401
+    assert server.client().get("/api/patients/999999/unassisted-tracking").status_code == 404
 
 
 def test_nonsense_planar_fes_protocols_get_a_422_naming_the_field(server: Server) -> None:

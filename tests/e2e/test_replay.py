@@ -132,7 +132,9 @@ def test_trial_replay_plays_in_the_dashboard(server: Server, tmp_path: Path) -> 
             ctx.close()
 
 
-def test_patient_page_downloads_the_progress_report(server: Server, tmp_path: Path) -> None:
+def test_patient_page_downloads_the_progress_report_and_shows_unassisted_errors(
+    server: Server, tmp_path: Path
+) -> None:
     require("chromium", os.path.exists(CHROMIUM), f"{CHROMIUM} is not installed")
     require(
         "dashboard",
@@ -146,6 +148,25 @@ def test_patient_page_downloads_the_progress_report(server: Server, tmp_path: Pa
     r = c.post("/api/patients", json={"code": "E2E-REPORT", "affected_side": "left"})
     assert r.status_code == 201, r.text
     pid = r.json()["id"]
+    # a planar_fes session with unassisted tracking at its start and end
+    r = c.post(
+        "/api/sessions",
+        json={
+            "patient_id": pid,
+            "kind": "planar_fes",
+            "pacing": "batch",
+            "protocol": {"trials": 1, "tasks": [{"angle_deg": 20, "speed": "fast"}], "rest_s": 0},
+        },
+    )
+    assert r.status_code == 201, r.text
+    sid = r.json()["id"]
+    wait_for(
+        lambda: c.get(f"/api/sessions/{sid}").json()["status"] in ("completed", "failed"),
+        timeout=300,
+        what="the planar_fes session to finish",
+    )
+    assert c.get(f"/api/sessions/{sid}").json()["status"] == "completed"
+    tracking = c.get(f"/api/patients/{pid}/unassisted-tracking").json()["data"][0]
     with sync_playwright() as pw, tempfile.TemporaryDirectory() as profile:
         ctx = pw.chromium.launch_persistent_context(
             profile,
@@ -163,6 +184,16 @@ def test_patient_page_downloads_the_progress_report(server: Server, tmp_path: Pa
             page.get_by_test_id("login-submit").click()
             page.wait_for_url(lambda url: "/login" not in url)
             page.goto(f"{server.base_url}/patients/{pid}")
+            panel = page.get_by_test_id("patient-unassisted")
+            panel.wait_for()
+            for block in ("start", "end"):
+                cell = page.get_by_test_id(f"unassisted-{sid}-{block}-mean")
+                assert cell.inner_text() == f"{tracking[f'{block}_mean']:.1f}"
+                row = page.get_by_test_id(f"unassisted-{sid}-{block}").inner_text()
+                for task in tracking[block]:
+                    assert f"{task['rms_error']:.1f}" in row
+            assert "40°, 7.5 s" in panel.inner_text()
+            panel.screenshot(path=str(tmp_path / "patient-unassisted.png"))
             with page.expect_download() as download:
                 page.get_by_test_id("report-pdf").click()
             saved = tmp_path / download.value.suggested_filename

@@ -19,6 +19,8 @@ export type ProtocolInfo = Schemas["ProtocolInfo"];
 export type ProtocolCatalog = Schemas["ProtocolCatalog"];
 export type TrialRead = Schemas["TrialRead"];
 export type TrialList = Schemas["TrialList"];
+export type UnassistedSession = Schemas["UnassistedSession"];
+export type UnassistedList = Schemas["UnassistedList"];
 export type EventRead = Schemas["EventRead"];
 export type EventList = Schemas["EventList"];
 export type ControlRequest = Schemas["ControlRequest"];
@@ -150,6 +152,13 @@ export const api = {
   async patientSessions(id: number): Promise<SessionList> {
     return unwrap(
       await client.GET("/api/patients/{patient_id}/sessions", {
+        params: { path: { patient_id: id } },
+      }),
+    );
+  },
+  async patientUnassisted(id: number): Promise<UnassistedList> {
+    return unwrap(
+      await client.GET("/api/patients/{patient_id}/unassisted-tracking", {
         params: { path: { patient_id: id } },
       }),
     );

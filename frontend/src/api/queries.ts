@@ -34,6 +34,7 @@ export const keys = {
   patientsAll: ["patients"] as const,
   patient: (id: number) => ["patient", id] as const,
   patientSessions: (id: number) => ["patient", id, "sessions"] as const,
+  patientUnassisted: (id: number) => ["patient", id, "unassisted"] as const,
   protocols: ["protocols"] as const,
   session: (id: number) => ["session", id] as const,
   trials: (id: number) => ["session", id, "trials"] as const,
@@ -111,6 +112,16 @@ export function usePatientSessions(id: number) {
     enabled: Number.isFinite(id),
     refetchInterval: (query) =>
       query.state.data?.data.some((s) => isActive(s.status)) ? POLL_MS * 2 : false,
+  });
+}
+
+/** Unassisted tracking errors at the start and end of each session (oldest first). */
+export function usePatientUnassisted(id: number, sessionsActive: boolean) {
+  return useQuery({
+    queryKey: keys.patientUnassisted(id),
+    queryFn: () => api.patientUnassisted(id),
+    enabled: Number.isFinite(id),
+    refetchInterval: sessionsActive ? POLL_MS * 2 : false,
   });
 }
 

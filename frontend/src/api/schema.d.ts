@@ -238,6 +238,26 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/patients/{patient_id}/unassisted-tracking": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * List Unassisted Tracking
+         * @description Unassisted tracking errors at the start and end of each of the patient's sessions.
+         */
+        get: operations["list_unassisted_tracking_api_patients__patient_id__unassisted_tracking_get"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
     "/api/sessions/{session_id}/trials": {
         parameters: {
             query?: never;
@@ -1367,6 +1387,69 @@ export interface components {
                 [key: string]: number[];
             };
         };
+        /** UnassistedList */
+        UnassistedList: {
+            /** Data */
+            data: components["schemas"]["UnassistedSession"][];
+            /** Count */
+            count: number;
+        };
+        /**
+         * UnassistedSession
+         * @description A session's unassisted tracking errors at its start and end (paper 003, Fig. 13).
+         */
+        UnassistedSession: {
+            /** Session Id */
+            session_id: number;
+            /** Kind */
+            kind: string;
+            /**
+             * Status
+             * @enum {string}
+             */
+            status: "queued" | "running" | "paused" | "estopped" | "completed" | "stopped" | "interrupted" | "failed";
+            /**
+             * Created At
+             * Format: date-time
+             */
+            created_at: string;
+            /** Error Unit */
+            error_unit: string;
+            /** Start */
+            start: components["schemas"]["UnassistedTask"][];
+            /** End */
+            end: components["schemas"]["UnassistedTask"][];
+            /**
+             * Start Mean
+             * @description mean RMS error of the start block
+             */
+            start_mean: number | null;
+            /**
+             * End Mean
+             * @description mean RMS error of the end block
+             */
+            end_mean: number | null;
+        };
+        /**
+         * UnassistedTask
+         * @description One unassisted tracking task (no FES, no robot help) of a session's start or end block.
+         */
+        UnassistedTask: {
+            /** Trial Index */
+            trial_index: number;
+            /**
+             * Angle Deg
+             * @description task line from the y axis, deg
+             */
+            angle_deg: number | null;
+            /**
+             * Movement S
+             * @description movement time after the wait, s
+             */
+            movement_s: number | null;
+            /** Rms Error */
+            rms_error: number;
+        };
         /** UserAdminRead */
         UserAdminRead: {
             /** Id */
@@ -1900,6 +1983,37 @@ export interface operations {
                 };
                 content: {
                     "application/json": components["schemas"]["SessionList"];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    list_unassisted_tracking_api_patients__patient_id__unassisted_tracking_get: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                patient_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["UnassistedList"];
                 };
             };
             /** @description Validation Error */

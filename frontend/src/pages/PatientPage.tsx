@@ -1,9 +1,10 @@
 import { Link, useParams } from "react-router-dom";
-import { useMe, usePatient, usePatientSessions } from "../api/queries";
+import { isActive, useMe, usePatient, usePatientSessions } from "../api/queries";
 import ExportsPanel from "../components/ExportsPanel";
 import SessionsTable from "../components/SessionsTable";
 import ClinicalPanel from "../components/clinical/ClinicalPanel";
 import StartSessionForm from "../components/StartSessionForm";
+import UnassistedTrackingPanel from "../components/UnassistedTrackingPanel";
 import { fmtDateTime, parseId } from "../format";
 
 export default function PatientPage() {
@@ -109,6 +110,10 @@ export default function PatientPage() {
         )}
         {sessions.data && <SessionsTable sessions={sessions.data.data} />}
       </section>
+      <UnassistedTrackingPanel
+        patientId={p.id}
+        sessionsActive={sessions.data?.data.some((s) => isActive(s.status)) ?? false}
+      />
       {canWrite && !p.archived_at && <StartSessionForm patientId={p.id} />}
     </div>
   );
