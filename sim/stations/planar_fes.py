@@ -14,9 +14,10 @@ Per control period (40 Hz, the stimulation pulse rate) in an assisted trial:
 3. the approximate linearizing controller, eq. (7), turns :math:`\\xi` into pulse
    width with the identified IRC inverse; :class:`~sim.safety.SafetySupervisor`
    clips it to the patient's maximum; the true muscle makes the torque;
-4. the robot assists the shoulder only (impedance towards the shoulder
-   reference, eq. (6)) and adds :math:`B_f, M_f` about the forearm; physics
-   advances one period.
+4. the robot assists the shoulder only (impedance of eq. (6) towards the
+   shoulder angle that puts the hand on the task line at the measured elbow
+   flexion: :math:`\\hat x`, where the forearm line meets the path) and adds
+   :math:`B_f, M_f` about the forearm; physics advances one period.
 
 After each assisted trial the chosen law updates ``v``: phase-lead (9),
 adjoint (10) or norm-optimal (S8)-(S10), the model-based two on the discrete
