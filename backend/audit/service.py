@@ -16,8 +16,10 @@ from backend.audit.models import ACTIONS, AuditEvent
 from backend.db import utcnow
 
 GENESIS = "0" * 64
-# SQLite serialises writers per file; this lock keeps two threads of one API process
-# from reading the same chain tail. PostgreSQL uses a transaction-level advisory lock.
+# This lock keeps two threads of one API process from reading the same chain tail.
+# Across processes (the API and `rehab create-user`, or two API processes), PostgreSQL
+# takes a transaction-level advisory lock and SQLite its database write lock, both before
+# the tail is read, so two writers can never chain to the same row.
 _LOCK = threading.Lock()
 _PG_LOCK_KEY = 727_001
 
@@ -68,8 +70,13 @@ def commit_with(
     if action not in ACTIONS:
         raise ValueError(f"unknown audit action {action!r}")
     with _LOCK:
-        if db.get_bind().dialect.name == "postgresql":
+        dialect = db.get_bind().dialect.name
+        if dialect == "postgresql":
             db.execute(text("SELECT pg_advisory_xact_lock(:k)"), {"k": _PG_LOCK_KEY})
+        elif dialect == "sqlite":
+            # a write statement (matching no row, so the append-only trigger never
+            # fires) opens the write transaction: other writers wait for our commit
+            db.execute(text("UPDATE audit_event SET seq = seq WHERE 0"))
         last = db.scalars(select(AuditEvent).order_by(AuditEvent.seq.desc()).limit(1)).first()
         row = AuditEvent(
             seq=(last.seq + 1) if last else 1,

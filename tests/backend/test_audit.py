@@ -115,3 +115,52 @@ def test_five_failed_logins_lock_the_account_with_retry_after(app_client: TestCl
         ).all()
     assert len(failures) == 7
     assert {f.object_id for f in failures} == {ADMIN_EMAIL, "x@example.org"}
+
+
+def _append_audit_rows(url: str, n: int, start_at: float) -> int:
+    """In a separate process: ``n`` audit-only writes; returns how many failed."""
+    import os
+    import time
+
+    os.environ["REHAB_DATABASE_URL"] = url
+    os.environ["REHAB_ENV"] = "test"
+    from backend import db
+    from backend.audit.service import commit_with
+
+    while time.time() < start_at:  # all processes start writing together
+        time.sleep(0.001)
+    failed = 0
+    for i in range(n):
+        with db.get_sessionmaker()() as s:
+            try:
+                commit_with(db=s, action="login", object_type="user", detail=f"{os.getpid()} {i}")
+            except Exception:
+                failed += 1
+    return failed
+
+
+def test_writers_in_separate_processes_never_chain_to_the_same_row(
+    app_client: TestClient, database_url: str
+) -> None:
+    """The API and `rehab create-user` (or two API processes) append at the same time."""
+    import time
+    from concurrent.futures import ProcessPoolExecutor
+    from multiprocessing import get_context
+
+    from backend import db
+    from backend.audit.models import AuditEvent
+    from backend.audit.service import verify
+
+    with db.get_sessionmaker()() as s:
+        before = s.scalar(sa.select(sa.func.count()).select_from(AuditEvent)) or 0
+    n, procs = 40, 3
+    with ProcessPoolExecutor(procs, mp_context=get_context("spawn")) as pool:
+        start_at = time.time() + 2.0
+        failed = list(
+            pool.map(_append_audit_rows, [database_url] * procs, [n] * procs, [start_at] * procs)
+        )
+    assert failed == [0] * procs
+    with db.get_sessionmaker()() as s:
+        result = verify(db=s)
+    assert result.ok, result
+    assert result.rows == before + n * procs
