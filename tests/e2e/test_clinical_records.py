@@ -7,8 +7,8 @@ from typing import Any
 
 import pytest
 
-from tests.conftest import ADMIN_EMAIL, ADMIN_PASSWORD, Server
-from tests.e2e.test_dashboard import browser  # noqa: F401  (the Chromium fixture)
+from tests.conftest import Server
+from tests.e2e.conftest import login
 
 pytestmark = pytest.mark.e2e
 
@@ -18,20 +18,9 @@ HOSTILE = (
 )
 
 
-def _login(page: Any, server: Server) -> None:
-    page.goto(server.base_url + "/")
-    page.wait_for_selector("[data-testid=login-email], [data-testid=user-email]")
-    if page.get_by_test_id("user-email").count():
-        return  # the browser profile is shared by the module: already logged in
-    page.get_by_test_id("login-email").fill(ADMIN_EMAIL)
-    page.get_by_test_id("login-password").fill(ADMIN_PASSWORD)
-    page.get_by_test_id("login-submit").click()
-    page.get_by_test_id("user-email").wait_for()
-
-
 def test_script_and_sql_text_is_shown_verbatim_and_inert(
     server: Server,
-    browser: Any,  # noqa: F811
+    browser: Any,
 ) -> None:
     c = server.client()
     r = c.post("/api/patients", json={"code": "XSS-1", "affected_side": "left", "notes": HOSTILE})
@@ -41,7 +30,7 @@ def test_script_and_sql_text_is_shown_verbatim_and_inert(
     page.set_default_timeout(60_000)
     dialogs: list[str] = []
     page.on("dialog", lambda d: (dialogs.append(d.message), d.dismiss()))
-    _login(page, server)
+    login(page, server.base_url)
     page.goto(f"{server.base_url}/patients/{pid}")
     notes = page.get_by_test_id("patient-notes")
     notes.wait_for()
@@ -55,13 +44,13 @@ def test_script_and_sql_text_is_shown_verbatim_and_inert(
 
 def test_arat_is_entered_by_keyboard_with_the_shortcut_and_a_live_total(
     server: Server,
-    browser: Any,  # noqa: F811
+    browser: Any,
 ) -> None:
     c = server.client()
     pid = c.post("/api/patients", json={"code": "KBD-1", "affected_side": "right"}).json()["id"]
     page = browser.new_page()
     page.set_default_timeout(60_000)
-    _login(page, server)
+    login(page, server.base_url)
     page.goto(f"{server.base_url}/patients/{pid}")
     page.get_by_test_id("new-arat").focus()
     page.keyboard.press("Enter")

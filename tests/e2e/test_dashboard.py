@@ -3,69 +3,22 @@ see the 3-D view render and the error chart move, press E-STOP, see `estopped`."
 
 from __future__ import annotations
 
-import os
-import tempfile
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import pytest
 
-from backend.launch import ROOT
-from tests.conftest import ADMIN_EMAIL, ADMIN_PASSWORD, Server, require
-
-CHROMIUM = "/usr/bin/chromium"
-CHROMIUM_FLAGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--enable-unsafe-swiftshader",
-]
+from tests.conftest import Server
+from tests.e2e.conftest import create_patient, login
 
 pytestmark = pytest.mark.e2e
-
-
-@pytest.fixture(scope="module")
-def browser() -> Iterator[Any]:
-    require("chromium", os.path.exists(CHROMIUM), f"{CHROMIUM} is not installed")
-    require(
-        "dashboard",
-        (ROOT / "backend/static/index.html").exists(),
-        "the dashboard is not built (make ui)",
-    )
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as pw, tempfile.TemporaryDirectory() as profile:
-        ctx = pw.chromium.launch_persistent_context(
-            profile,
-            executable_path=CHROMIUM,
-            headless=True,
-            args=CHROMIUM_FLAGS,
-            viewport={"width": 1400, "height": 1000},
-        )
-        try:
-            yield ctx
-        finally:
-            ctx.close()
 
 
 def test_live_session_view_chart_and_estop(server: Server, browser: Any, tmp_path: Path) -> None:
     page = browser.new_page()
     page.set_default_timeout(60_000)
-    page.goto(server.base_url + "/")
-    page.get_by_test_id("login-email").fill(ADMIN_EMAIL)
-    page.get_by_test_id("login-password").fill(ADMIN_PASSWORD)
-    page.get_by_test_id("login-submit").click()
-
-    page.get_by_test_id("patient-code").fill("E2E-001")
-    page.get_by_test_id("patient-side").select_option("right")
-    page.get_by_test_id("patient-create").click()
-    page.get_by_test_id("patient-code-heading").wait_for()
+    login(page, server.base_url)
+    create_patient(page, "E2E-001")
     assert "E2E-001" in page.get_by_test_id("patient-code-heading").inner_text()
 
     page.get_by_test_id("session-pacing").select_option("live")

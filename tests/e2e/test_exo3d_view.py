@@ -11,8 +11,8 @@ from typing import Any
 
 import pytest
 
-from tests.conftest import ADMIN_EMAIL, ADMIN_PASSWORD, Server
-from tests.e2e.test_dashboard import browser  # noqa: F401  (the Chromium fixture)
+from tests.conftest import Server
+from tests.e2e.conftest import create_patient, login
 
 pytestmark = pytest.mark.e2e
 
@@ -32,19 +32,13 @@ def _colour_pixels(png: bytes) -> dict[str, int]:
 
 def test_live_exo3d_view_shows_sphere_coloured_hand_and_score(
     server: Server,
-    browser: Any,  # noqa: F811
+    browser: Any,
     tmp_path: Path,
 ) -> None:
     page = browser.new_page()
     page.set_default_timeout(60_000)
-    page.goto(server.base_url + "/")
-    page.get_by_test_id("login-email").fill(ADMIN_EMAIL)
-    page.get_by_test_id("login-password").fill(ADMIN_PASSWORD)
-    page.get_by_test_id("login-submit").click()
-    page.get_by_test_id("patient-code").fill("E2E-3D")
-    page.get_by_test_id("patient-side").select_option("right")
-    page.get_by_test_id("patient-create").click()
-    page.get_by_test_id("patient-code-heading").wait_for()
+    login(page, server.base_url)
+    create_patient(page, "E2E-3D")
 
     page.get_by_test_id("session-pacing").select_option("live")
     page.get_by_test_id("protocol-trials").fill("3")

@@ -9,8 +9,8 @@ from typing import Any
 
 import pytest
 
-from tests.conftest import ADMIN_EMAIL, ADMIN_PASSWORD, Server
-from tests.e2e.test_dashboard import browser  # noqa: F401  (the Chromium fixture)
+from tests.conftest import Server
+from tests.e2e.conftest import create_patient, login
 
 pytestmark = pytest.mark.e2e
 
@@ -26,19 +26,13 @@ def _points(page: Any, prefix: str) -> dict[str, int]:
 
 def test_fig12_plots_live_and_on_the_trial_page(
     server: Server,
-    browser: Any,  # noqa: F811
+    browser: Any,
     tmp_path: Path,
 ) -> None:
     page = browser.new_page()
     page.set_default_timeout(60_000)
-    page.goto(server.base_url + "/")
-    page.get_by_test_id("login-email").fill(ADMIN_EMAIL)
-    page.get_by_test_id("login-password").fill(ADMIN_PASSWORD)
-    page.get_by_test_id("login-submit").click()
-    page.get_by_test_id("patient-code").fill("E2E-FIG12")
-    page.get_by_test_id("patient-side").select_option("right")
-    page.get_by_test_id("patient-create").click()
-    page.get_by_test_id("patient-code-heading").wait_for()
+    login(page, server.base_url)
+    create_patient(page, "E2E-FIG12")
 
     page.get_by_test_id("session-kind").select_option("planar_hybrid")
     page.get_by_test_id("protocol-trajectory").wait_for()

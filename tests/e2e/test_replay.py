@@ -2,15 +2,12 @@
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import pytest
 
-from backend.launch import ROOT
-from tests.conftest import ADMIN_EMAIL, ADMIN_PASSWORD, Server, require, wait_for
-from tests.e2e.test_dashboard import CHROMIUM, CHROMIUM_FLAGS
+from tests.conftest import Server, wait_for
+from tests.e2e.conftest import chromium, login, require_dashboard
 
 pytestmark = pytest.mark.e2e
 
@@ -36,46 +33,26 @@ def _replay_html() -> str:
 
 
 def test_downloaded_replay_plays_offline_with_a_scrub_bar(tmp_path: Path) -> None:
-    require("chromium", os.path.exists(CHROMIUM), f"{CHROMIUM} is not installed")
-    from playwright.sync_api import sync_playwright
-
     page_file = tmp_path / "replay.html"
     page_file.write_text(_replay_html())
-    with sync_playwright() as pw, tempfile.TemporaryDirectory() as profile:
-        ctx = pw.chromium.launch_persistent_context(
-            profile,
-            executable_path=CHROMIUM,
-            headless=True,
-            args=CHROMIUM_FLAGS,
-            viewport={"width": 1000, "height": 700},
-            offline=True,  # the file must play with no network at all
-        )
-        try:
-            page = ctx.new_page()
-            page.set_default_timeout(90_000)
-            page.goto(page_file.as_uri())
-            canvas = page.locator("canvas").first
-            canvas.wait_for(state="visible")
-            # viser's playback bar: a range input (the scrub bar) whose value advances
-            scrub = page.locator("input[type=range], [role=slider]").first
-            scrub.wait_for(state="attached")
-            page.wait_for_timeout(2500)
-            shot = page.screenshot(timeout=90_000, path=str(tmp_path / "replay.png"))
-            assert len(set(shot[::97])) > 20  # the arm is drawn, not a blank page
-        finally:
-            ctx.close()
+    # the file must play with no network at all
+    with chromium(viewport={"width": 1000, "height": 700}, offline=True) as ctx:
+        page = ctx.new_page()
+        page.set_default_timeout(90_000)
+        page.goto(page_file.as_uri())
+        canvas = page.locator("canvas").first
+        canvas.wait_for(state="visible")
+        # viser's playback bar: a range input (the scrub bar) whose value advances
+        scrub = page.locator("input[type=range], [role=slider]").first
+        scrub.wait_for(state="attached")
+        page.wait_for_timeout(2500)
+        shot = page.screenshot(timeout=90_000, path=str(tmp_path / "replay.png"))
+        assert len(set(shot[::97])) > 20  # the arm is drawn, not a blank page
 
 
 def test_trial_replay_plays_in_the_dashboard(server: Server, tmp_path: Path) -> None:
     """A batch trial run by the real worker plays back from the trial page's replay panel."""
-    require("chromium", os.path.exists(CHROMIUM), f"{CHROMIUM} is not installed")
-    require(
-        "dashboard",
-        (ROOT / "backend/static/index.html").exists(),
-        "the dashboard is not built (make ui)",
-    )
-    from playwright.sync_api import sync_playwright
-
+    require_dashboard()
     c = server.client()
     pid = c.post("/api/patients", json={"code": "E2E-REPLAY", "affected_side": "right"})
     assert pid.status_code == 201, pid.text
@@ -96,52 +73,31 @@ def test_trial_replay_plays_in_the_dashboard(server: Server, tmp_path: Path) -> 
         what="the replay session to finish",
     )
     assert c.get(f"/api/sessions/{sid}").json()["status"] == "completed"
-    with sync_playwright() as pw, tempfile.TemporaryDirectory() as profile:
-        ctx = pw.chromium.launch_persistent_context(
-            profile,
-            executable_path=CHROMIUM,
-            headless=True,
-            args=CHROMIUM_FLAGS,
-            viewport={"width": 1300, "height": 1000},
-            accept_downloads=True,
+    with chromium(viewport={"width": 1300, "height": 1000}, accept_downloads=True) as ctx:
+        page = ctx.new_page()
+        page.set_default_timeout(90_000)
+        login(page, server.base_url)
+        page.goto(f"{server.base_url}/sessions/{sid}/trials/0")
+        page.get_by_test_id("replay-play").click()
+        frame = page.frame_locator("[data-testid=replay-frame]")
+        frame.locator("canvas").first.wait_for(state="visible")
+        frame.locator("input[type=range], [role=slider]").first.wait_for(state="attached")
+        page.wait_for_timeout(2500)
+        shot = page.get_by_test_id("replay-frame").screenshot(
+            timeout=90_000, path=str(tmp_path / "replay-panel.png")
         )
-        try:
-            page = ctx.new_page()
-            page.set_default_timeout(90_000)
-            page.goto(server.base_url + "/")
-            page.get_by_test_id("login-email").fill(ADMIN_EMAIL)
-            page.get_by_test_id("login-password").fill(ADMIN_PASSWORD)
-            page.get_by_test_id("login-submit").click()
-            page.wait_for_url(lambda url: "/login" not in url)
-            page.goto(f"{server.base_url}/sessions/{sid}/trials/0")
-            page.get_by_test_id("replay-play").click()
-            frame = page.frame_locator("[data-testid=replay-frame]")
-            frame.locator("canvas").first.wait_for(state="visible")
-            frame.locator("input[type=range], [role=slider]").first.wait_for(state="attached")
-            page.wait_for_timeout(2500)
-            shot = page.get_by_test_id("replay-frame").screenshot(
-                timeout=90_000, path=str(tmp_path / "replay-panel.png")
-            )
-            assert len(set(shot[::97])) > 20
-            with page.expect_download() as download:
-                page.get_by_test_id("replay-download").click()
-            saved = tmp_path / "downloaded.html"
-            download.value.save_as(saved)
-            assert "__VISER_EMBED_DATA__" in saved.read_text()
-        finally:
-            ctx.close()
+        assert len(set(shot[::97])) > 20
+        with page.expect_download() as download:
+            page.get_by_test_id("replay-download").click()
+        saved = tmp_path / "downloaded.html"
+        download.value.save_as(saved)
+        assert "__VISER_EMBED_DATA__" in saved.read_text()
 
 
 def test_patient_page_downloads_the_progress_report_and_shows_unassisted_errors(
     server: Server, tmp_path: Path
 ) -> None:
-    require("chromium", os.path.exists(CHROMIUM), f"{CHROMIUM} is not installed")
-    require(
-        "dashboard",
-        (ROOT / "backend/static/index.html").exists(),
-        "the dashboard is not built (make ui)",
-    )
-    from playwright.sync_api import sync_playwright
+    require_dashboard()
     from pypdf import PdfReader
 
     c = server.client()
@@ -167,39 +123,25 @@ def test_patient_page_downloads_the_progress_report_and_shows_unassisted_errors(
     )
     assert c.get(f"/api/sessions/{sid}").json()["status"] == "completed"
     tracking = c.get(f"/api/patients/{pid}/unassisted-tracking").json()["data"][0]
-    with sync_playwright() as pw, tempfile.TemporaryDirectory() as profile:
-        ctx = pw.chromium.launch_persistent_context(
-            profile,
-            executable_path=CHROMIUM,
-            headless=True,
-            args=CHROMIUM_FLAGS,
-            accept_downloads=True,
-        )
-        try:
-            page = ctx.new_page()
-            page.set_default_timeout(60_000)
-            page.goto(server.base_url + "/")
-            page.get_by_test_id("login-email").fill(ADMIN_EMAIL)
-            page.get_by_test_id("login-password").fill(ADMIN_PASSWORD)
-            page.get_by_test_id("login-submit").click()
-            page.wait_for_url(lambda url: "/login" not in url)
-            page.goto(f"{server.base_url}/patients/{pid}")
-            panel = page.get_by_test_id("patient-unassisted")
-            panel.wait_for()
-            for block in ("start", "end"):
-                cell = page.get_by_test_id(f"unassisted-{sid}-{block}-mean")
-                assert cell.inner_text() == f"{tracking[f'{block}_mean']:.1f}"
-                row = page.get_by_test_id(f"unassisted-{sid}-{block}").inner_text()
-                for task in tracking[block]:
-                    assert f"{task['rms_error']:.1f}" in row
-            assert "40°, 7.5 s" in panel.inner_text()
-            panel.screenshot(path=str(tmp_path / "patient-unassisted.png"))
-            with page.expect_download() as download:
-                page.get_by_test_id("report-pdf").click()
-            saved = tmp_path / download.value.suggested_filename
-            download.value.save_as(saved)
-        finally:
-            ctx.close()
+    with chromium(accept_downloads=True) as ctx:
+        page = ctx.new_page()
+        page.set_default_timeout(60_000)
+        login(page, server.base_url)
+        page.goto(f"{server.base_url}/patients/{pid}")
+        panel = page.get_by_test_id("patient-unassisted")
+        panel.wait_for()
+        for block in ("start", "end"):
+            cell = page.get_by_test_id(f"unassisted-{sid}-{block}-mean")
+            assert cell.inner_text() == f"{tracking[f'{block}_mean']:.1f}"
+            row = page.get_by_test_id(f"unassisted-{sid}-{block}").inner_text()
+            for task in tracking[block]:
+                assert f"{task['rms_error']:.1f}" in row
+        assert "40°, 7.5 s" in panel.inner_text()
+        panel.screenshot(path=str(tmp_path / "patient-unassisted.png"))
+        with page.expect_download() as download:
+            page.get_by_test_id("report-pdf").click()
+        saved = tmp_path / download.value.suggested_filename
+        download.value.save_as(saved)
     assert saved.name == "report-E2E-REPORT.pdf"
     text = "\n".join(p.extract_text() for p in PdfReader(saved).pages)
     assert "Progress report: patient E2E-REPORT" in text
