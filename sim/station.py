@@ -35,13 +35,22 @@ Nothing here knows about the web application.
 from __future__ import annotations
 
 import abc
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["BodyPose", "SafetyEvent", "Station", "Tick", "TrialResult", "run_trial"]
+__all__ = [
+    "BodyPose",
+    "SafetyEvent",
+    "Station",
+    "Tick",
+    "TrialResult",
+    "body_poses_of",
+    "run_trial",
+]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -85,6 +94,18 @@ class BodyPose:
     name: str
     position: FloatArray  # (3,) m, world frame
     wxyz: FloatArray  # (4,) unit quaternion
+
+
+def body_poses_of(model: Any, data: Any, bodies: Iterable[int]) -> list[BodyPose]:
+    """World poses of ``bodies`` (MuJoCo body ids) after kinematics in ``data``, copied."""
+    return [
+        BodyPose(
+            name=model.body(b).name,
+            position=np.array(data.xpos[b], dtype=np.float64),
+            wxyz=np.array(data.xquat[b], dtype=np.float64),
+        )
+        for b in bodies
+    ]
 
 
 class Station(abc.ABC):

@@ -56,7 +56,7 @@ from sim.plants.arm5 import (
 )
 from sim.protocol import Exo3dFesProtocol
 from sim.safety import SafetyLimits, SafetySupervisor
-from sim.station import BodyPose, FloatArray, Station, Tick, TrialResult, run_trial
+from sim.station import BodyPose, FloatArray, Station, Tick, TrialResult, body_poses_of, run_trial
 from sim.stations.exo3d_loop import Exo3dClosedLoop, MuscleModel
 from sim.trajectories import ReachReference, reach_reference
 from sim.workspace import (
@@ -653,28 +653,14 @@ class Exo3dFesStation(Station):
 
     # ---------------------------------------------------------------- viewer
     def body_poses(self) -> list[BodyPose]:
-        return [
-            BodyPose(
-                name=self.model.body(b).name,
-                position=np.array(self.data.xpos[b], dtype=np.float64),
-                wxyz=np.array(self.data.xquat[b], dtype=np.float64),
-            )
-            for b in self._body_ids
-        ]
+        return body_poses_of(self.model, self.data, self._body_ids)
 
     def start_poses(self) -> list[BodyPose]:
         """Body poses of the start pose, for the patient's reset ghost (paper 003 Fig. 16)."""
         d = mujoco.MjData(self.model)
         mujoco.mj_resetDataKeyframe(self.model, d, self.model.key("home").id)
         mujoco.mj_kinematics(self.model, d)
-        return [
-            BodyPose(
-                name=self.model.body(b).name,
-                position=np.array(d.xpos[b], dtype=np.float64),
-                wxyz=np.array(d.xquat[b], dtype=np.float64),
-            )
-            for b in self._body_ids
-        ]
+        return body_poses_of(self.model, d, self._body_ids)
 
     def reference_position(self) -> FloatArray:
         i = min(self._i, self._n - 1)

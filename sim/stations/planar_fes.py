@@ -62,7 +62,16 @@ from sim.plants.planar_arm import (
 )
 from sim.protocol import PlanarFesProtocol
 from sim.safety import SafetyLimits, SafetySupervisor
-from sim.station import BodyPose, FloatArray, SafetyEvent, Station, Tick, TrialResult, run_trial
+from sim.station import (
+    BodyPose,
+    FloatArray,
+    SafetyEvent,
+    Station,
+    Tick,
+    TrialResult,
+    body_poses_of,
+    run_trial,
+)
 
 __all__ = [
     "NOMINAL_MUSCLE",
@@ -759,14 +768,7 @@ class PlanarFesStation(Station):
         mujoco.mj_kinematics(self.model, self.data)
         self._place_robot()
         mujoco.mj_kinematics(self.model, self.data)
-        return [
-            BodyPose(
-                name=self.model.body(b).name,
-                position=np.array(self.data.xpos[b], dtype=np.float64),
-                wxyz=np.array(self.data.xquat[b], dtype=np.float64),
-            )
-            for b in self._body_ids
-        ]
+        return body_poses_of(self.model, self.data, self._body_ids)
 
     def reference_position(self) -> FloatArray:
         i = min(self._i, self._ref.n - 1)

@@ -44,7 +44,7 @@ from sim.plants.five_bar import (
 )
 from sim.protocol import PlanarHybridProtocol
 from sim.safety import MotionLimits, SafetyLimits, SafetySupervisor, check_motion
-from sim.station import BodyPose, FloatArray, Station, Tick, TrialResult, run_trial
+from sim.station import BodyPose, FloatArray, Station, Tick, TrialResult, body_poses_of, run_trial
 
 __all__ = ["MovementNoise", "PlanarHybridStation", "run_batch", "run_trial", "shoulder_position"]
 
@@ -546,14 +546,7 @@ class PlanarHybridStation(Station):
 
     # ------------------------------------------------------------------ viewer
     def body_poses(self) -> list[BodyPose]:
-        return [
-            BodyPose(
-                name=self.model.body(b).name,
-                position=np.array(self.data.xpos[b], dtype=np.float64),
-                wxyz=np.array(self.data.xquat[b], dtype=np.float64),
-            )
-            for b in range(1, self.model.nbody)
-        ]
+        return body_poses_of(self.model, self.data, range(1, self.model.nbody))
 
     def reference_position(self) -> FloatArray:
         return np.array([self._target[0], self._target[1], PLANE_Z], dtype=np.float64)
@@ -565,14 +558,7 @@ class PlanarHybridStation(Station):
         point = (float(samples["x"][i]), float(samples["y"][i]))
         set_pose(self.model, self._replay, point, self.robot, self.shoulder, self._arm_or_none)
         d = self._replay
-        return [
-            BodyPose(
-                name=self.model.body(b).name,
-                position=np.array(d.xpos[b], dtype=np.float64),
-                wxyz=np.array(d.xquat[b], dtype=np.float64),
-            )
-            for b in range(1, self.model.nbody)
-        ]
+        return body_poses_of(self.model, d, range(1, self.model.nbody))
 
     def end_point(self) -> FloatArray:
         """End point from the encoders, robot plane, m."""
