@@ -1,4 +1,5 @@
-// A small SVG x-y plot (equal axes) for paths in a plane: a target and an actual trace.
+// A small SVG x-y plot (equal axes) for paths in a plane: a target and an actual trace;
+// its series type and legend serve the stations' other SVG plots too.
 
 export interface XYSeries {
   label: string;
@@ -6,6 +7,20 @@ export interface XYSeries {
   ys: number[];
   color: string;
   dashed?: boolean;
+}
+
+/** The series' labels in their colours, dashed ones marked "- -" (a plot's caption). */
+export function SeriesLegend({ series, className }: { series: XYSeries[]; className: string }) {
+  return (
+    <figcaption className={className}>
+      {series.map((s) => (
+        <span key={s.label} style={{ color: s.color, marginRight: "1em" }}>
+          {s.dashed ? "- - " : "— "}
+          {s.label}
+        </span>
+      ))}
+    </figcaption>
+  );
 }
 
 export default function XYPlot({
@@ -66,14 +81,7 @@ export default function XYPlot({
           {`${span.toFixed(1)} ${unit} across`}
         </text>
       </svg>
-      <figcaption className="muted">
-        {series.map((s) => (
-          <span key={s.label} style={{ color: s.color, marginRight: "1em" }}>
-            {s.dashed ? "- - " : "— "}
-            {s.label}
-          </span>
-        ))}
-      </figcaption>
+      <SeriesLegend series={series} className="muted" />
     </figure>
   );
 }

@@ -6,14 +6,7 @@ import type { LiveFrame, TrialSamples } from "../api/queries";
 import { useTrials, useTrialsSamples } from "../api/queries";
 import LineChart from "../components/LineChart";
 import type { StationView } from "./index";
-
-interface Series {
-  label: string;
-  xs: number[];
-  ys: number[];
-  color: string;
-  dashed?: boolean;
-}
+import { SeriesLegend, type XYSeries } from "./XYPlot";
 
 const PALETTE = ["#0b5cad", "#2f855a", "#b3261e", "#6b46c1", "#b7791f", "#2c7a7b", "#97266d"];
 const DEG = 180 / Math.PI;
@@ -26,7 +19,7 @@ function MultiLine({
   testId,
   ariaLabel,
 }: {
-  series: Series[];
+  series: XYSeries[];
   xLabel: string;
   yLabel: string;
   testId: string;
@@ -67,14 +60,7 @@ function MultiLine({
           />
         ))}
       </svg>
-      <figcaption className="legend">
-        {series.map((s) => (
-          <span key={s.label} style={{ color: s.color, marginRight: "1em" }}>
-            {s.dashed ? "- - " : "— "}
-            {s.label}
-          </span>
-        ))}
-      </figcaption>
+      <SeriesLegend series={series} className="legend" />
     </figure>
   );
 }
@@ -125,7 +111,7 @@ function SessionPlots({ sessionId }: { sessionId: number }) {
   const mean = (v: number[]) => (v.length ? v.reduce((a, b) => a + b, 0) / v.length : Number.NaN);
   const start = block(0);
   const end = block(1);
-  const pw: Series[] = [];
+  const pw: XYSeries[] = [];
   overlays.forEach((q, k) => {
     const trial = assisted[k];
     if (q.data === undefined || trial === undefined) return;
