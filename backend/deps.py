@@ -17,9 +17,10 @@ from __future__ import annotations
 import hmac
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Annotated, Literal
+from typing import Annotated, Literal, TypeVar
 
 from fastapi import Depends, HTTPException, Request, WebSocket, status
+from fastapi.concurrency import run_in_threadpool
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
@@ -253,3 +254,26 @@ def authenticate_connection(conn: Request | WebSocket) -> User | None:
         user = resolved[0]
         db.expunge(user)
         return user
+
+
+_T = TypeVar("_T")
+
+
+async def session_socket_target(
+    websocket: WebSocket, session_id: int, load: Callable[[int], _T | None], missing: str
+) -> _T | None:
+    """The handshake check of a session's websocket (live telemetry, viewer proxy).
+
+    Returns ``load(session_id)`` for a logged-in user who may read the session, or
+    closes the socket (4401 not logged in; 4404 ``missing``, also when out of reach)
+    and returns None. The socket is not accepted here.
+    """
+    user = await run_in_threadpool(authenticate_connection, websocket)
+    if user is None:
+        await websocket.close(code=4401, reason="not logged in")
+        return None
+    may_read = await run_in_threadpool(connection_may_read_session, user, session_id)
+    target = await run_in_threadpool(load, session_id) if may_read else None
+    if target is None:
+        await websocket.close(code=4404, reason=missing)
+    return target

@@ -27,10 +27,9 @@ from backend.deps import (
     Clinician,
     CurrentUser,
     SessionDep,
-    authenticate_connection,
     authorize,
-    connection_may_read_session,
     session_site_id,
+    session_socket_target,
 )
 from backend.patients.router import PatientDep, patient_for
 from backend.sessions import service
@@ -218,14 +217,8 @@ def _load(session_id: int) -> dict[str, Any] | None:
 @router.websocket("/sessions/{session_id}/live")
 async def live(websocket: WebSocket, session_id: int) -> None:
     """Telemetry frames (trial, phase, error, commands) at 10-25 Hz, newest first."""
-    user = await run_in_threadpool(authenticate_connection, websocket)
-    if user is None:
-        await websocket.close(code=4401, reason="not logged in")
-        return
-    may_read = await run_in_threadpool(connection_may_read_session, user, session_id)
-    info = await run_in_threadpool(_load, session_id) if may_read else None
+    info = await session_socket_target(websocket, session_id, _load, "session not found")
     if info is None:
-        await websocket.close(code=4404, reason="session not found")
         return
     await websocket.accept()
     settings = get_settings()

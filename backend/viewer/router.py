@@ -17,7 +17,11 @@ from fastapi.responses import RedirectResponse, Response
 from starlette.websockets import WebSocketDisconnect
 
 from backend.db import get_sessionmaker
-from backend.deps import authenticate_connection, connection_may_read_session
+from backend.deps import (
+    authenticate_connection,
+    connection_may_read_session,
+    session_socket_target,
+)
 from backend.sessions.models import RehabSession
 
 router = APIRouter(prefix="/viser", tags=["viewer"], include_in_schema=False)
@@ -66,14 +70,8 @@ async def viewer_page(session_id: int, path: str, request: Request) -> Response:
 @router.websocket("/{session_id}")
 async def viewer_socket(websocket: WebSocket, session_id: int) -> None:
     """Pass the viser websocket through, after checking the login at the handshake."""
-    user = await run_in_threadpool(authenticate_connection, websocket)
-    if user is None:
-        await websocket.close(code=4401, reason="not logged in")
-        return
-    may_read = await run_in_threadpool(connection_may_read_session, user, session_id)
-    address = await run_in_threadpool(_viewer_address, session_id) if may_read else None
+    address = await session_socket_target(websocket, session_id, _viewer_address, "no live view")
     if address is None:
-        await websocket.close(code=4404, reason="no live view")
         return
     try:
         upstream = await websockets.connect(
