@@ -114,22 +114,7 @@ def create(*, db: Session, patient: Patient, body: AssessmentCreate, by: User) -
     row = Assessment(patient_id=patient.id, instrument=body.instrument, created_by_id=by.id)
     db.add(row)
     db.flush()
-    version = AssessmentVersion(
-        assessment_id=row.id,
-        version=1,
-        assessed_on=body.assessed_on,
-        assessor=body.assessor,
-        phase=body.phase,
-        arm=body.arm,
-        items=scored.items,
-        implied_items=scored.implied,
-        subtotals=scored.subtotals,
-        total=scored.total,
-        notes=body.notes,
-        reason="",
-        changed_by_id=by.id,
-        changed_by_email=by.email,
-    )
+    version = _version(row.id, 1, body, scored, by, reason="")
     db.add(version)
     db.flush()
     audit.commit_with(
@@ -144,14 +129,19 @@ def create(*, db: Session, patient: Patient, body: AssessmentCreate, by: User) -
     return row
 
 
-def correct(
-    *, db: Session, assessment: Assessment, body: AssessmentCorrection, by: User
+def _version(
+    assessment_id: int,
+    number: int,
+    body: AssessmentCreate | AssessmentCorrection,
+    scored: Scored,
+    by: User,
+    *,
+    reason: str,
 ) -> AssessmentVersion:
-    scored = _scored_or_422(assessment.instrument, body.items)
-    before = current(db=db, assessment=assessment)
-    version = AssessmentVersion(
-        assessment_id=assessment.id,
-        version=assessment.current_version + 1,
+    """Version ``number`` of an assessment from the entered form and its server scoring."""
+    return AssessmentVersion(
+        assessment_id=assessment_id,
+        version=number,
         assessed_on=body.assessed_on,
         assessor=body.assessor,
         phase=body.phase,
@@ -161,9 +151,19 @@ def correct(
         subtotals=scored.subtotals,
         total=scored.total,
         notes=body.notes,
-        reason=body.reason,
+        reason=reason,
         changed_by_id=by.id,
         changed_by_email=by.email,
+    )
+
+
+def correct(
+    *, db: Session, assessment: Assessment, body: AssessmentCorrection, by: User
+) -> AssessmentVersion:
+    scored = _scored_or_422(assessment.instrument, body.items)
+    before = current(db=db, assessment=assessment)
+    version = _version(
+        assessment.id, assessment.current_version + 1, body, scored, by, reason=body.reason
     )
     db.add(version)
     assessment.current_version = version.version

@@ -163,20 +163,26 @@ export function useTrials(id: number) {
 
 export type TrialSamples = Schemas["TrialSamples"];
 
+async function fetchTrialSamples(
+  sessionId: number,
+  index: number,
+  maxPoints: number,
+): Promise<TrialSamples> {
+  const { data, error, response } = await client.GET(
+    "/api/sessions/{session_id}/trials/{index}/samples",
+    { params: { path: { session_id: sessionId, index }, query: { max_points: maxPoints } } },
+  );
+  if (!response.ok || error !== undefined || data === undefined) {
+    throw new ApiError(response.status, error);
+  }
+  return data;
+}
+
 /** One stored trial's sample columns (decimated by the server to at most `maxPoints`). */
 export function useTrialSamples(sessionId: number, index: number, maxPoints = 2000) {
   return useQuery({
     queryKey: [...keys.trialSamples(sessionId, index), maxPoints],
-    queryFn: async (): Promise<TrialSamples> => {
-      const { data, error, response } = await client.GET(
-        "/api/sessions/{session_id}/trials/{index}/samples",
-        { params: { path: { session_id: sessionId, index }, query: { max_points: maxPoints } } },
-      );
-      if (!response.ok || error !== undefined || data === undefined) {
-        throw new ApiError(response.status, error);
-      }
-      return data;
-    },
+    queryFn: () => fetchTrialSamples(sessionId, index, maxPoints),
     enabled: Number.isFinite(sessionId) && Number.isFinite(index),
   });
 }
@@ -186,16 +192,7 @@ export function useTrialsSamples(sessionId: number, indices: number[], maxPoints
   return useQueries({
     queries: indices.map((index) => ({
       queryKey: [...keys.trialSamples(sessionId, index), maxPoints],
-      queryFn: async (): Promise<TrialSamples> => {
-        const { data, error, response } = await client.GET(
-          "/api/sessions/{session_id}/trials/{index}/samples",
-          { params: { path: { session_id: sessionId, index }, query: { max_points: maxPoints } } },
-        );
-        if (!response.ok || error !== undefined || data === undefined) {
-          throw new ApiError(response.status, error);
-        }
-        return data;
-      },
+      queryFn: () => fetchTrialSamples(sessionId, index, maxPoints),
       enabled: Number.isFinite(sessionId),
     })),
   });
