@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -32,6 +33,23 @@ def _replay_html() -> str:
     return replay.standalone_html(data, title="Replay test")
 
 
+def _completed_batch_session(c: Any, patient_id: int, kind: str, protocol: dict[str, Any]) -> int:
+    """Start a batch session through the API and wait until the worker has completed it."""
+    r = c.post(
+        "/api/sessions",
+        json={"patient_id": patient_id, "kind": kind, "pacing": "batch", "protocol": protocol},
+    )
+    assert r.status_code == 201, r.text
+    sid = int(r.json()["id"])
+    wait_for(
+        lambda: c.get(f"/api/sessions/{sid}").json()["status"] in ("completed", "failed"),
+        timeout=300,
+        what=f"the {kind} session to finish",
+    )
+    assert c.get(f"/api/sessions/{sid}").json()["status"] == "completed"
+    return sid
+
+
 def test_downloaded_replay_plays_offline_with_a_scrub_bar(tmp_path: Path) -> None:
     page_file = tmp_path / "replay.html"
     page_file.write_text(_replay_html())
@@ -56,23 +74,8 @@ def test_trial_replay_plays_in_the_dashboard(server: Server, tmp_path: Path) -> 
     c = server.client()
     pid = c.post("/api/patients", json={"code": "E2E-REPLAY", "affected_side": "right"})
     assert pid.status_code == 201, pid.text
-    r = c.post(
-        "/api/sessions",
-        json={
-            "patient_id": pid.json()["id"],
-            "kind": "exo3d_fes",
-            "pacing": "batch",
-            "protocol": {"trials": 1, "movement_s": 3.0, "padding_s": 0.5},
-        },
-    )
-    assert r.status_code == 201, r.text
-    sid = r.json()["id"]
-    wait_for(
-        lambda: c.get(f"/api/sessions/{sid}").json()["status"] in ("completed", "failed"),
-        timeout=300,
-        what="the replay session to finish",
-    )
-    assert c.get(f"/api/sessions/{sid}").json()["status"] == "completed"
+    protocol = {"trials": 1, "movement_s": 3.0, "padding_s": 0.5}
+    sid = _completed_batch_session(c, pid.json()["id"], "exo3d_fes", protocol)
     with chromium(viewport={"width": 1300, "height": 1000}, accept_downloads=True) as ctx:
         page = ctx.new_page()
         page.set_default_timeout(90_000)
@@ -105,23 +108,8 @@ def test_patient_page_downloads_the_progress_report_and_shows_unassisted_errors(
     assert r.status_code == 201, r.text
     pid = r.json()["id"]
     # a planar_fes session with unassisted tracking at its start and end
-    r = c.post(
-        "/api/sessions",
-        json={
-            "patient_id": pid,
-            "kind": "planar_fes",
-            "pacing": "batch",
-            "protocol": {"trials": 1, "tasks": [{"angle_deg": 20, "speed": "fast"}], "rest_s": 0},
-        },
-    )
-    assert r.status_code == 201, r.text
-    sid = r.json()["id"]
-    wait_for(
-        lambda: c.get(f"/api/sessions/{sid}").json()["status"] in ("completed", "failed"),
-        timeout=300,
-        what="the planar_fes session to finish",
-    )
-    assert c.get(f"/api/sessions/{sid}").json()["status"] == "completed"
+    protocol = {"trials": 1, "tasks": [{"angle_deg": 20, "speed": "fast"}], "rest_s": 0}
+    sid = _completed_batch_session(c, pid, "planar_fes", protocol)
     tracking = c.get(f"/api/patients/{pid}/unassisted-tracking").json()["data"][0]
     with chromium(accept_downloads=True) as ctx:
         page = ctx.new_page()
