@@ -26,8 +26,8 @@ run: install ui
 	$(BIN)/rehab serve
 
 lint: install
-	$(BIN)/ruff check backend sim tests migrations
-	$(BIN)/ruff format --check backend sim tests migrations
+	$(BIN)/ruff check backend sim tests migrations examples
+	$(BIN)/ruff format --check backend sim tests migrations examples
 
 typecheck: install
 	$(BIN)/mypy

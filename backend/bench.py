@@ -79,7 +79,7 @@ def _session(c: httpx.Client, pid: int, pacing: str, **protocol: Any) -> int:
 def realtime_factor(c: httpx.Client, pid: int, trials: int = 5) -> tuple[float, float]:
     """Simulated seconds per wall second of trials run in batch pacing (mean, sd)."""
     sid = _session(c, pid, "batch", trials=trials)
-    _wait(c, sid, lambda s: s["status"] not in ("queued", "running"))
+    _wait(c, sid, lambda s: not s["active"])
     ratios = []
     for t in c.get(f"/api/sessions/{sid}/trials").json()["data"]:
         wall = (
@@ -199,6 +199,10 @@ def run_fidelity(args: argparse.Namespace) -> int:
 def run_bench(args: argparse.Namespace) -> int:
     if args.suite == "fidelity":
         return run_fidelity(args)
+    if args.suite == "faults":
+        from backend.bench_faults import run_faults
+
+        return run_faults(args)
     from sim.patient import ArmAnthropometrics
     from sim.protocol import Exo3dFesProtocol
     from sim.stations import make_station

@@ -7,8 +7,6 @@ import gc
 import json
 import os
 import secrets
-import signal
-import subprocess
 import sys
 from pathlib import Path
 from typing import Any
@@ -53,18 +51,18 @@ def _bootstrap_admin() -> None:
 
 
 def cmd_serve(args: argparse.Namespace) -> int:
-    import uvicorn
-
     from backend.config import get_settings
+    from backend.worker.serving import WorkerChild, serve
 
     settings = get_settings()  # refuses a weak secret in production before anything starts
     # short GIL switch interval: a control request is not held up behind other threads
     sys.setswitchinterval(0.0005)
     migrate()
     _bootstrap_admin()
-    worker: subprocess.Popen[bytes] | None = None
+    worker: WorkerChild | None = None
     if settings.start_worker and not args.no_worker:
-        worker = subprocess.Popen([sys.executable, "-m", "backend.cli", "worker"], env=os.environ)
+        worker = WorkerChild([sys.executable, "-m", "backend.cli", "worker"], dict(os.environ))
+        worker.start()
     try:
         from backend.app import create_app
 
@@ -73,21 +71,12 @@ def cmd_serve(args: argparse.Namespace) -> int:
         # in the middle of a request (an e-stop among them).
         gc.collect()
         gc.freeze()
-        uvicorn.run(
-            app,
-            host=args.host or settings.host,
-            port=args.port or settings.port,
-            ws="websockets-sansio",
-            ws_per_message_deflate=False,
-            log_level="info",
-        )
-    finally:
-        if worker is not None and worker.poll() is None:
-            worker.send_signal(signal.SIGINT)
-            try:
-                worker.wait(15)
-            except subprocess.TimeoutExpired:
-                worker.kill()
+    except BaseException:
+        if worker is not None:
+            worker.stop()
+        raise
+    # a signal reaches the worker at once (its sessions stop), then the API drains
+    serve(app, host=args.host or settings.host, port=args.port or settings.port, worker=worker)
     return 0
 
 
@@ -106,6 +95,8 @@ def cmd_worker(args: argparse.Namespace) -> int:
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s worker %(message)s")
     threads = args.threads or get_settings().worker_threads
+    from backend.worker.serving import stop_sessions_first
+
     consumer = huey.create_consumer(
         workers=threads,
         worker_type="thread",
@@ -114,7 +105,15 @@ def cmd_worker(args: argparse.Namespace) -> int:
         backoff=1.15,
         max_delay=0.5,
     )
-    consumer.run()
+    stop_sessions_first(consumer)  # SIGTERM / SIGINT: sessions stop before the queue waits
+    from backend.worker.health import Heartbeat
+
+    heartbeat = Heartbeat(get_settings().worker_id)
+    heartbeat.start()
+    try:
+        consumer.run()
+    finally:
+        heartbeat.stop()
     return 0
 
 
@@ -127,12 +126,12 @@ def cmd_migrate(args: argparse.Namespace) -> int:
 
 
 def cmd_create_user(args: argparse.Namespace) -> int:
-    from fastapi import HTTPException
     from pydantic import ValidationError
 
     from backend.auth.schemas import UserCreate
     from backend.auth.service import create_user_audited, default_site, site_by_code
     from backend.db import get_sessionmaker
+    from backend.errors import DomainError
 
     migrate()
     try:
@@ -149,7 +148,7 @@ def cmd_create_user(args: argparse.Namespace) -> int:
     except (ValueError, ValidationError) as exc:
         print(f"rehab create-user: {exc}", file=sys.stderr)
         return 2
-    except HTTPException as exc:
+    except DomainError as exc:
         print(f"rehab create-user: {exc.detail}", file=sys.stderr)
         return 2
     print(f"created {user.role} {user.email} in site {site.code} (id {user.id})")
@@ -235,8 +234,9 @@ def build_parser() -> argparse.ArgumentParser:
         "suite",
         nargs="?",
         default="platform",
-        choices=["platform", "fidelity"],
-        help="platform: speed and e-stop latency; fidelity: a station vs its paper",
+        choices=["platform", "fidelity", "faults"],
+        help="platform: speed and e-stop latency; fidelity: a station vs its paper; "
+        "faults: how fast a session stops itself when its server, worker or bus goes",
     )
     b.add_argument("--station", default=None, help="with `fidelity`: the station kind")
     b.add_argument("--json", action="store_true", help="JSON on stdout (the only format)")

@@ -19,7 +19,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Annotated, Literal, TypeVar
 
-from fastapi import Depends, HTTPException, Request, WebSocket, status
+from fastapi import Depends, Request, WebSocket
 from fastapi.concurrency import run_in_threadpool
 from sqlalchemy import select
 from sqlalchemy.orm import Session
@@ -28,6 +28,7 @@ from backend.audit import service as audit
 from backend.auth.models import AuthToken, User
 from backend.auth.service import hash_token, resolve_token
 from backend.db import get_db, get_sessionmaker
+from backend.errors import NotAuthenticated, NotFound, NotPermitted
 from backend.patients.models import Patient
 from backend.sessions.models import RehabSession
 from backend.sites.models import SiteGrant
@@ -63,21 +64,15 @@ def get_principal(request: Request, db: SessionDep) -> Principal:
         token = request.cookies.get(SESSION_COOKIE)
         via_cookie = token is not None
     if not token:
-        raise HTTPException(
-            status.HTTP_401_UNAUTHORIZED, "not logged in", {"WWW-Authenticate": "Bearer"}
-        )
+        raise NotAuthenticated("not logged in")
     resolved = resolve_token(db=db, token=token)
     if resolved is None:
-        raise HTTPException(
-            status.HTTP_401_UNAUTHORIZED,
-            "token invalid, expired or revoked",
-            {"WWW-Authenticate": "Bearer"},
-        )
+        raise NotAuthenticated("token invalid, expired or revoked")
     user, row = resolved
     if via_cookie and request.method not in SAFE_METHODS:
         sent = request.headers.get(CSRF_HEADER, "")
         if not sent or not hmac.compare_digest(hash_token(sent), row.csrf_hash):
-            raise HTTPException(status.HTTP_403_FORBIDDEN, f"missing or wrong {CSRF_HEADER}")
+            raise NotPermitted(f"missing or wrong {CSRF_HEADER}")
     return Principal(user=user, token=row, via_cookie=via_cookie)
 
 
@@ -142,9 +137,19 @@ AccessDep = Annotated[Access, Depends(get_access)]
 
 
 def deny(
-    *, db: Session, access: Access, code: int, object_type: str, object_id: object, why: str
-) -> HTTPException:
-    """Audit a refusal and build the error to raise."""
+    *,
+    db: Session,
+    access: Access,
+    refusal: type[NotFound | NotPermitted],
+    object_type: str,
+    object_id: object,
+    why: str,
+) -> NotFound | NotPermitted:
+    """Audit a refusal and build the error to raise.
+
+    ``NotFound`` says only "not found" (as if the object did not exist); ``NotPermitted``
+    says ``why``.
+    """
     db.rollback()
     audit.commit_with(
         db=db,
@@ -154,9 +159,9 @@ def deny(
         user=access.user,
         detail=why,
     )
-    if code == status.HTTP_404_NOT_FOUND:
-        return HTTPException(code, f"{object_type} {object_id} not found")
-    return HTTPException(code, why)
+    if refusal is NotFound:
+        return NotFound(f"{object_type} {object_id} not found")
+    return NotPermitted(why)
 
 
 def authorize(
@@ -175,7 +180,7 @@ def authorize(
         raise deny(
             db=db,
             access=access,
-            code=status.HTTP_403_FORBIDDEN,
+            refusal=NotPermitted,
             object_type=object_type,
             object_id=object_id,
             why=f"a {access.user.role} cannot {action} {object_type} records",
@@ -183,7 +188,7 @@ def authorize(
     raise deny(
         db=db,
         access=access,
-        code=status.HTTP_404_NOT_FOUND if action != "manage" else status.HTTP_403_FORBIDDEN,
+        refusal=NotFound if action != "manage" else NotPermitted,
         object_type=object_type,
         object_id=object_id,
         why=f"{object_type} {object_id} is outside the sites of {access.user.email}"
@@ -199,7 +204,7 @@ def require_roles(*roles: str) -> Callable[..., User]:
             raise deny(
                 db=db,
                 access=access,
-                code=status.HTTP_403_FORBIDDEN,
+                refusal=NotPermitted,
                 object_type="route",
                 object_id=f"{request.method} {request.url.path}",
                 why=f"needs role {' or '.join(roles)}, you are {user.role}",

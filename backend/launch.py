@@ -1,4 +1,4 @@
-"""Start a whole deployment from processes (`rehab api` + N `rehab worker`).
+"""Start a whole deployment from processes (`rehab api` + N `rehab worker`, or `rehab serve`).
 
 Used by the benchmarks and the tests: the same processes as `make run` or
 docker-compose, on this machine, against SQLite or PostgreSQL + Redis.
@@ -68,8 +68,14 @@ def start(
     workers: int = 1,
     extra_env: dict[str, str] | None = None,
     health_timeout_s: float = 60.0,
+    serve: bool = False,
+    create_admin: bool = True,
 ) -> Deployment:
-    """Migrate, create the admin account, start the API and the workers, wait for health."""
+    """Migrate, create the admin account, start the API and the workers, wait for health.
+
+    With ``serve``, one ``rehab serve`` (the API with its worker child) instead; without
+    ``create_admin``, a restart on the same ``data_dir`` (the account exists).
+    """
     data_dir.mkdir(parents=True, exist_ok=True)
     port = free_port()
     env = {k: v for k, v in os.environ.items() if not k.startswith("REHAB_")}
@@ -88,22 +94,23 @@ def start(
     env.update(extra_env or {})
     py = [sys.executable, "-m", "backend.cli"]
     subprocess.run([*py, "migrate"], env=env, check=True, cwd=ROOT, capture_output=True)
-    subprocess.run(
-        [*py, "create-user", "--email", admin[0], "--password", admin[1], "--role", "admin"],
-        env=env,
-        check=True,
-        cwd=ROOT,
-        capture_output=True,
-    )
+    if create_admin:
+        subprocess.run(
+            [*py, "create-user", "--email", admin[0], "--password", admin[1], "--role", "admin"],
+            env=env,
+            check=True,
+            cwd=ROOT,
+            capture_output=True,
+        )
     api = subprocess.Popen(
-        [*py, "api", "--port", str(port)],
+        [*py, "serve" if serve else "api", "--port", str(port)],
         env=env,
         cwd=ROOT,
         stdout=(data_dir / "api.log").open("wb"),
         stderr=subprocess.STDOUT,
     )
     dep = Deployment(f"http://127.0.0.1:{port}", data_dir, env, api, admin)
-    for i in range(workers):
+    for i in range(0 if serve else workers):
         wenv = dict(env, REHAB_WORKER_ID=f"worker-{i}-{port}")
         dep.workers.append(
             subprocess.Popen(

@@ -7,6 +7,7 @@ from backend.identification.models import MuscleModel, RecoveryRecord
 from backend.patients.models import Patient
 from backend.sessions.models import RehabSession, SessionEvent, Trial
 from backend.sites.models import Site, SiteGrant
+from backend.worker.models import WorkerHeartbeat
 
 __all__ = [
     "Assessment",
@@ -22,4 +23,5 @@ __all__ = [
     "SiteGrant",
     "Trial",
     "User",
+    "WorkerHeartbeat",
 ]

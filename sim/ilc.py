@@ -6,7 +6,7 @@ input for trial k+1. Signals are sampled arrays of shape ``(N, m)`` (input) and
 
 References
 ----------
-C. T. Freeman et al., paper 003 in ``shared/seeds``: phase-lead ILC, eq. (9);
+C. T. Freeman et al. 2012, paper 003 (docs/MODELS.md#sources): phase-lead ILC, eq. (9);
 its 3-D use with the learning gain masked by ``diag{0, 1, 0, 0, 1}``.
 """
 

@@ -11,7 +11,7 @@ whether or not the muscle is stimulated.
 
 References
 ----------
-Freeman et al., paper 003 in ``shared/seeds``: Hammerstein structure, eq. (5);
+Freeman et al. 2012, paper 003 (docs/MODELS.md#sources): Hammerstein structure, eq. (5);
 LAD ``wn^2 / (s + wn)^2``. Baratta & Solomonow (1990): double poles at
 1.55-2.8 Hz with 8-17 ms transport delay. Riener & Veltink (1998): fitness
 ``mu' = (mu_min - mu) a / T_fat + (1 - mu)(1 - a) / T_rec``. Feng & Mak (2002):

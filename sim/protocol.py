@@ -6,7 +6,13 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator
 
-__all__ = ["Exo3dFesProtocol", "PlanarFesProtocol", "PlanarHybridProtocol", "PlanarTask"]
+__all__ = [
+    "BaseProtocol",
+    "Exo3dFesProtocol",
+    "PlanarFesProtocol",
+    "PlanarHybridProtocol",
+    "PlanarTask",
+]
 
 
 #: largest seed a protocol takes (numpy's 32-bit seed range; also exact in JSON)
@@ -49,7 +55,31 @@ PROTOCOL_CONFIG = ConfigDict(
 )
 
 
-class Exo3dFesProtocol(BaseModel):
+class BaseProtocol(BaseModel):
+    """What every station's protocol has; a kind re-declares a field for its own default.
+
+    The session runner reads ``rest_s``, the session service ``max_pulse_width_us``
+    (clipped to the patient's limit) and the station ``trials``, ``seed`` and
+    ``unassisted_tracking``.
+    """
+
+    model_config = PROTOCOL_CONFIG
+
+    trials: int = Field(5, ge=1, le=100, description="Number of trials in the session.")
+    seed: int = Field(0, ge=0, le=SEED_MAX, description="Seed of the virtual patient's randomness.")
+    rest_s: float = Field(10.0, ge=0.0, le=300.0, description="Rest between trials, s.")
+    max_pulse_width_us: float = Field(
+        300.0,
+        ge=0.0,
+        le=300.0,
+        description="Patient's maximum stimulation pulse width, us (never above 300).",
+    )
+    unassisted_tracking: bool = Field(
+        False, description="Unassisted tracking tests at the start and end of the session."
+    )
+
+
+class Exo3dFesProtocol(BaseProtocol):
     """Protocol of the ``exo3d_fes`` station (paper 003, 3-D system)."""
 
     model_config = PROTOCOL_CONFIG
@@ -161,11 +191,6 @@ class Exo3dFesProtocol(BaseModel):
     )
     seed: int = Field(0, ge=0, le=SEED_MAX, description="Seed of the virtual patient's randomness.")
 
-    @property
-    def planned_trials(self) -> int:
-        """Trials the session runs: the assisted ones and, if asked, 2 x 4 unassisted."""
-        return self.trials + (8 if self.unassisted_tracking else 0)
-
 
 class PlanarTask(BaseModel):
     """One planar reaching task of paper 003: the reference line and the speed."""
@@ -180,7 +205,7 @@ class PlanarTask(BaseModel):
     )
 
 
-class PlanarFesProtocol(BaseModel):
+class PlanarFesProtocol(BaseProtocol):
     """Protocol of the ``planar_fes`` station (paper 003, planar system).
 
     A session runs: an isometric identification trial when needed, unassisted
@@ -259,14 +284,8 @@ class PlanarFesProtocol(BaseModel):
             raise ValueError("tasks must not repeat")
         return tasks
 
-    @property
-    def planned_trials(self) -> int:
-        """Trials the session runs at most (identification counted unless ``never``)."""
-        ident = 0 if self.identification == "never" else 1
-        return ident + self.trials + (8 if self.unassisted_tracking else 0)
 
-
-class PlanarHybridProtocol(BaseModel):
+class PlanarHybridProtocol(BaseProtocol):
     """Protocol of the ``planar_hybrid`` station (paper 001, five-bar robot, hybrid control)."""
 
     model_config = PROTOCOL_CONFIG
@@ -328,3 +347,15 @@ class PlanarHybridProtocol(BaseModel):
     )
     rest_s: float = Field(2.0, ge=0.0, le=120.0, description="Rest between trials, s.")
     seed: int = Field(0, ge=0, le=SEED_MAX, description="Seed of the virtual subject's randomness.")
+    max_pulse_width_us: float = Field(
+        0.0,
+        ge=0.0,
+        le=0.0,
+        description="No stimulation at this station: always 0 us.",
+        json_schema_extra={"readOnly": True},
+    )
+    unassisted_tracking: Literal[False] = Field(
+        False,
+        description="No unassisted tracking tests at this station.",
+        json_schema_extra={"readOnly": True},
+    )

@@ -15,15 +15,24 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from sim.station import SafetyEvent
-
 __all__ = [
     "ABSOLUTE_MAX_PULSE_WIDTH_US",
     "MotionLimits",
+    "SafetyEvent",
     "SafetyLimits",
     "SafetySupervisor",
     "check_motion",
 ]
+
+
+@dataclass(frozen=True)
+class SafetyEvent:
+    """A safety trip or limit action, reported as a session event (never a crash)."""
+
+    cause: str  # "estop" | "pulse_width_clipped" | "torque_clipped" | "speed" | "workspace" | ...
+    detail: str
+    t: float
+
 
 #: No configuration can raise stimulation above this.
 ABSOLUTE_MAX_PULSE_WIDTH_US = 300.0

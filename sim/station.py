@@ -1,33 +1,34 @@
-"""The station interface: what a session process drives, one control period at a time.
+"""The station contract: what every station shares, and what each one writes itself.
 
-A station owns a MuJoCo plant, a virtual patient and its controllers. The session
-process (``backend.worker.session_process``) calls, per trial::
+A station owns a MuJoCo plant, a virtual patient and its controllers. It runs a
+session as a fixed *plan* of trials (:class:`TrialPlan`, one per trial, decided at
+construction). :func:`sim.runner.run_session` drives it, one control period at a
+time::
 
     station.begin_trial(index)
     while not station.trial_finished:
         tick = station.tick()          # exactly one control period
-    result = station.end_trial()       # metrics + samples; updates ILC memory
+    result = station.end_trial()       # metrics + samples; updates the learning memory
 
-and, from any thread, ``station.estop()`` which must zero every stimulation and
-motor command at once (the plant's ``ctrl`` is cleared in the call itself and
-stays cleared by the safety supervisor until ``reset_estop()``).
+and any thread may call ``station.estop()``, which zeroes every stimulation and
+motor command at once: the plant's commands are cleared in the call itself, under
+the same lock as a control tick, and the safety supervisor keeps them cleared
+until ``reset_estop()``.
 
-Optional hooks (defaults on :class:`Station`; a station overrides what it uses):
+:class:`BaseStation` owns the tick lock, the e-stop latch and the abort, the trial
+bookkeeping and the plan, the learning-memory round trip and the body poses for
+the viewer and the replay. A station writes only its physics, its controllers and
+its metrics, in the underscore hooks:
 
-- ``make_station(..., context=...)``: what the application knows about the
-  patient beyond the arm, e.g. ``{"muscle_model": {"params": {...},
-  "age_days": 3.0}, "recovery": {...}}``; stations ignore keys they do not use.
-- :attr:`Station.planned_trials`: how many trials the station will run this
-  session when that is not the protocol's ``trials`` (e.g. identification and
-  unassisted trials around the assisted ones); the session process uses it for
-  ``trials_total`` once the station is built.
-- :attr:`Station.identified_model`: set after an identification trial
-  (``TrialResult.label == "identification"``) to the fitted model, a JSON-able
-  dict with at least ``muscle``, ``params`` and ``vaf_percent``; the session
-  process stores it for the patient.
-- :attr:`Station.recovery_state`: the virtual patient's recovery (JSON-able),
-  stored per patient and kind after each trial and passed back as
-  ``context["recovery"]`` to the next session.
+- ``_begin(plan)``, ``_tick() -> Tick``, ``_end(plan) -> TrialResult`` for a trial;
+- ``_zero_commands()`` and ``applied_commands()`` for the e-stop (called under the
+  tick lock);
+- ``_get_memory()`` / ``_set_memory(state)`` for its learning memory;
+- ``_pose_at(data, samples, i)`` (and optionally ``_pose_kinematics(data)``) for
+  poses.
+
+What a kind emits (metrics, telemetry, commands, sample columns, unassisted
+trials, muscles) is declared once in its :class:`sim.kinds.StationKind`.
 
 Nothing here knows about the web application.
 """
@@ -35,18 +36,24 @@ Nothing here knows about the web application.
 from __future__ import annotations
 
 import abc
-from collections.abc import Iterable
-from dataclasses import dataclass, field
-from typing import Any
+import threading
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field, replace
+from typing import Any, ClassVar
 
+import mujoco
 import numpy as np
 import numpy.typing as npt
 
+from sim.safety import SafetyEvent, SafetySupervisor
+
 __all__ = [
+    "BLOCKS",
+    "BaseStation",
     "BodyPose",
     "SafetyEvent",
-    "Station",
     "Tick",
+    "TrialPlan",
     "TrialResult",
     "body_poses_of",
     "run_trial",
@@ -54,25 +61,54 @@ __all__ = [
 
 FloatArray = npt.NDArray[np.float64]
 
+#: where a trial sits in its session: an identification test, the unassisted tracking
+#: tests at the start and the end, and the trials in between
+BLOCKS: tuple[str, ...] = ("identification", "start", "assisted", "end")
+
 
 @dataclass(frozen=True)
-class SafetyEvent:
-    """A safety trip or limit action, reported as a session event (never a crash)."""
+class TrialPlan:
+    """What one trial of a session is: the one shape of every station's plan.
 
-    cause: str  # "estop" | "pulse_width_clipped" | "torque_clipped" | "speed" | "workspace" | ...
-    detail: str
-    t: float
+    Parameters
+    ----------
+    label : str
+        What the trial is (``assisted``, ``unassisted``, ``identification``, or a
+        kind's own word such as ``passive``); stored with the trial.
+    block : str
+        One of :data:`BLOCKS`.
+    task : str
+        The station's key of the task (e.g. ``a20_slow``); unassisted trials use
+        the keys their kind declares in ``StationKind.unassisted_tasks``.
+    params : mapping
+        The station's own description of the task (angle, speed, reach, ...).
+    """
+
+    label: str
+    block: str = "assisted"
+    task: str = ""
+    params: Mapping[str, Any] = field(default_factory=dict, compare=False, hash=False)
+
+    def __post_init__(self) -> None:
+        if self.block not in BLOCKS:
+            raise ValueError(f"block must be one of {BLOCKS}, got {self.block!r}")
 
 
 @dataclass(frozen=True)
 class Tick:
-    """What happened in one control period."""
+    """What happened in one control period.
+
+    ``commands`` are what the station applied to the plant (pulse widths, motor
+    torques); ``telemetry`` is everything else worth showing live (forces, joint
+    errors, positions). Both are named with unit suffixes and declared by the kind.
+    """
 
     t: float  # time since trial start, s
     phase: str  # "wait" | "move" | "hold"
     error: float  # current tracking error in the station's ``error_unit``
-    commands: dict[str, float]  # e.g. {"pw_deltoid_us": ..., "pw_triceps_us": ...}
+    commands: dict[str, float]
     events: list[SafetyEvent] = field(default_factory=list)
+    telemetry: dict[str, float] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -80,13 +116,16 @@ class TrialResult:
     """A finished trial: scalar metrics and the per-sample time series."""
 
     index: int
-    rms_error: float  # headline error in ``Station.error_unit``
+    rms_error: float  # headline error in ``error_unit``
     joint_rms_error: dict[str, float]  # per joint, same unit
-    metrics: dict[str, float]  # every other scalar metric, names with unit suffixes
-    samples: dict[str, FloatArray]  # columns documented in ``Station.sample_schema``
+    metrics: dict[str, float]  # every other scalar metric, declared by the kind
+    samples: dict[str, FloatArray]  # columns documented in ``sample_schema``
     duration_s: float
     #: what the trial was, e.g. "assisted", "unassisted", "identification"
     label: str = "assisted"
+    #: the plan's block and task key (see :class:`TrialPlan`)
+    block: str = "assisted"
+    task: str = ""
 
 
 @dataclass(frozen=True)
@@ -108,24 +147,58 @@ def body_poses_of(model: Any, data: Any, bodies: Iterable[int]) -> list[BodyPose
     ]
 
 
-class Station(abc.ABC):
-    """One simulated rehabilitation station. Subclasses: see ``sim.stations``."""
+class BaseStation(abc.ABC):
+    """One simulated rehabilitation station. Subclasses: see ``sim.stations``.
 
-    kind: str
-    control_period_s: float
-    error_unit: str
+    Parameters
+    ----------
+    protocol : sim.protocol.BaseProtocol
+        The session's protocol.
+    supervisor : SafetySupervisor
+        The station's limits and e-stop latch (:mod:`sim.safety`).
+    plan : list of TrialPlan
+        Every trial of the session, in order.
+
+    Attributes
+    ----------
+    model, data : mujoco.MjModel, mujoco.MjData
+        The plant (public so a viewer can read its geoms).
+    pose_bodies : list of int
+        The bodies whose poses the viewer and the replay show.
+    """
+
+    kind: ClassVar[str]
+    control_period_s: ClassVar[float]
+    error_unit: ClassVar[str]
     #: column name -> (unit, description); the schema of ``TrialResult.samples``
-    sample_schema: dict[str, tuple[str, str]]
+    sample_schema: ClassVar[dict[str, tuple[str, str]]]
 
-    # ---- optional hooks (see the module docstring) ----
-    @property
-    def planned_trials(self) -> int | None:
-        """Trials this session will run, or ``None`` for the protocol's ``trials``."""
-        return None
+    model: Any
+    data: Any
+    pose_bodies: list[int]
 
+    def __init__(
+        self, *, protocol: Any, supervisor: SafetySupervisor, plan: list[TrialPlan]
+    ) -> None:
+        if not plan:
+            raise ValueError("a session plan needs at least one trial")
+        self.protocol = protocol
+        self.supervisor = supervisor
+        self.plan = list(plan)
+        self._lock = threading.Lock()
+        self._current = self.plan[0]
+        self._n = 0  # control periods of the trial in progress
+        self._i = 0  # control periods done
+        self._index = -1
+        self._active = False
+        self._tripped = False
+        self._finish_now = False
+        self._replay: Any = None
+
+    # ---------------------------------------------------------------- optional hooks
     @property
     def identified_model(self) -> dict[str, Any] | None:
-        """The model fitted by the last identification trial, for the application to store."""
+        """The model fitted by the last identification trial (JSON-able), to store."""
         return None
 
     @property
@@ -133,72 +206,192 @@ class Station(abc.ABC):
         """The virtual patient's recovery now (JSON-able), for the next session."""
         return None
 
-    @abc.abstractmethod
-    def begin_trial(self, index: int) -> None: ...
+    def add_scene_items(self, scene: Any) -> None:  # noqa: B027 (an optional hook)
+        """Static extras for the 3-D view (a planned path, reference lines)."""
 
-    @abc.abstractmethod
-    def tick(self) -> Tick: ...
+    def start_poses(self) -> list[BodyPose] | None:
+        """Poses of the start pose, for the patient's reset ghost; None for no ghost."""
+        return None
+
+    def score_text(self) -> str | None:
+        """A score for the patient after a trial, or None."""
+        return None
+
+    # ---------------------------------------------------------------- the plan
+    @property
+    def planned_trials(self) -> int:
+        """Trials this session runs: the length of its plan."""
+        return len(self.plan)
 
     @property
-    @abc.abstractmethod
-    def trial_finished(self) -> bool: ...
+    def current_plan(self) -> TrialPlan:
+        """The plan of the trial in progress (or the last one)."""
+        return self._current
 
     @property
-    @abc.abstractmethod
-    def trial_duration_s(self) -> float: ...
+    def trial_index(self) -> int:
+        """Index of the trial in progress (or the last one), -1 before any."""
+        return self._index
 
-    @abc.abstractmethod
-    def end_trial(self) -> TrialResult: ...
+    # ---------------------------------------------------------------- a trial
+    def begin_trial(self, index: int) -> None:
+        if not 0 <= index < len(self.plan):
+            raise ValueError(f"trial {index} is outside the plan of {len(self.plan)} trials")
+        self._current = self.plan[index]
+        self._index = int(index)
+        self._begin(self._current)
+        self._i = 0
+        self._active = True
+        self._finish_now = False
+        self._tripped = self.supervisor.latched
 
-    @abc.abstractmethod
+    def tick(self) -> Tick:
+        if not self._active:
+            raise RuntimeError("tick() before begin_trial()")
+        if self.trial_finished:
+            raise RuntimeError("trial already finished")
+        return self._tick()
+
+    @property
+    def trial_finished(self) -> bool:
+        return self._active and (self._finish_now or self._trial_over())
+
+    def finish_early(self) -> None:
+        """End the trial in progress now (after a protective stop) so it can be scored."""
+        if self._active:
+            self._finish_now = True
+
+    @property
+    def trial_duration_s(self) -> float:
+        """Planned duration of the trial in progress, s."""
+        return float(self._n * self.control_period_s)
+
+    def end_trial(self) -> TrialResult:
+        if not self.trial_finished:
+            raise RuntimeError("end_trial() before the trial finished")
+        self._active = False
+        plan = self._current
+        result = self._end(plan)
+        return replace(
+            result, index=self._index, label=plan.label, block=plan.block, task=plan.task
+        )
+
     def abort_trial(self) -> None:
-        """Discard the trial in progress; the ILC memory is left as it was."""
+        """Discard the trial in progress; the learning memory is left as it was."""
+        self._active = False
+        self._i = 0
+        with self._lock:
+            self._zero_commands()
+            self.supervisor.filter({})  # its pending events (an e-stop) go with it
+        self._after_abort()
+
+    def _trial_over(self) -> bool:
+        return self._i >= self._n
+
+    def _after_abort(self) -> None:  # noqa: B027 (an optional hook)
+        """What a station clears beyond its commands when a trial is discarded."""
 
     @abc.abstractmethod
+    def _begin(self, plan: TrialPlan) -> None:
+        """Set the plant and the controllers up for trial ``self._index``; set ``_n``."""
+
+    @abc.abstractmethod
+    def _tick(self) -> Tick:
+        """One control period; apply commands under ``self._lock``, then step."""
+
+    @abc.abstractmethod
+    def _end(self, plan: TrialPlan) -> TrialResult:
+        """Score the trial (and learn from it when it was not tripped)."""
+
+    # ---------------------------------------------------------------- safety
     def estop(self) -> None:
         """Latch the e-stop and zero every command now (thread-safe)."""
+        with self._lock:
+            self.supervisor.estop(float(self._i * self.control_period_s))
+            self._zero_commands()
+            self._tripped = self._tripped or self._active
 
-    @abc.abstractmethod
     def reset_estop(self) -> None:
         """Clear the latch. Never starts motion by itself."""
+        self.supervisor.reset()
 
     @property
-    @abc.abstractmethod
-    def estopped(self) -> bool: ...
+    def estopped(self) -> bool:
+        return self.supervisor.latched
 
-    @abc.abstractmethod
     def commands_zeroed(self) -> bool:
         """True when every stimulation and motor command applied to the plant is zero."""
+        with self._lock:
+            return all(v == 0.0 for v in self.applied_commands().values())
+
+    def read_back_commands(self) -> dict[str, float]:
+        """The commands applied to the plant now, read under the tick lock."""
+        with self._lock:
+            return dict(self.applied_commands())
 
     @abc.abstractmethod
+    def applied_commands(self) -> dict[str, float]:
+        """Every stimulation and motor command on the plant now (call under the lock)."""
+
+    @abc.abstractmethod
+    def _zero_commands(self) -> None:
+        """Zero every stimulation and motor command on the plant (under the lock)."""
+
+    # ---------------------------------------------------------------- memory
     def get_state(self) -> dict[str, FloatArray]:
         """Learning memory (ILC feedforward etc.) as named arrays, for resume."""
+        return {k: np.array(v, dtype=np.float64) for k, v in self._get_memory().items()}
+
+    def set_state(self, state: Mapping[str, npt.ArrayLike]) -> None:
+        """Restore what :meth:`get_state` gave; refuses arrays that are not finite."""
+        arrays: dict[str, FloatArray] = {}
+        for name, value in state.items():
+            arr = np.array(value, dtype=np.float64)
+            if not np.all(np.isfinite(arr)):
+                raise ValueError(f"{name} must be finite")
+            arrays[name] = arr
+        self._set_memory(arrays)
+
+    def _get_memory(self) -> dict[str, FloatArray]:
+        return {}
+
+    def _set_memory(self, state: dict[str, FloatArray]) -> None:  # noqa: B027 (an optional hook)
+        """A station without learning memory starts every trial afresh."""
+
+    # ---------------------------------------------------------------- poses
+    def body_poses(self) -> list[BodyPose]:
+        """Poses of :attr:`pose_bodies` now."""
+        self._pose_kinematics(self.data)
+        return body_poses_of(self.model, self.data, self.pose_bodies)
+
+    def pose_from_samples(self, samples: Mapping[str, FloatArray], i: int) -> list[BodyPose]:
+        """Body poses at stored sample ``i`` of a trial (replays), on a data of their own.
+
+        ``samples`` are the columns of ``TrialResult.samples``; a missing column
+        raises ``KeyError``.
+        """
+        if self._replay is None:
+            self._replay = mujoco.MjData(self.model)
+        self._pose_at(self._replay, samples, i)
+        self._pose_kinematics(self._replay)
+        return body_poses_of(self.model, self._replay, self.pose_bodies)
+
+    def _pose_kinematics(self, data: Any) -> None:  # noqa: B027 (an optional hook)
+        """Bring ``data``'s body poses up to date (default: they already are)."""
 
     @abc.abstractmethod
-    def set_state(self, state: dict[str, FloatArray]) -> None: ...
-
-    @abc.abstractmethod
-    def body_poses(self) -> list[BodyPose]: ...
+    def _pose_at(self, data: Any, samples: Mapping[str, FloatArray], i: int) -> None:
+        """Set ``data`` to the pose of stored sample ``i``, kinematics included."""
 
     @abc.abstractmethod
     def reference_position(self) -> FloatArray:
         """Where the reference sphere is now (world frame, m)."""
 
-    @abc.abstractmethod
-    def pose_from_samples(self, samples: dict[str, FloatArray], i: int) -> list[BodyPose]:
-        """Body poses at stored sample ``i`` of a trial (for replays).
 
-        ``samples`` are the columns of ``TrialResult.samples`` (``sample_schema``).
-        A station sets its plant from the stored joint columns and
-        returns ``body_poses()``; it may use its own ``MjData``, so never call this on
-        a station that is running a trial.
-        """
+def run_trial(station: BaseStation, index: int) -> tuple[TrialResult, list[SafetyEvent]]:
+    """Run one trial unpaced (through :func:`sim.runner.run_session`); it and its events."""
+    from sim.runner import BatchSink, run_session
 
-
-def run_trial(station: Station, index: int) -> tuple[TrialResult, list[SafetyEvent]]:
-    """Run one trial as the session process does; return it and its safety events."""
-    station.begin_trial(index)
-    events: list[SafetyEvent] = []
-    while not station.trial_finished:
-        events.extend(station.tick().events)
-    return station.end_trial(), events
+    sink = BatchSink()
+    run_session(station, sink, start=index, stop=index + 1)
+    return sink.results[-1], sink.events[-1]

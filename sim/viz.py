@@ -11,7 +11,7 @@ import numpy as np
 import numpy.typing as npt
 import viser
 
-from sim.station import BodyPose, Station
+from sim.station import BaseStation, BodyPose
 
 __all__ = ["SceneStreamer", "capsule_mesh", "error_colour"]
 
@@ -81,13 +81,15 @@ class SceneStreamer:
     ----------
     server : viser.ViserServer
         The session's viser server.
-    station : Station
+    station : BaseStation
         Source of body poses and the reference position.
     model : mujoco.MjModel
         The station's plant, read once for its geoms.
     """
 
-    def __init__(self, server: viser.ViserServer, station: Station, model: mujoco.MjModel) -> None:
+    def __init__(
+        self, server: viser.ViserServer, station: BaseStation, model: mujoco.MjModel
+    ) -> None:
         self.server = server
         self.station = station
         self.model = model
@@ -106,19 +108,17 @@ class SceneStreamer:
         self.reference = scene.add_icosphere(
             "/reference", radius=0.03, color=(60, 120, 255), opacity=0.6
         )
-        # optional station hook for static extras (e.g. a planned path polyline)
-        add_items = getattr(station, "add_scene_items", None)
-        if callable(add_items):
-            add_items(scene)
+        # static extras of the station (e.g. a planned path polyline)
+        station.add_scene_items(scene)
         # optional patient-view hooks (paper 003 Fig. 16): a ghost of the start
         # pose to reset to (``start_poses()``) and a score shown after each
         # trial (``score_text()``, None while there is none)
         self._score: tuple[str, viser.LabelHandle] | None = None
         self._score_panel: viser.GuiMarkdownHandle | None = None
         self._score_position = np.array([0.0, 0.0, 1.8])
-        start_poses = getattr(station, "start_poses", None)
-        if callable(start_poses):
-            self._add_start_ghost(start_poses())
+        start_poses = station.start_poses()
+        if start_poses is not None:
+            self._add_start_ghost(start_poses)
         self.update()
 
     def _add_start_ghost(self, poses: list[BodyPose]) -> None:
@@ -161,8 +161,10 @@ class SceneStreamer:
             self._score_position = centre + np.array([0.0, 0.0, 0.45])
 
     def _update_score(self) -> None:
-        score_text = getattr(self.station, "score_text", None)
-        text = score_text() if callable(score_text) else None
+        self.show_score(self.station.score_text())
+
+    def show_score(self, text: str | None) -> None:
+        """Show the patient's score (None: leave what is shown)."""
         if text is None or (self._score is not None and self._score[0] == text):
             return
         if self._score is not None:

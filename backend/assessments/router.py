@@ -19,7 +19,7 @@ from backend.assessments.schemas import (
     VersionList,
 )
 from backend.deps import AccessDep, Clinician, CurrentUser, SessionDep, authorize
-from backend.patients.router import PatientDep, WritablePatientDep
+from backend.patients.deps import PatientDep, WritablePatientDep
 
 router = APIRouter(tags=["assessments"])
 

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from typing import Any
 
-from fastapi import HTTPException, status
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
@@ -22,6 +21,7 @@ from backend.assessments.schemas import (
 )
 from backend.audit import service as audit
 from backend.auth.models import User
+from backend.errors import Conflict, Invalid, InvalidField, NotFound
 from backend.patients.models import Patient
 
 
@@ -50,21 +50,18 @@ def catalog() -> InstrumentCatalog:
 def _scored_or_422(instrument: str, items: dict[str, int | None]) -> Scored:
     result = score(instrument, items)
     if isinstance(result, list):
-        raise HTTPException(
-            status.HTTP_422_UNPROCESSABLE_CONTENT,
-            [_error(e) for e in result],
-        )
+        raise Invalid([_error(e) for e in result])
     return result
 
 
-def _error(e: ItemError) -> dict[str, Any]:
+def _error(e: ItemError) -> InvalidField:
     return {"loc": ["body", "items", e.item], "msg": e.msg, "type": "item_value"}
 
 
 def get_or_raise(*, db: Session, assessment_id: int) -> Assessment:
     row = db.get(Assessment, assessment_id)
     if row is None:
-        raise HTTPException(status.HTTP_404_NOT_FOUND, f"assessment {assessment_id} not found")
+        raise NotFound(f"assessment {assessment_id} not found")
     return row
 
 
@@ -109,7 +106,7 @@ def read(
 
 def create(*, db: Session, patient: Patient, body: AssessmentCreate, by: User) -> Assessment:
     if patient.archived_at is not None:
-        raise HTTPException(status.HTTP_409_CONFLICT, f"patient {patient.id} is archived")
+        raise Conflict(f"patient {patient.id} is archived")
     scored = _scored_or_422(body.instrument, body.items)
     row = Assessment(patient_id=patient.id, instrument=body.instrument, created_by_id=by.id)
     db.add(row)

@@ -6,7 +6,7 @@ import math
 from datetime import timedelta
 from typing import Annotated
 
-from fastapi import APIRouter, HTTPException, Path, Query, Response, status
+from fastapi import APIRouter, Path, Query, Response, status
 
 from backend.audit import service as audit
 from backend.auth import service
@@ -30,6 +30,7 @@ from backend.deps import (
     PrincipalDep,
     SessionDep,
 )
+from backend.errors import NotAuthenticated, NotFound, TooManyRequests
 
 router = APIRouter(prefix="/auth", tags=["auth"])
 users_router = APIRouter(prefix="/users", tags=["users"])
@@ -62,10 +63,9 @@ def login(body: LoginRequest, response: Response, db: SessionDep) -> LoginRespon
             user_email=email,
             detail="locked out: too many failed logins",
         )
-        raise HTTPException(
-            status.HTTP_429_TOO_MANY_REQUESTS,
+        raise TooManyRequests(
             "too many failed logins for this account; try again later",
-            {"Retry-After": str(max(1, math.ceil(retry.total_seconds())))},
+            retry_after=math.ceil(retry.total_seconds()),
         )
     user = service.authenticate(db=db, email=email, password=body.password)
     if user is None:
@@ -77,7 +77,7 @@ def login(body: LoginRequest, response: Response, db: SessionDep) -> LoginRespon
             user_email=email,
             detail="wrong email or password, or account inactive",
         )
-        raise HTTPException(status.HTTP_401_UNAUTHORIZED, "wrong email or password")
+        raise NotAuthenticated("wrong email or password")
     settings = get_settings()
     issued = service.issue_token(db=db, user=user, ttl_s=settings.token_ttl_s)
     audit.commit_with(
@@ -158,5 +158,5 @@ def update_user(user_id: UserId, body: UserUpdate, db: SessionDep, admin: Admin)
     """Change an account's role, site, grants, password or active flag (admins only)."""
     user = db.get(User, user_id)
     if user is None:
-        raise HTTPException(status.HTTP_404_NOT_FOUND, f"user {user_id} not found")
+        raise NotFound(f"user {user_id} not found")
     return _read(db, service.update_user_audited(db=db, user=user, body=body, by=admin))

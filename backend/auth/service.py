@@ -9,14 +9,13 @@ from datetime import timedelta
 
 from argon2 import PasswordHasher
 from argon2.exceptions import InvalidHashError, VerificationError
-from fastapi import HTTPException, status
 from sqlalchemy import delete, func, select
 from sqlalchemy.orm import Session
 
 from backend.auth.models import ROLES, AuthToken, User
 from backend.auth.schemas import UserCreate, UserUpdate
 from backend.db import utcnow
-from backend.errors import unprocessable
+from backend.errors import Conflict, unprocessable
 from backend.sites.models import DEFAULT_SITE_CODE, Site, SiteGrant
 
 _hasher = PasswordHasher()
@@ -187,7 +186,7 @@ def create_user_audited(*, db: Session, body: UserCreate, by: User | None) -> Us
     except ValueError as exc:
         db.rollback()
         if "exists" in str(exc):
-            raise HTTPException(status.HTTP_409_CONFLICT, str(exc)) from None
+            raise Conflict(str(exc)) from None
         field = "site_id" if "site" in str(exc) else "body"
         raise unprocessable("body", field, msg=str(exc)) from None
     _set_grants(db, user, body.granted_site_ids)

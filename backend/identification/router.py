@@ -7,7 +7,7 @@ from fastapi import APIRouter
 from backend.deps import SessionDep
 from backend.identification import service
 from backend.identification.schemas import MuscleModelList, MuscleModelRead
-from backend.patients.router import PatientDep
+from backend.patients.deps import PatientDep
 
 router = APIRouter(tags=["identification"])
 

@@ -10,6 +10,7 @@ from sqlalchemy.orm import Session
 
 from backend.db import utcnow
 from backend.identification.models import MuscleModel, RecoveryRecord
+from sim.kinds import get_kind
 
 
 def list_for_patient(*, db: Session, patient_id: int) -> list[MuscleModel]:
@@ -17,7 +18,7 @@ def list_for_patient(*, db: Session, patient_id: int) -> list[MuscleModel]:
     return list(db.scalars(stmt.order_by(MuscleModel.fitted_at.desc(), MuscleModel.id.desc())))
 
 
-def latest(*, db: Session, patient_id: int, muscle: str = "triceps") -> MuscleModel | None:
+def latest(*, db: Session, patient_id: int, muscle: str) -> MuscleModel | None:
     stmt = (
         select(MuscleModel)
         .where(MuscleModel.patient_id == patient_id, MuscleModel.muscle == muscle)
@@ -33,7 +34,7 @@ def record(
     """Add a fitted model (``Station.identified_model``); the caller commits."""
     row = MuscleModel(
         patient_id=patient_id,
-        muscle=str(model.get("muscle", "triceps")),
+        muscle=str(model["muscle"]),
         params={k: float(v) for k, v in dict(model["params"]).items()},
         vaf=float(model["vaf_percent"]),
         excitation=str(model.get("excitation", "")),
@@ -64,19 +65,28 @@ def save_recovery(
 def station_context(
     *, db: Session, patient_id: int, kind: str, now: datetime | None = None
 ) -> dict[str, Any]:
-    """What a station may use about the patient: latest muscle model (with age) and recovery."""
+    """What a station may use about the patient: recovery, and per stimulated muscle the latest
+    model with its age (``muscle_models``; ``muscle_model`` is the kind's first muscle's)."""
     context: dict[str, Any] = {}
-    model = latest(db=db, patient_id=patient_id)
-    if model is not None:
+    models: dict[str, dict[str, Any]] = {}
+    for muscle in get_kind(kind).muscles:
+        model = latest(db=db, patient_id=patient_id, muscle=muscle)
+        if model is None:
+            continue
         fitted = model.fitted_at
         current = now or utcnow()
         if fitted.tzinfo is None and current.tzinfo is not None:
             current = current.replace(tzinfo=None)
-        context["muscle_model"] = {
+        models[muscle] = {
             "params": dict(model.params),
             "vaf_percent": model.vaf,
             "age_days": (current - fitted).total_seconds() / 86400.0,
         }
+    if models:
+        context["muscle_models"] = models
+    first = next(iter(get_kind(kind).muscles), None)
+    if first in models:
+        context["muscle_model"] = models[first]
     rec = db.scalar(
         select(RecoveryRecord).where(
             RecoveryRecord.patient_id == patient_id, RecoveryRecord.kind == kind

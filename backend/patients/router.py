@@ -1,45 +1,17 @@
-"""Patient routes; every lookup goes through ``backend.deps.authorize``."""
+"""Patient routes; every lookup goes through ``backend.patients.deps`` (``authorize``)."""
 
 from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, Depends, Path, Query, status
+from fastapi import APIRouter, Query, status
 
 from backend.deps import AccessDep, Clinician, SessionDep, authorize
 from backend.patients import service
-from backend.patients.models import Patient
+from backend.patients.deps import PatientDep, WritablePatientDep
 from backend.patients.schemas import PatientCreate, PatientList, PatientRead, PatientUpdate, Side
 
 router = APIRouter(prefix="/patients", tags=["patients"])
-
-Id = Annotated[int, Path(ge=1, le=2**31 - 1)]
-
-
-def patient_for(*, db: SessionDep, access: AccessDep, patient_id: int, write: bool) -> Patient:
-    """Load a patient the user may read (404 otherwise) or change (403 if only readable)."""
-    patient = service.get_or_raise(db=db, patient_id=patient_id)
-    authorize(
-        db=db,
-        access=access,
-        action="write" if write else "read",
-        site_id=patient.site_id,
-        object_type="patient",
-        object_id=patient_id,
-    )
-    return patient
-
-
-def valid_patient(patient_id: Id, db: SessionDep, access: AccessDep) -> Patient:
-    return patient_for(db=db, access=access, patient_id=patient_id, write=False)
-
-
-def writable_patient(patient_id: Id, db: SessionDep, access: AccessDep) -> Patient:
-    return patient_for(db=db, access=access, patient_id=patient_id, write=True)
-
-
-PatientDep = Annotated[Patient, Depends(valid_patient)]
-WritablePatientDep = Annotated[Patient, Depends(writable_patient)]
 
 
 @router.get("", response_model=PatientList)

@@ -1,7 +1,7 @@
 """Patient bodies: create, update, read, list.
 
 Segment lengths not measured are derived from height with the anthropometric ratios
-of Winter / de Leva (upper arm 0.186 H, forearm 0.146 H, hand 0.108 H; MODELS.md),
+of Winter / de Leva (upper arm 0.186 H, forearm 0.146 H, hand 0.108 H; docs/MODELS.md),
 or from a population mean height when height is unknown, and marked ``*_estimated``.
 """
 

@@ -4,19 +4,18 @@ from __future__ import annotations
 
 from typing import Any
 
-from fastapi import HTTPException, status
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from backend.audit import service as audit
 from backend.auth.models import User
 from backend.db import utcnow
-from backend.errors import unprocessable
+from backend.errors import Conflict, NotFound, unprocessable
 from backend.patients.models import Patient
 from backend.patients.schemas import PatientCreate, PatientRead, PatientUpdate
 from backend.sites.models import Site
 
-#: segment length / standing height (Winter; de Leva; MODELS.md)
+#: segment length / standing height (Winter; de Leva; docs/MODELS.md#anthropometrics)
 SEGMENT_RATIOS = {"upper_arm": 0.186, "forearm": 0.146, "hand": 0.108}
 #: used when neither the segment nor the height is known (adult population mean)
 POPULATION_MEAN_HEIGHT_M = 1.70
@@ -63,7 +62,7 @@ def get(*, db: Session, patient_id: int) -> Patient | None:
 def get_or_raise(*, db: Session, patient_id: int) -> Patient:
     patient = get(db=db, patient_id=patient_id)
     if patient is None:
-        raise HTTPException(status.HTTP_404_NOT_FOUND, f"patient {patient_id} not found")
+        raise NotFound(f"patient {patient_id} not found")
     return patient
 
 
@@ -99,10 +98,10 @@ def list_(
 
 def create(*, db: Session, body: PatientCreate, site_id: int, by: User) -> Patient:
     if db.get(Site, site_id) is None:
-        raise HTTPException(status.HTTP_404_NOT_FOUND, f"site {site_id} not found")
+        raise NotFound(f"site {site_id} not found")
     exists = select(Patient).where(Patient.site_id == site_id, Patient.code == body.code)
     if db.scalar(exists) is not None:
-        raise HTTPException(status.HTTP_409_CONFLICT, f"a patient with code {body.code} exists")
+        raise Conflict(f"a patient with code {body.code} exists")
     fields = body.model_dump(exclude={"upper_arm_length_m", "forearm_length_m", "hand_length_m"})
     patient = Patient(**fields, site_id=site_id, created_by_id=by.id)
     _apply_segments(
@@ -129,7 +128,7 @@ def create(*, db: Session, body: PatientCreate, site_id: int, by: User) -> Patie
 
 def update(*, db: Session, patient: Patient, body: PatientUpdate, by: User) -> Patient:
     if patient.archived_at is not None:
-        raise HTTPException(status.HTTP_409_CONFLICT, f"patient {patient.id} is archived")
+        raise Conflict(f"patient {patient.id} is archived")
     before = values(patient)
     changes = body.model_dump(exclude_unset=True)
     measured: dict[str, float | None] = {
@@ -161,7 +160,7 @@ def update(*, db: Session, patient: Patient, body: PatientUpdate, by: User) -> P
 
 def archive(*, db: Session, patient: Patient, by: User) -> Patient:
     if patient.archived_at is not None:
-        raise HTTPException(status.HTTP_409_CONFLICT, f"patient {patient.id} is already archived")
+        raise Conflict(f"patient {patient.id} is already archived")
     patient.archived_at = utcnow()
     audit.commit_with(
         db=db,

@@ -41,7 +41,7 @@ import zlib
 from collections import Counter
 from dataclasses import dataclass
 from datetime import UTC, date, datetime, timedelta
-from typing import Any, TextIO, cast
+from typing import Any, TextIO
 
 import numpy as np
 from sqlalchemy import update
@@ -50,10 +50,15 @@ from sqlalchemy.orm import Session
 from backend.audit import service as audit
 from backend.auth.models import User
 from backend.db import utcnow
-from backend.sessions.models import RehabSession, SessionEvent, Trial
-from sim import samples as sample_codec
+from backend.sessions import lifecycle
+from backend.sessions.models import RehabSession, SessionEvent
+from backend.worker.session_process import store_patient_outputs, trial_row
+from sim.kinds import get_kind, kinds
 from sim.patient import ArmAnthropometrics
-from sim.stations import PROTOCOLS, make_station
+from sim.runner import SessionSink
+from sim.runner import run_session as run_session_loop
+from sim.safety import SafetyEvent
+from sim.station import BaseStation, Tick, TrialResult
 
 SITE_CODE = "DEMO"
 SESSIONS = 18
@@ -117,7 +122,7 @@ def _progress(out: TextIO, done: int, total: int, what: str, started: float) -> 
 
 
 def _protocol_for(kind: str, p: VirtualPatient, impairment: float, seed: int) -> dict[str, Any]:
-    fields = PROTOCOLS[kind].model_fields
+    fields = get_kind(kind).protocol.model_fields
     proto = {key: v for key, v in DEMO_PROTOCOL.items() if key in fields}
     if "impairment" in fields:
         proto["impairment"] = round(impairment, 4)
@@ -126,6 +131,49 @@ def _protocol_for(kind: str, p: VirtualPatient, impairment: float, seed: int) ->
     if "max_pulse_width_us" in fields:
         proto["max_pulse_width_us"] = float(p.max_pulse_width_us)
     return proto
+
+
+class _DemoSink(SessionSink):
+    """``rehab demo``'s sink: unpaced, every trial committed as the worker commits it."""
+
+    def __init__(self, *, db: Session, row: RehabSession, offset: timedelta) -> None:
+        self.db, self.row, self.offset = db, row, offset
+        self.last: TrialResult | None = None
+
+    def trial_started(self, index: int) -> None:
+        self.started_at = utcnow() - self.offset
+        self.counts: Counter[str] = Counter()
+
+    def on_tick(self, index: int, tick: Tick, tripped: bool) -> None:
+        for ev in tick.events:
+            self.counts[ev.cause] += 1
+            if self.counts[ev.cause] == 1:
+                self.db.add(
+                    SessionEvent(
+                        session_id=self.row.id,
+                        kind=ev.cause,
+                        detail=f"trial {index + 1} at {ev.t:.2f} s: {ev.detail}",
+                        at=self.started_at,
+                    )
+                )
+
+    def trial_ended(
+        self, station: BaseStation, result: TrialResult, events: list[SafetyEvent]
+    ) -> None:
+        row = self.row
+        ended = utcnow() - self.offset
+        self.db.add(trial_row(row.id, station, result, self.started_at, ended))
+        store_patient_outputs(
+            db=self.db,
+            station=station,
+            result=result,
+            patient_id=row.patient_id,
+            kind=row.kind,
+            session_id=row.id,
+        )
+        row.trials_done = result.index + 1
+        self.db.commit()
+        self.last = result
 
 
 def run_session(
@@ -138,77 +186,40 @@ def run_session(
     """
     from backend.identification import service as identification
 
-    protocol = PROTOCOLS[row.kind].model_validate(row.protocol)
+    kind = get_kind(row.kind)
     context = identification.station_context(db=db, patient_id=row.patient_id, kind=row.kind)
-    station = make_station(
-        row.kind, protocol, arm, seed=int(getattr(protocol, "seed", 0)), context=context
-    )
-    planned = station.planned_trials
+    station = kind.build(row.protocol, arm, context=context)
     offset = utcnow() - day  # shift wall-clock times onto the simulated schedule
-    row.status, row.started_at, row.error_unit = "running", day, station.error_unit
-    row.worker_id = "rehab-demo"
-    if planned:
-        row.trials_total = int(planned)
-    db.add(SessionEvent(session_id=row.id, kind="started", detail="rehab demo, in-process", at=day))
-    db.commit()
-    for index in range(row.trials_total):
-        started_at = utcnow() - offset
-        station.begin_trial(index)
-        events: Counter[str] = Counter()
-        while not station.trial_finished:
-            for ev in station.tick().events:
-                events[ev.cause] += 1
-                if events[ev.cause] == 1:
-                    db.add(
-                        SessionEvent(
-                            session_id=row.id,
-                            kind=ev.cause,
-                            detail=f"trial {index + 1} at {ev.t:.2f} s: {ev.detail}",
-                            at=started_at,
-                        )
-                    )
-        result = station.end_trial()
-        db.add(
-            Trial(
-                session_id=row.id,
-                index=result.index,
-                label=result.label,
-                rms_error=float(result.rms_error),
-                error_unit=station.error_unit,
-                joint_rms_error={k: float(v) for k, v in result.joint_rms_error.items()},
-                metrics={k: float(v) for k, v in result.metrics.items()},
-                duration_s=float(result.duration_s),
-                started_at=started_at,
-                ended_at=utcnow() - offset,
-                sample_schema={k: list(v) for k, v in station.sample_schema.items()},
-                samples=sample_codec.encode(cast(Any, result.samples)),
-            )
-        )
-        model = station.identified_model
-        if result.label == "identification" and model is not None:
-            identification.record(db=db, patient_id=row.patient_id, session_id=row.id, model=model)
-        if station.recovery_state is not None:
-            identification.save_recovery(
-                db=db,
-                patient_id=row.patient_id,
-                kind=row.kind,
-                session_id=row.id,
-                state=station.recovery_state,
-            )
-        row.trials_done = result.index + 1
-        db.commit()
-    finished = utcnow() - offset
-    row.status, row.finished_at, row.lease_until = "completed", finished, None
-    db.add(
-        SessionEvent(
-            session_id=row.id,
-            kind="completed",
-            detail=f"{row.trials_done} of {row.trials_total} trials",
-            at=finished,
-        )
+    lifecycle.transition(
+        db=db,
+        session_id=row.id,
+        event="claim",
+        values={
+            "started_at": day,
+            "error_unit": station.error_unit,
+            "worker_id": "rehab-demo",
+            "trials_total": station.planned_trials,
+        },
+        note="rehab demo, in-process",
+        event_kind="started",
+        at=day,
     )
-    db.commit()
-    capacity_now = result.metrics.get("voluntary_capacity")
+    lifecycle.transition(db=db, session_id=row.id, event="ready")  # nothing to wait for here
+    db.refresh(row)
+    sink = _DemoSink(db=db, row=row, offset=offset)
+    run_session_loop(station, sink)
+    finished = utcnow() - offset
+    lifecycle.transition(
+        db=db,
+        session_id=row.id,
+        event="complete",
+        values={"finished_at": finished, "lease_until": None},
+        note=f"{row.trials_done} of {row.trials_total} trials",
+        event_kind="completed",
+        at=finished,
+    )
+    db.refresh(row)
+    capacity_now = sink.last.metrics.get("voluntary_capacity") if sink.last else None
     return station.recovery_state is not None, capacity_now
 
 
@@ -286,16 +297,16 @@ def run_demo(*, db: Session, out: TextIO = sys.stdout, patients: int = 5) -> dic
         )
         creds[email] = password
     therapist = users["therapist"]
-    kinds = sorted(PROTOCOLS)
+    kind_names = sorted(kinds())
     today = datetime.now(UTC).replace(hour=10, minute=0, second=0, microsecond=0)
     first_day = today - timedelta(days=(SESSIONS - 1) * 7 // 3)
     chosen = PATIENTS[:patients]
     total = len(chosen) * SESSIONS
     started = time.monotonic()
     done = 0
-    out.write(f"rehab demo: {len(chosen)} virtual patients x {SESSIONS} sessions on {kinds}\n")
+    out.write(f"rehab demo: {len(chosen)} virtual patients x {SESSIONS} sessions on {kind_names}\n")
     for n, p in enumerate(chosen):
-        kind = kinds[n % len(kinds)]
+        kind = kind_names[n % len(kind_names)]
         patient = patients_service.create(
             db=db,
             body=PatientCreate(
@@ -354,10 +365,17 @@ def run_demo(*, db: Session, out: TextIO = sys.stdout, patients: int = 5) -> dic
                     measured = float(measured_now)
             except Exception as exc:  # a station under development must not stop the demo
                 db.rollback()
-                row.status, row.detail = "failed", f"{type(exc).__name__}: {exc}"[:2000]
-                row.finished_at = day
-                db.add(SessionEvent(session_id=row.id, kind="failed", detail=row.detail, at=day))
-                db.commit()
+                detail = f"{type(exc).__name__}: {exc}"[:2000]
+                lifecycle.transition(
+                    db=db,
+                    session_id=row.id,
+                    event="fail",
+                    values={"detail": detail, "finished_at": day},
+                    note=detail,
+                    event_kind="failed",
+                    at=day,
+                )
+                db.refresh(row)
             done += 1
             if k + 1 == INTERIM_AFTER:
                 _assess(

@@ -28,9 +28,9 @@ from backend.config import get_settings
 from backend.patients.models import Patient
 from backend.sessions.models import RehabSession, Trial
 from sim import samples as sample_codec
+from sim.kinds import kinds
 from sim.patient import ArmAnthropometrics
 from sim.station import FloatArray
-from sim.stations import PROTOCOLS, make_station
 
 VISER_CLIENT = Path(viser.__file__).parent / "client" / "build" / "index.html"
 #: at most this many frames per second of trial in a recording
@@ -63,14 +63,14 @@ def build_recording(*, session: RehabSession, patient: Patient, trial: Trial) ->
     """The ``.viser`` recording of one trial (rebuilt from its stored samples)."""
     from sim.viz import SceneStreamer, frame_camera
 
-    if session.kind not in PROTOCOLS:
+    kind = kinds().get(session.kind)
+    if kind is None:
         raise ReplayUnavailable(f"station kind {session.kind!r} is not installed")
-    protocol = PROTOCOLS[session.kind].model_validate(session.protocol)
     arm = ArmAnthropometrics(
         upper_arm_length_m=patient.upper_arm_length_m,
         forearm_length_m=patient.forearm_length_m,
     )
-    station = make_station(session.kind, protocol, arm, seed=int(getattr(protocol, "seed", 0)))
+    station = kind.build(session.protocol, arm)
     samples: dict[str, FloatArray] = {
         k: np.asarray(v, dtype=np.float64) for k, v in sample_codec.decode(trial.samples).items()
     }
@@ -93,7 +93,7 @@ def build_recording(*, session: RehabSession, patient: Patient, trial: Trial) ->
         try:
             server.gui.configure_theme(show_share_button=False, show_logo=False)
             frame_camera(server, station.pose_from_samples(samples, 0))
-            streamer = SceneStreamer(server, station, getattr(station, "model"))  # noqa: B009
+            streamer = SceneStreamer(server, station, station.model)
             rec = server.get_scene_serializer()
             last_t = float(times[0])
             for i in range(0, n, step):

@@ -11,17 +11,18 @@ import json
 from datetime import date
 from typing import Annotated, Any
 
-from fastapi import APIRouter, HTTPException, Path, Query, status
+from fastapi import APIRouter, Path, Query
 from fastapi.responses import HTMLResponse, Response
 
 from backend.audit import service as audit
 from backend.auth.models import User
 from backend.deps import AccessDep, CurrentUser, SessionDep
+from backend.errors import Conflict, unprocessable
 from backend.patients import service as patients
-from backend.patients.router import PatientDep
+from backend.patients.deps import PatientDep
 from backend.reports import csv_export, fhir, pdf, replay, service
 from backend.sessions import service as sessions
-from backend.sessions.router import SessionRowDep
+from backend.sessions.deps import SessionRowDep
 
 router = APIRouter(tags=["reports"])
 
@@ -65,10 +66,7 @@ def _attachment(body: bytes | str, media_type: str, filename: str) -> Response:
 
 def _check_range(since: date | None, until: date | None) -> None:
     if since is not None and until is not None and since > until:
-        raise HTTPException(
-            status.HTTP_422_UNPROCESSABLE_CONTENT,
-            [{"loc": ["query", "until"], "msg": "until is before since", "type": "date_range"}],
-        )
+        raise unprocessable("query", "until", msg="until is before since", type_="date_range")
 
 
 def _safe_code(code: str) -> str:
@@ -228,7 +226,7 @@ def _recording(db: SessionDep, row: Any, index: int) -> tuple[bytes, Any]:
     try:
         return replay.recording(session=row, patient=patient, trial=trial), patient
     except replay.ReplayUnavailable as exc:
-        raise HTTPException(status.HTTP_409_CONFLICT, f"no replay: {exc}") from None
+        raise Conflict(f"no replay: {exc}") from None
 
 
 @router.get("/sessions/{session_id}/trials/{index}/replay/", response_class=HTMLResponse)

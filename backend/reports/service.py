@@ -20,6 +20,7 @@ from backend.assessments.instruments import CATALOGS
 from backend.assessments.models import Assessment, AssessmentVersion
 from backend.patients.models import Patient
 from backend.sessions.models import RehabSession, SessionEvent, Trial
+from sim.kinds import get_kind
 
 #: session events that are part of running a session, not a safety matter
 ROUTINE_EVENTS = frozenset(
@@ -43,11 +44,21 @@ NOT_TRAINING = frozenset({"unassisted", "identification"})
 SIMULATED_ASSESSOR = "simulated"
 
 
+def _role_metrics(kind: str, role: str) -> frozenset[str]:
+    """The metrics kind ``kind`` declares in ``role``; none for a kind not installed."""
+    try:
+        return frozenset(get_kind(kind).metrics_with_role(role))
+    except KeyError:
+        return frozenset()
+
+
 @dataclass(frozen=True)
 class TrialRow:
     id: int
     index: int
     label: str
+    block: str
+    task: str
     rms_error: float
     error_unit: str
     joint_rms_error: dict[str, float]
@@ -81,13 +92,19 @@ class SessionSummary:
     def unassisted(self) -> list[TrialRow]:
         return [t for t in self.trials if t.label == "unassisted"]
 
+    def _unassisted_mean(self, block: str) -> float | None:
+        errors = [t.rms_error for t in self.unassisted if t.block == block]
+        return statistics.fmean(errors) if errors else None
+
     @property
     def unassisted_start(self) -> float | None:
-        return self.unassisted[0].rms_error if self.unassisted else None
+        """Mean RMS error of the unassisted tracking tests at the start of the session."""
+        return self._unassisted_mean("start")
 
     @property
     def unassisted_end(self) -> float | None:
-        return self.unassisted[-1].rms_error if len(self.unassisted) > 1 else None
+        """Mean RMS error of the unassisted tracking tests at the end of the session."""
+        return self._unassisted_mean("end")
 
     @property
     def assisted_first(self) -> float | None:
@@ -101,21 +118,21 @@ class SessionSummary:
     def assisted_best(self) -> float | None:
         return min(t.rms_error for t in self.assisted) if self.assisted else None
 
-    def _metric(self, match: Any, reduce: Any) -> float | None:
-        values = [v for t in self.trials for k, v in t.metrics.items() if match(k)]
+    def _role(self, role: str, reduce: Any) -> float | None:
+        """``reduce`` over the trials of the metrics the kind declares in ``role``."""
+        names = _role_metrics(self.kind, role)
+        values = [v for t in self.trials for k, v in t.metrics.items() if k in names]
         values = [v for v in values if math.isfinite(v)]
         return float(reduce(values)) if values else None
 
     @property
     def mean_pulse_width_us(self) -> float | None:
         """Mean over trials and stimulated muscles of the mean pulse width."""
-        return self._metric(
-            lambda k: k.startswith("mean_pulse_width") and k.endswith("_us"), statistics.fmean
-        )
+        return self._role("mean_pulse_width", statistics.fmean)
 
     @property
     def peak_pulse_width_us(self) -> float | None:
-        return self._metric(lambda k: k.startswith("peak_pulse_width") and k.endswith("_us"), max)
+        return self._role("peak_pulse_width", max)
 
     @property
     def robot_assistance(self) -> str:
@@ -134,18 +151,17 @@ class SessionSummary:
                 f"{p['mode']} mode"
                 + (f", {kind} {load:g} N" if isinstance(load, int | float) else "")
             )
-        robot = self._metric(lambda k: k.startswith(("robot_", "assist")), statistics.fmean)
+        robot = self._role("assistance", statistics.fmean)
         if robot is not None:
-            name = next(
-                k for t in self.trials for k in t.metrics if k.startswith(("robot_", "assist"))
-            )
+            names = _role_metrics(self.kind, "assistance")
+            name = next(k for t in self.trials for k in t.metrics if k in names)
             parts.append(f"{name} {robot:.3g}")
         return ", ".join(parts) or "none recorded"
 
     @property
     def fatigue(self) -> float | None:
         """The station's fatigue indicator: mean end-of-trial muscle fitness (1 = rested)."""
-        return self._metric(lambda k: "fatigue" in k or k == "end_fitness", statistics.fmean)
+        return self._role("fitness", statistics.fmean)
 
     @property
     def duration_min(self) -> float | None:
@@ -244,6 +260,8 @@ def trial_rows(*, db: Session, session_ids: list[int]) -> dict[int, list[TrialRo
                 id=t.id,
                 index=t.index,
                 label=t.label,
+                block=t.block,
+                task=t.task,
                 rms_error=float(t.rms_error),
                 error_unit=t.error_unit,
                 joint_rms_error=dict(t.joint_rms_error),

@@ -15,9 +15,6 @@ from sqlalchemy.orm import Mapped, mapped_column
 
 from backend.db import Base, UTCDateTime, utcnow
 
-ACTIVE_STATUSES = ("queued", "running", "paused", "estopped")
-FINAL_STATUSES = ("completed", "stopped", "interrupted", "failed")
-
 
 class RehabSession(Base):
     __tablename__ = "rehab_session"
@@ -44,6 +41,7 @@ class RehabSession(Base):
     viewer_address: Mapped[str | None] = mapped_column(String(200), default=None)
     control_address: Mapped[str | None] = mapped_column(String(200), default=None)
     detail: Mapped[str | None] = mapped_column(Text, default=None)
+    #: the status is written only by ``backend.sessions.lifecycle.transition``
     #: learning memory of the controllers after the last committed trial (npz bytes)
     controller_state: Mapped[bytes | None] = mapped_column(LargeBinary, default=None)
 
@@ -58,6 +56,11 @@ class Trial(Base):
     )
     index: Mapped[int]
     label: Mapped[str] = mapped_column(String(40), default="assisted", server_default="assisted")
+    #: where the trial sits in its session's plan (sim.station.BLOCKS) and its task key
+    block: Mapped[str] = mapped_column(String(20), default="assisted", server_default="assisted")
+    task: Mapped[str] = mapped_column(String(80), default="", server_default="")
+    #: live trials: control-tick lateness (p50/p99/max ms) and missed deadlines
+    timing: Mapped[dict[str, float] | None] = mapped_column(JSON, default=None)
     rms_error: Mapped[float]
     error_unit: Mapped[str] = mapped_column(String(20))
     joint_rms_error: Mapped[dict[str, float]] = mapped_column(JSON)

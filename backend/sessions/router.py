@@ -2,26 +2,11 @@
 
 from __future__ import annotations
 
-import asyncio
-import contextlib
-import json
-from typing import Annotated, Any
+from typing import Annotated
 
-from fastapi import (
-    APIRouter,
-    Depends,
-    Path,
-    Query,
-    Response,
-    WebSocket,
-    WebSocketDisconnect,
-    status,
-)
-from fastapi.concurrency import run_in_threadpool
+from fastapi import APIRouter, Path, Query, Response, WebSocket, status
 
 from backend.audit import service as audit
-from backend.config import get_settings
-from backend.db import get_sessionmaker
 from backend.deps import (
     AccessDep,
     Clinician,
@@ -29,17 +14,17 @@ from backend.deps import (
     SessionDep,
     authorize,
     session_site_id,
-    session_socket_target,
 )
-from backend.patients.router import PatientDep, patient_for
-from backend.sessions import service
-from backend.sessions.models import ACTIVE_STATUSES, RehabSession
+from backend.patients.deps import PatientDep, patient_for
+from backend.sessions import live, service
+from backend.sessions.deps import SessionRowDep
 from backend.sessions.schemas import (
+    ControlAck,
     ControlRequest,
     EventList,
     EventRead,
     ProtocolCatalog,
-    ProtocolInfo,
+    SessionControlRead,
     SessionCreate,
     SessionList,
     SessionRead,
@@ -48,45 +33,15 @@ from backend.sessions.schemas import (
     TrialSamples,
     UnassistedList,
 )
-from backend.worker import bus
-from sim.stations import PROTOCOLS
+from sim.kinds import kinds
 
 router = APIRouter(tags=["sessions"])
 
 
-def valid_session(
-    session_id: Annotated[int, Path(ge=1, le=2**31 - 1)], db: SessionDep, access: AccessDep
-) -> RehabSession:
-    """A session the user may read: sessions follow their patient's site (404 otherwise)."""
-    row = service.get_or_raise(db=db, session_id=session_id)
-    authorize(
-        db=db,
-        access=access,
-        action="read",
-        site_id=session_site_id(db=db, session_id=row.id),
-        object_type="session",
-        object_id=session_id,
-    )
-    return row
-
-
-SessionRowDep = Annotated[RehabSession, Depends(valid_session)]
-
-
 @router.get("/protocols", response_model=ProtocolCatalog)
 def list_protocols(_user: CurrentUser) -> ProtocolCatalog:
-    """Station kinds and the JSON schema (with defaults) of each one's protocol."""
-    return ProtocolCatalog(
-        data=[
-            ProtocolInfo(
-                kind=kind,
-                title=service.PROTOCOL_TITLES.get(kind, kind),
-                json_schema=model.model_json_schema(),
-                defaults=model().model_dump(mode="json"),
-            )
-            for kind, model in sorted(PROTOCOLS.items())
-        ]
-    )
+    """Station kinds: each one's protocol schema (with defaults) and what it emits."""
+    return ProtocolCatalog(data=[service.kind_info(k) for _, k in sorted(kinds().items())])
 
 
 @router.post("/sessions", response_model=SessionRead, status_code=status.HTTP_201_CREATED)
@@ -161,7 +116,7 @@ def list_events(row: SessionRowDep, db: SessionDep) -> EventList:
     return EventList(data=[EventRead.model_validate(e) for e in rows], count=len(rows))
 
 
-@router.post("/sessions/{session_id}/control", response_model=SessionRead)
+@router.post("/sessions/{session_id}/control", response_model=SessionControlRead)
 def control_session(
     body: ControlRequest,
     row: SessionRowDep,
@@ -169,11 +124,13 @@ def control_session(
     access: AccessDep,
     user: Clinician,
     response: Response,
-) -> SessionRead:
+) -> SessionControlRead:
     """Pause, resume, stop, e-stop or reset a session.
 
-    After an e-stop, header ``X-Commands-Zeroed-At`` gives the Unix time at which the
-    session process had zeroed every stimulation and motor command.
+    After an e-stop, ``ack.commands`` holds every command read back from the plant after
+    zeroing, and ``ack.zeroed_at`` (and header ``X-Commands-Zeroed-At``) the Unix time at
+    which they were all zero; it is absent when they were not. An e-stop of a session that
+    is queued or starting is latched (``ack.latched``), never refused.
     """
     site_id = session_site_id(db=db, session_id=row.id)
     authorize(
@@ -198,80 +155,21 @@ def control_session(
     )
     if "zeroed_at" in ack:
         response.headers["X-Commands-Zeroed-At"] = repr(float(ack["zeroed_at"]))
+    if "received_at" in ack:
         response.headers["X-Command-Received-At"] = repr(float(ack["received_at"]))
-    return service.session_read(row)
-
-
-def _load(session_id: int) -> dict[str, Any] | None:
-    with get_sessionmaker()() as db:
-        row = db.get(RehabSession, session_id)
-        if row is None:
-            return None
-        return {
-            "status": row.status,
-            "trials_done": row.trials_done,
-            "control_address": row.control_address,
-        }
+    read = service.session_read(row)
+    return SessionControlRead(
+        **read.model_dump(),
+        ack=ControlAck(
+            latched=bool(ack.get("latched", False)),
+            commands=ack.get("commands"),
+            zeroed_at=ack.get("zeroed_at"),
+            received_at=ack.get("received_at"),
+        ),
+    )
 
 
 @router.websocket("/sessions/{session_id}/live")
-async def live(websocket: WebSocket, session_id: int) -> None:
+async def live_telemetry(websocket: WebSocket, session_id: int) -> None:
     """Telemetry frames (trial, phase, error, commands) at 10-25 Hz, newest first."""
-    info = await session_socket_target(websocket, session_id, _load, "session not found")
-    if info is None:
-        return
-    await websocket.accept()
-    settings = get_settings()
-    latest: dict[str, Any] = {}
-    fresh = asyncio.Event()
-
-    async def pump() -> None:
-        while True:
-            info = await run_in_threadpool(_load, session_id)
-            if info is None:
-                return
-            latest["status"] = {
-                "type": "status",
-                "status": info["status"],
-                "trials_done": info["trials_done"],
-            }
-            fresh.set()
-            if info["status"] not in ACTIVE_STATUSES:
-                return
-            if info["status"] != "queued" and (info["control_address"] or settings.redis_url):
-                async for frame in bus.telemetry(
-                    session_id=session_id,
-                    control_address=info["control_address"],
-                    redis_url=settings.redis_url,
-                ):
-                    if frame.get("type") == "idle":
-                        break
-                    latest["frame"] = frame
-                    fresh.set()
-            await asyncio.sleep(1.0)
-
-    pump_task = asyncio.create_task(pump())
-    try:
-        while True:
-            try:
-                await asyncio.wait_for(fresh.wait(), timeout=5.0)
-            except TimeoutError:
-                if pump_task.done():
-                    break
-                continue
-            fresh.clear()
-            for key in ("status", "frame"):
-                msg = latest.pop(key, None)
-                if msg is not None:
-                    await websocket.send_text(json.dumps(msg))
-            if pump_task.done() and not latest:
-                break
-            await asyncio.sleep(1 / 25)  # at most 25 messages per second per client
-    except (WebSocketDisconnect, RuntimeError):
-        pass
-    finally:
-        pump_task.cancel()
-        with contextlib.suppress(asyncio.CancelledError, Exception):
-            await pump_task
-        with contextlib.suppress(RuntimeError):
-            await websocket.close()
+    await live.serve(websocket, session_id)

@@ -7,10 +7,10 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from backend.sessions.lifecycle import SessionStatus
+
 Pacing = Literal["live", "batch"]
-Status = Literal[
-    "queued", "running", "paused", "estopped", "completed", "stopped", "interrupted", "failed"
-]
+Status = SessionStatus
 Command = Literal["pause", "resume", "stop", "estop", "reset"]
 
 
@@ -43,6 +43,7 @@ class SessionRead(BaseModel):
     worker_id: str | None
     lease_until: datetime | None
     detail: str | None
+    active: bool = Field(description="not over yet: queued, or held by a session process")
 
 
 class SessionList(BaseModel):
@@ -63,6 +64,14 @@ class TrialRead(BaseModel):
     duration_s: float
     started_at: datetime
     ended_at: datetime
+    block: str = Field(
+        description="where the trial sits in its plan: identification, start, assisted or end"
+    )
+    task: str = Field(description="the station's key of the trial's task")
+    timing: dict[str, float] | None = Field(
+        description="live trials: control-tick lateness (lateness_p50_ms, lateness_p99_ms, "
+        "lateness_max_ms), missed_deadlines (ticks later than one period) and skipped_periods"
+    )
 
 
 class TrialSamples(BaseModel):
@@ -87,8 +96,8 @@ class UnassistedTask(BaseModel):
     """One unassisted tracking task (no FES, no robot help) of a session's start or end block."""
 
     trial_index: int
-    angle_deg: float | None = Field(description="task line from the y axis, deg")
-    movement_s: float | None = Field(description="movement time after the wait, s")
+    task: str = Field(description="the task's key, one of its kind's unassisted_tasks")
+    title: str = Field(description="the task as its kind names it")
     rms_error: float
 
 
@@ -125,16 +134,73 @@ class EventList(BaseModel):
     count: int
 
 
+class ControlAck(BaseModel):
+    """What came back from the command: the session process's answer, or the latch."""
+
+    latched: bool = Field(
+        False,
+        description="held in the database for a session whose process does not take "
+        "commands yet (queued: it ends stopped; starting: it begins held)",
+    )
+    commands: dict[str, float] | None = Field(
+        None,
+        description="e-stop: every stimulation and motor command on the plant, read back "
+        "after zeroing",
+    )
+    zeroed_at: float | None = Field(
+        None, description="e-stop: Unix time at which the read-back was all zero; null if not"
+    )
+    received_at: float | None = Field(
+        None, description="Unix time at which the session process received the command"
+    )
+
+
+class SessionControlRead(SessionRead):
+    """The session after the command, and the acknowledgement."""
+
+    ack: ControlAck
+
+
 class ControlRequest(BaseModel):
     model_config = ConfigDict(extra="forbid")
     command: Command
 
 
+class QuantityInfo(BaseModel):
+    """A number a station kind emits: a trial metric, a command or a telemetry channel."""
+
+    name: str
+    unit: str
+    label: str
+    meaning: str
+    role: str = Field(description="what a report reads it as; empty for none")
+
+
+class SampleColumnInfo(BaseModel):
+    name: str
+    unit: str
+    meaning: str
+
+
+class UnassistedTaskInfo(BaseModel):
+    task: str
+    title: str
+
+
 class ProtocolInfo(BaseModel):
+    """A station kind as it declares itself: its protocol and everything it emits."""
+
     kind: str
     title: str
     json_schema: dict[str, Any]
     defaults: dict[str, Any]
+    error_unit: str
+    metrics: list[QuantityInfo]
+    commands: list[QuantityInfo]
+    telemetry: list[QuantityInfo]
+    samples: list[SampleColumnInfo]
+    unassisted_tasks: list[UnassistedTaskInfo]
+    muscles: list[str]
 
 
 class ProtocolCatalog(BaseModel):

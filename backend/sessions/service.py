@@ -5,49 +5,48 @@ from __future__ import annotations
 import json
 from typing import Any
 
-from fastapi import HTTPException, status
 from pydantic import BaseModel, ValidationError
-from sqlalchemy import func, select, update
+from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from backend.config import get_settings
 from backend.db import utcnow
+from backend.errors import Conflict, Invalid, NotFound, Unavailable, unprocessable
+from backend.identification import service as identification
 from backend.patients import service as patients
-from backend.sessions.models import ACTIVE_STATUSES, RehabSession, SessionEvent, Trial
+from backend.sessions import lifecycle
+from backend.sessions.models import RehabSession, SessionEvent, Trial
 from backend.sessions.schemas import (
+    ProtocolInfo,
+    QuantityInfo,
+    SampleColumnInfo,
     SessionCreate,
     SessionRead,
     TrialSamples,
     UnassistedSession,
     UnassistedTask,
+    UnassistedTaskInfo,
 )
 from backend.worker import bus
 from sim import samples as sample_codec
-from sim.stations import PROTOCOLS
+from sim.kinds import Quantity, StationKind, kinds
 
-PROTOCOL_TITLES = {
-    "planar_fes": "Planar reaching with FES of the triceps and ILC (paper 003, planar)",
-    "exo3d_fes": "3-D reaching with FES of anterior deltoid and triceps (paper 003, 3-D)",
-    "planar_hybrid": (
-        "Planar paths on a five-bar robot, hybrid fuzzy position/force control (paper 001)"
-    ),
-}
+
+def station_kind(kind: str) -> StationKind:
+    """The registered kind ``kind``, or a 422 on ``body.kind`` naming the known ones."""
+    known = kinds()
+    if kind not in known:
+        raise unprocessable(
+            "body",
+            "kind",
+            msg=f"unknown station kind {kind!r}; known: {', '.join(sorted(known))}",
+            type_="enum",
+        )
+    return known[kind]
 
 
 def protocol_model(kind: str) -> type[BaseModel]:
-    try:
-        return PROTOCOLS[kind]
-    except KeyError:
-        raise HTTPException(
-            status.HTTP_422_UNPROCESSABLE_CONTENT,
-            [
-                {
-                    "loc": ["body", "kind"],
-                    "type": "enum",
-                    "msg": f"unknown station kind {kind!r}; known: {', '.join(sorted(PROTOCOLS))}",
-                }
-            ],
-        ) from None
+    return station_kind(kind).protocol
 
 
 def validate_protocol(kind: str, protocol: dict[str, Any]) -> BaseModel:
@@ -56,28 +55,60 @@ def validate_protocol(kind: str, protocol: dict[str, Any]) -> BaseModel:
         # strict JSON validation: "12" is not a number, true is not 1
         validated = model.model_validate_json(json.dumps(protocol), strict=True)
     except ValidationError as exc:
-        detail = [
-            {"loc": ["body", "protocol", *err["loc"]], "msg": err["msg"], "type": err["type"]}
-            for err in exc.errors(include_url=False, include_context=False, include_input=False)
-        ]
-        raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, detail) from None
+        raise Invalid(
+            [
+                {"loc": ["body", "protocol", *err["loc"]], "msg": err["msg"], "type": err["type"]}
+                for err in exc.errors(include_url=False, include_context=False, include_input=False)
+            ]
+        ) from None
     return validated
 
 
 def session_read(row: RehabSession) -> SessionRead:
     viewer = (
         f"/viser/{row.id}/"
-        if row.viewer_address and row.status in ("running", "paused", "estopped")
+        if row.viewer_address and row.status in lifecycle.LIVE_STATUSES
         else None
     )
-    data = {c: getattr(row, c) for c in SessionRead.model_fields if c != "viewer_url"}
-    return SessionRead(**data, viewer_url=viewer)
+    data = {
+        c: getattr(row, c) for c in SessionRead.model_fields if c not in ("viewer_url", "active")
+    }
+    return SessionRead(**data, viewer_url=viewer, active=row.status in lifecycle.ACTIVE_STATUSES)
+
+
+def kind_info(kind: StationKind) -> ProtocolInfo:
+    """What the API says of a station kind: its protocol schema and its declarations."""
+
+    def rows(quantities: tuple[Quantity, ...]) -> list[QuantityInfo]:
+        return [
+            QuantityInfo(name=q.name, unit=q.unit, label=q.label, meaning=q.meaning, role=q.role)
+            for q in quantities
+        ]
+
+    return ProtocolInfo(
+        kind=kind.name,
+        title=kind.title,
+        json_schema=kind.protocol.model_json_schema(),
+        defaults=kind.protocol().model_dump(mode="json"),
+        error_unit=kind.error_unit,
+        metrics=rows(kind.metrics),
+        commands=rows(kind.commands),
+        telemetry=rows(kind.telemetry),
+        samples=[
+            SampleColumnInfo(name=name, unit=unit, meaning=meaning)
+            for name, (unit, meaning) in kind.samples.items()
+        ],
+        unassisted_tasks=[
+            UnassistedTaskInfo(task=k, title=t) for k, t in kind.unassisted_tasks.items()
+        ],
+        muscles=list(kind.muscles),
+    )
 
 
 def get_or_raise(*, db: Session, session_id: int) -> RehabSession:
     row = db.get(RehabSession, session_id)
     if row is None:
-        raise HTTPException(status.HTTP_404_NOT_FOUND, f"session {session_id} not found")
+        raise NotFound(f"session {session_id} not found")
     return row
 
 
@@ -85,18 +116,20 @@ def create(*, db: Session, body: SessionCreate, created_by_id: int) -> RehabSess
     patient = patients.get_or_raise(db=db, patient_id=body.patient_id)
     if patient.archived_at is not None:
         raise _conflict(f"patient {patient.id} is archived: no new sessions")
+    kind = station_kind(body.kind)
     protocol = validate_protocol(body.kind, body.protocol)
     protocol_json, clipped = clip_pulse_width(protocol.model_dump(mode="json"), patient)
+    # the kind's plan: identification and unassisted trials around the assisted ones (the
+    # session process plans again when it starts, in case a stored model went out of date)
+    context = identification.station_context(db=db, patient_id=patient.id, kind=body.kind)
     row = RehabSession(
         patient_id=body.patient_id,
         kind=body.kind,
         pacing=body.pacing,
         protocol=protocol_json,
-        # a station may run more trials than the protocol's "trials" (identification,
-        # unassisted); the session process corrects this once the station is built
-        trials_total=int(getattr(protocol, "planned_trials", protocol.model_dump()["trials"])),
+        trials_total=len(kind.planned(protocol_json, context)),
         created_by_id=created_by_id,
-        status="queued",
+        status=lifecycle.STATUSES[0],
     )
     db.add(row)
     db.flush()
@@ -124,10 +157,6 @@ def list_for_patient(*, db: Session, patient_id: int) -> tuple[list[RehabSession
     return rows, len(rows)
 
 
-#: ``metrics["unassisted_block"]`` of an unassisted trial: 0 start of the session, 1 end.
-_BLOCKS = {0.0: "start", 1.0: "end"}
-
-
 def unassisted_tracking(*, db: Session, patient_id: int) -> list[UnassistedSession]:
     """Per session (oldest first), the unassisted tracking errors of its start and end blocks.
 
@@ -142,17 +171,21 @@ def unassisted_tracking(*, db: Session, patient_id: int) -> list[UnassistedSessi
             Trial.error_unit,
             Trial.index,
             Trial.rms_error,
-            Trial.metrics,
+            Trial.block,
+            Trial.task,
         )
         .join(Trial, Trial.session_id == RehabSession.id)
-        .where(RehabSession.patient_id == patient_id, Trial.label == "unassisted")
+        .where(
+            RehabSession.patient_id == patient_id,
+            Trial.label == "unassisted",
+            Trial.block.in_(("start", "end")),
+        )
         .order_by(RehabSession.created_at, RehabSession.id, Trial.index)
     )
+    registered = kinds()
     out: dict[int, UnassistedSession] = {}
-    for sid, kind, state, created_at, unit, index, rms, metrics in db.execute(stmt):
-        block = _BLOCKS.get(float(metrics.get("unassisted_block", -1.0)))
-        if block is None:
-            continue
+    for sid, kind, state, created_at, unit, index, rms, block, task_key in db.execute(stmt):
+        titles = registered[kind].unassisted_tasks if kind in registered else {}
         row = out.get(sid)
         if row is None:
             row = out[sid] = UnassistedSession(
@@ -167,10 +200,7 @@ def unassisted_tracking(*, db: Session, patient_id: int) -> list[UnassistedSessi
                 end_mean=None,
             )
         task = UnassistedTask(
-            trial_index=index,
-            angle_deg=metrics.get("task_angle_deg"),
-            movement_s=metrics.get("task_movement_s"),
-            rms_error=rms,
+            trial_index=index, task=task_key, title=titles.get(task_key, task_key), rms_error=rms
         )
         getattr(row, block).append(task)
     for row in out.values():
@@ -192,7 +222,7 @@ def trials(*, db: Session, session_id: int) -> list[Trial]:
 def get_trial_or_raise(*, db: Session, session_id: int, index: int) -> Trial:
     trial = db.scalar(select(Trial).where(Trial.session_id == session_id, Trial.index == index))
     if trial is None:
-        raise HTTPException(status.HTTP_404_NOT_FOUND, f"session {session_id} has no trial {index}")
+        raise NotFound(f"session {session_id} has no trial {index}")
     return trial
 
 
@@ -228,19 +258,8 @@ def count_trials(*, db: Session, session_id: int) -> int:
     )
 
 
-def _conflict(msg: str) -> HTTPException:
-    return HTTPException(status.HTTP_409_CONFLICT, msg)
-
-
-def _set_status_if(*, db: Session, row: RehabSession, expected: str, **values: Any) -> bool:
-    result = db.execute(
-        update(RehabSession)
-        .where(RehabSession.id == row.id, RehabSession.status == expected)
-        .values(**values)
-    )
-    db.commit()
-    db.refresh(row)
-    return bool(getattr(result, "rowcount", 0) == 1)
+def _conflict(msg: str) -> Conflict:
+    return Conflict(msg)
 
 
 def control(
@@ -254,42 +273,68 @@ def control(
     from backend.worker.tasks import enqueue_session
 
     if row.status == "queued":
-        if command == "stop" and _set_status_if(
-            db=db, row=row, expected="queued", status="stopped", finished_at=utcnow()
+        # an e-stop before the start is never refused: the session ends without moving
+        if command in ("stop", "estop") and lifecycle.transition(
+            db=db,
+            session_id=row.id,
+            event="stop",
+            only_from=("queued",),
+            values={"finished_at": utcnow()},
+            note="e-stop before the start" if command == "estop" else "stopped before it started",
+            event_kind=command,
         ):
-            db.add(SessionEvent(session_id=row.id, kind="stop", detail="stopped before it started"))
-            db.commit()
-            return row, {}
+            db.refresh(row)
+            return row, {"ok": True, "status": "stopped", "latched": True}
+        db.refresh(row)
         if row.status == "queued":
             raise _conflict(
-                f"cannot {command} a queued session: it has not started yet (only stop fits)"
+                f"cannot {command} a queued session: it has not started yet (stop fits)"
             )
-    if row.status == "interrupted":
-        if command == "resume" and _set_status_if(
+    if row.status == "starting":
+        # its process does not take commands yet: the row holds the command, and the
+        # process honours it when it comes up (it begins held, or does not begin)
+        event: lifecycle.Event = "estop" if command == "estop" else "stop"
+        if command in ("stop", "estop") and lifecycle.transition(
             db=db,
-            row=row,
-            expected="interrupted",
-            status="queued",
-            detail=None,
-            worker_id=None,
-            lease_until=None,
+            session_id=row.id,
+            event=event,
+            only_from=("starting",),
+            values={"finished_at": utcnow()} if command == "stop" else None,
+            note=(
+                "e-stop while starting: latched, the session begins held"
+                if command == "estop"
+                else "stopped while starting"
+            ),
+            event_kind=command,
         ):
-            db.add(
-                SessionEvent(
-                    session_id=row.id,
-                    kind="resume",
-                    detail=f"continues from trial {row.trials_done + 1}",
-                )
-            )
-            db.commit()
+            db.refresh(row)
+            return row, {"ok": True, "status": row.status, "latched": True}
+        db.refresh(row)
+        if row.status == "starting":
+            raise _conflict(f"cannot {command} a session that is starting (e-stop or stop fit)")
+    if row.status == "interrupted":
+        if command == "resume" and lifecycle.transition(
+            db=db,
+            session_id=row.id,
+            event="requeue",
+            values={"detail": None, "worker_id": None, "lease_until": None},
+            note=f"continues from trial {row.trials_done + 1}",
+            event_kind="resume",
+        ):
+            db.refresh(row)
             enqueue_session(row.id)
             return row, {}
-        if command == "stop" and _set_status_if(
-            db=db, row=row, expected="interrupted", status="stopped", finished_at=utcnow()
+        if command == "stop" and lifecycle.transition(
+            db=db,
+            session_id=row.id,
+            event="stop",
+            only_from=("interrupted",),
+            values={"finished_at": utcnow()},
         ):
+            db.refresh(row)
             return row, {}
         raise _conflict(f"cannot {command} an interrupted session (resume or stop fit)")
-    if row.status not in ACTIVE_STATUSES:
+    if row.status not in lifecycle.ACTIVE_STATUSES:
         raise _conflict(f"cannot {command} a session that is {row.status}: it has ended")
     settings = get_settings()
     try:
@@ -300,9 +345,7 @@ def control(
             command=command,
         )
     except bus.BusError as exc:
-        raise HTTPException(
-            status.HTTP_503_SERVICE_UNAVAILABLE, f"session process not reachable: {exc}"
-        ) from exc
+        raise Unavailable(f"session process not reachable: {exc}") from exc
     if not ack.get("ok"):
         raise _conflict(str(ack.get("error", "command refused")))
     db.refresh(row)

@@ -4,9 +4,10 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, HTTPException, Path, status
+from fastapi import APIRouter, Path, status
 
 from backend.deps import AccessDep, Admin, SessionDep
+from backend.errors import NotFound
 from backend.sites import service
 from backend.sites.models import Site
 from backend.sites.schemas import SiteCreate, SiteList, SiteRead, SiteUpdate
@@ -37,5 +38,5 @@ def update_site(
     """Rename a site (admins only)."""
     site = db.get(Site, site_id)
     if site is None:
-        raise HTTPException(status.HTTP_404_NOT_FOUND, f"site {site_id} not found")
+        raise NotFound(f"site {site_id} not found")
     return service.update(db=db, site=site, body=body, by=admin)

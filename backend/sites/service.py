@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-from fastapi import HTTPException, status
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from backend.audit import service as audit
 from backend.auth.models import User
+from backend.errors import Conflict
 from backend.sites.models import Site
 from backend.sites.schemas import SiteCreate, SiteUpdate
 
@@ -21,7 +21,7 @@ def list_(*, db: Session, site_ids: frozenset[int] | None) -> list[Site]:
 
 def create(*, db: Session, body: SiteCreate, by: User) -> Site:
     if db.scalar(select(Site).where(Site.code == body.code)) is not None:
-        raise HTTPException(status.HTTP_409_CONFLICT, f"a site with code {body.code} exists")
+        raise Conflict(f"a site with code {body.code} exists")
     site = Site(code=body.code, name=body.name)
     db.add(site)
     db.flush()

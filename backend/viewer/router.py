@@ -11,7 +11,7 @@ import contextlib
 
 import httpx
 import websockets
-from fastapi import APIRouter, HTTPException, Request, WebSocket, status
+from fastapi import APIRouter, Request, WebSocket
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import RedirectResponse, Response
 from starlette.websockets import WebSocketDisconnect
@@ -22,6 +22,7 @@ from backend.deps import (
     connection_may_read_session,
     session_socket_target,
 )
+from backend.errors import BadGateway, NotAuthenticated, NotFound
 from backend.sessions.models import RehabSession
 
 router = APIRouter(prefix="/viser", tags=["viewer"], include_in_schema=False)
@@ -38,12 +39,12 @@ def _viewer_address(session_id: int) -> str | None:
 async def _address_or_raise(conn: Request, session_id: int) -> str:
     user = await run_in_threadpool(authenticate_connection, conn)
     if user is None:
-        raise HTTPException(status.HTTP_401_UNAUTHORIZED, "not logged in")
+        raise NotAuthenticated("not logged in")
     if not await run_in_threadpool(connection_may_read_session, user, session_id):
-        raise HTTPException(status.HTTP_404_NOT_FOUND, f"session {session_id} has no live view")
+        raise NotFound(f"session {session_id} has no live view")
     address = await run_in_threadpool(_viewer_address, session_id)
     if address is None:
-        raise HTTPException(status.HTTP_404_NOT_FOUND, f"session {session_id} has no live view")
+        raise NotFound(f"session {session_id} has no live view")
     return address
 
 
@@ -61,7 +62,7 @@ async def viewer_page(session_id: int, path: str, request: Request) -> Response:
         async with httpx.AsyncClient(timeout=10.0) as client:
             upstream = await client.get(url, params=dict(request.query_params))
     except httpx.HTTPError as exc:
-        raise HTTPException(status.HTTP_502_BAD_GATEWAY, f"viewer unreachable: {exc}") from exc
+        raise BadGateway(f"viewer unreachable: {exc}") from exc
     headers = {k: v for k, v in upstream.headers.items() if k.lower() not in _HOP_HEADERS}
     headers["Cache-Control"] = "no-store"
     return Response(upstream.content, status_code=upstream.status_code, headers=headers)

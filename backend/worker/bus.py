@@ -59,6 +59,7 @@ class SessionEndpoint:
         self._closed = threading.Event()
         self._server: socketserver.ThreadingTCPServer | None = None
         self._redis: redis.Redis | None = None
+        self._probe: redis.Redis | None = None  # the guard's own short-timeout client
         self._threads: list[threading.Thread] = []
         self._inflight = 0  # control commands being handled; close() waits for their acks
 
@@ -101,6 +102,22 @@ class SessionEndpoint:
         self._threads.append(t)
         port = int(self._server.server_address[1])
         return f"{self._host}:{port}"
+
+    def alive(self) -> bool:
+        """Whether commands can reach this session now: Redis answers (scaled) or the
+        endpoint is listening (embedded)."""
+        if self._closed.is_set():
+            return False
+        if self._redis_url:
+            if self._probe is None:
+                self._probe = redis.Redis.from_url(
+                    self._redis_url, socket_timeout=0.2, socket_connect_timeout=0.2
+                )
+            try:
+                return bool(self._probe.ping())
+            except (redis.RedisError, OSError):
+                return False
+        return bool(self._threads) and self._threads[0].is_alive()
 
     def _serve_subscriber(self, wfile: Any) -> None:
         seen = -1
@@ -190,6 +207,8 @@ class SessionEndpoint:
             with contextlib.suppress(redis.RedisError):
                 self._redis.expire(_telemetry_key(self.session_id), 60)
             self._redis.close()
+        if self._probe is not None:
+            self._probe.close()
 
 
 # --------------------------------------------------------------------------- API side

@@ -4,34 +4,33 @@ from __future__ import annotations
 
 import logging
 import threading
+import time
 from datetime import timedelta
 
-from sqlalchemy import update
+from sqlalchemy import select, update
 from sqlalchemy.orm import Session
 
 from backend.db import get_sessionmaker, utcnow
-from backend.sessions.models import RehabSession, SessionEvent
+from backend.sessions import lifecycle
+from backend.sessions.models import RehabSession
 
 log = logging.getLogger(__name__)
-RUNNING_STATUSES = ("running", "paused", "estopped")
 
 
 def claim(*, db: Session, session_id: int, worker_id: str, lease_s: float) -> bool:
     """Atomically take a queued session for this worker."""
     now = utcnow()
-    result = db.execute(
-        update(RehabSession)
-        .where(RehabSession.id == session_id, RehabSession.status == "queued")
-        .values(
-            status="running",
-            worker_id=worker_id,
-            lease_until=now + timedelta(seconds=lease_s),
-            started_at=now,
-            detail=None,
-        )
+    return lifecycle.transition(
+        db=db,
+        session_id=session_id,
+        event="claim",
+        values={
+            "worker_id": worker_id,
+            "lease_until": now + timedelta(seconds=lease_s),
+            "started_at": now,
+            "detail": None,
+        },
     )
-    db.commit()
-    return bool(getattr(result, "rowcount", 0) == 1)
 
 
 def renew(*, db: Session, session_id: int, worker_id: str, lease_s: float) -> bool:
@@ -41,7 +40,7 @@ def renew(*, db: Session, session_id: int, worker_id: str, lease_s: float) -> bo
         .where(
             RehabSession.id == session_id,
             RehabSession.worker_id == worker_id,
-            RehabSession.status.in_(RUNNING_STATUSES),
+            RehabSession.status.in_(lifecycle.LIVE_STATUSES),
         )
         .values(lease_until=utcnow() + timedelta(seconds=lease_s))
     )
@@ -50,23 +49,20 @@ def renew(*, db: Session, session_id: int, worker_id: str, lease_s: float) -> bo
 
 
 def mark_interrupted(*, db: Session, session_id: int, reason: str) -> bool:
-    result = db.execute(
-        update(RehabSession)
-        .where(RehabSession.id == session_id, RehabSession.status.in_(RUNNING_STATUSES))
-        .values(
-            status="interrupted",
-            detail=reason,
-            lease_until=None,
-            viewer_address=None,
-            control_address=None,
-            current_trial=None,
-        )
+    return lifecycle.transition(
+        db=db,
+        session_id=session_id,
+        event="interrupt",
+        values={
+            "detail": reason,
+            "lease_until": None,
+            "viewer_address": None,
+            "control_address": None,
+            "current_trial": None,
+        },
+        note=reason,
+        event_kind="interrupted",
     )
-    changed = bool(getattr(result, "rowcount", 0) == 1)
-    if changed:
-        db.add(SessionEvent(session_id=session_id, kind="interrupted", detail=reason))
-    db.commit()
-    return changed
 
 
 def reap_expired(*, db: Session) -> list[int]:
@@ -76,7 +72,7 @@ def reap_expired(*, db: Session) -> list[int]:
             RehabSession.__table__.select()  # type: ignore[attr-defined]
             .with_only_columns(RehabSession.id)
             .where(
-                RehabSession.status.in_(RUNNING_STATUSES),
+                RehabSession.status.in_(lifecycle.LIVE_STATUSES),
                 RehabSession.lease_until < utcnow(),
             )
         )
@@ -87,21 +83,57 @@ def reap_expired(*, db: Session) -> list[int]:
     return ids
 
 
+#: a queued session the queue does not hold is enqueued again after this long, s
+REQUEUE_AFTER_S = 15.0
+
+
+def queued_sessions(*, db: Session) -> list[int]:
+    return list(db.scalars(select(RehabSession.id).where(RehabSession.status == "queued")))
+
+
+def pending_in_queue() -> set[int]:
+    """Sessions the queue holds now (waiting for a worker)."""
+    from backend.worker import tasks  # noqa: F401  (the task must be known to read it)
+    from backend.worker.queue import huey
+
+    return {int(t.args[0]) for t in huey.pending() if t.args}
+
+
 class Reaper(threading.Thread):
-    """Background thread in the API process, checking leases every ``period_s``."""
+    """Background thread in the API process, every ``period_s``: sessions whose lease ran
+    out become ``interrupted``, and sessions ``queued`` in the database that the queue
+    lost (Huey delivers at most once; a Redis without persistence forgets on restart)
+    are enqueued again. The database is the source of truth."""
 
     def __init__(self, period_s: float = 2.0) -> None:
         super().__init__(name="rehab-reaper", daemon=True)
         self.period_s = period_s
         self._stop_event = threading.Event()
+        self._first_missing: dict[int, float] = {}  # session -> when it was first missed
 
     def run(self) -> None:
         while not self._stop_event.wait(self.period_s):
             try:
                 with get_sessionmaker()() as db:
                     reap_expired(db=db)
-            except Exception:  # the reaper must survive a database hiccup
+                    queued = queued_sessions(db=db)
+                if queued:
+                    self.requeue_lost(queued, pending_in_queue(), time.monotonic())
+            except Exception:  # the reaper must survive a database or queue hiccup
                 log.exception("reaper pass failed")
+
+    def requeue_lost(self, queued: list[int], pending: set[int], now: float) -> list[int]:
+        """Enqueue again what is queued but not in the queue for ``REQUEUE_AFTER_S``."""
+        from backend.worker.tasks import enqueue_session
+
+        missing = [s for s in queued if s not in pending]
+        self._first_missing = {s: self._first_missing.get(s, now) for s in missing}
+        again = [s for s, t in self._first_missing.items() if now - t >= REQUEUE_AFTER_S]
+        for sid in again:
+            log.warning("session %s is queued but not in the queue: enqueued again", sid)
+            enqueue_session(sid)
+            self._first_missing[sid] = now
+        return again
 
     def stop(self) -> None:
         self._stop_event.set()

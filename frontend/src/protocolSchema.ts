@@ -56,6 +56,7 @@ export function fieldsFromSchema(schema: Json): FieldSpec[] {
   for (const [name, raw] of Object.entries(props)) {
     if (!isObj(raw)) continue;
     let node = resolve(raw, schema);
+    if (node["readOnly"] === true) continue; // fixed by the station kind: not a choice
     let nullable = false;
     const anyOf = node["anyOf"] ?? node["oneOf"];
     if (Array.isArray(anyOf)) {

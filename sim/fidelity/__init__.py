@@ -1,8 +1,9 @@
 """Reproduction benchmarks: each station's figures beside the published ones.
 
 ``run(station)`` imports ``sim.fidelity.<station>`` and calls its
-``run() -> dict[str, dict]``, which returns metrics in the benchmark format of
-ARCHITECTURE.md: ``{"NAME": {"value": ..., "unit": ..., "sd": ..., "paper": ...}}``.
+``run() -> dict[str, dict]``, which returns metrics in the benchmark format
+``{"NAME": {"value": ..., "unit": ..., "sd": ..., "paper": ...}}`` (a number and its unit;
+``sd`` and ``paper``, the published figure, where they apply; see docs/CONTRIBUTING.md).
 A station registers itself by adding its module name to ``STATIONS``.
 """
 

@@ -32,6 +32,7 @@ import numpy as np
 
 from sim.patient import ArmAnthropometrics
 from sim.protocol import Exo3dFesProtocol
+from sim.station import run_trial
 from sim.stations.exo3d_fes import Exo3dFesStation
 
 __all__ = ["PARTICIPANTS", "TABLE_2", "TRIALS", "run"]
@@ -87,11 +88,9 @@ def _series(job: tuple[int, str, str, int]) -> dict[str, Any]:
     sim_s = wall_s = 0.0
     for index in range(trials):
         start = time.perf_counter()
-        station.begin_trial(index)
-        while not station.trial_finished:
-            station.tick()
-        wall_s += time.perf_counter() - start
-        result = station.end_trial()
+        result = run_trial(station, index)[0]
+        # the trial's control periods alone: the ILC update after it is timed apart
+        wall_s += time.perf_counter() - start - result.metrics["ilc_update_s"]
         sim_s += result.duration_s
         b.append(result.joint_rms_error["b"])
         e.append(result.joint_rms_error["e"])
@@ -132,7 +131,7 @@ def _metric(values: list[float], unit: str, paper: float | None = None) -> dict[
 def run(
     participants: int = PARTICIPANTS, trials: int = TRIALS, processes: int = 2
 ) -> dict[str, dict[str, Any]]:
-    """Run the benchmark; metrics in the ARCHITECTURE.md format."""
+    """Run the benchmark; metrics in the benchmark format of :mod:`sim.fidelity`."""
     jobs = [
         (k, task, algorithm, trials)
         for algorithm in ("newton", "phase_lead")

@@ -42,7 +42,7 @@ import numpy as np
 from sim.ilc import NormOptimal
 from sim.patient import ArmAnthropometrics
 from sim.protocol import PlanarFesProtocol
-from sim.station import TrialResult
+from sim.station import TrialResult, run_trial
 from sim.stations.planar_fes import WAIT_S, PlanarFesStation
 
 __all__ = ["SUBJECTS", "TRIALS", "run"]
@@ -101,10 +101,7 @@ def _protocol(seed: int, **fields: Any) -> PlanarFesProtocol:
 def _identify(k: int) -> tuple[dict[str, float], dict[str, float], float, float]:
     """Identification trial of subject k: fitted params, true params, F_m at 90 deg, VAF."""
     station = PlanarFesStation(_protocol(k, trials=1, identification="always"), _subject_arm(k))
-    station.begin_trial(0)
-    while not station.trial_finished:
-        station.tick()
-    station.end_trial()
+    run_trial(station, 0)
     model = station.identified_model
     assert model is not None
     fm90 = station.patient.fm(math.pi / 2, 0.0)
@@ -128,10 +125,7 @@ def _session(
     out = []
     for i in range(TRIALS):
         start, cpu = time.perf_counter(), time.process_time()
-        station.begin_trial(i)
-        while not station.trial_finished:
-            station.tick()
-        out.append(station.end_trial())
+        out.append(run_trial(station, i)[0])
         clock.wall_s += time.perf_counter() - start
         clock.cpu_s += time.process_time() - cpu
         clock.sim_s += out[-1].duration_s
@@ -185,7 +179,7 @@ def _norm_optimal_ms(params: dict[str, float]) -> float:
 
 
 def run(subjects: int = SUBJECTS) -> dict[str, dict[str, Any]]:
-    """Run the benchmark; returns metrics in the ARCHITECTURE.md benchmark format."""
+    """Run the benchmark; returns metrics in the benchmark format of :mod:`sim.fidelity`."""
     clock = _Clock()
     metrics: dict[str, dict[str, Any]] = {}
     fits = [_identify(k) for k in range(subjects)]

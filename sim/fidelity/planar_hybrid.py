@@ -29,6 +29,7 @@ from sim.paths import planar_path
 from sim.patient import ArmAnthropometrics
 from sim.plants.five_bar import FiveBarParams, inverse_kinematics
 from sim.protocol import PlanarHybridProtocol
+from sim.runner import BatchSink, run_session
 from sim.station import TrialResult
 from sim.stations.planar_hybrid import PlanarHybridStation
 
@@ -51,22 +52,19 @@ def _trials(
     """``n`` trials on seeds 0..n-1; a protective stop ends its trial (counted, kept)."""
     protocol = PlanarHybridProtocol(trials=n, **fields)
     station = PlanarHybridStation(protocol, ArmAnthropometrics(), seed=1, gains=gains)
+    # a protective stop ends the trial there, scored; the latch is reset for the next
+    sink = BatchSink(on_trip="finish")
     out = []
     for k in range(n):
         start = time.perf_counter()
         cpu = time.process_time()
-        station.begin_trial(k)
-        while not station.trial_finished and not station.estopped:
-            station.tick()
-        if station.estopped:  # as the session process would: stop, then reset
-            clock.protective_stops += 1
-            station.force_finish()
-            station.reset_estop()
-        result = station.end_trial()
+        run_session(station, sink, start=k, stop=k + 1)
+        result = sink.results[-1]
         clock.wall_s += time.perf_counter() - start
         clock.cpu_s += time.process_time() - cpu
         clock.sim_s += result.duration_s
         out.append(result)
+    clock.protective_stops += sink.protective_stops
     return out
 
 
@@ -151,7 +149,7 @@ def _controller_tick_us() -> float:
 
 
 def run(trials: int = TRIALS) -> dict[str, dict[str, Any]]:
-    """Run the benchmark; metrics in the ARCHITECTURE.md format."""
+    """Run the benchmark; metrics in the benchmark format of :mod:`sim.fidelity`."""
     if not trials >= 2:
         raise ValueError(f"trials must be >= 2, got {trials!r}")
     clock = _Clock()

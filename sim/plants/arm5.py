@@ -87,7 +87,7 @@ TIMESTEP_S = 0.0025  # 10 physics steps per 40 Hz control period
 JOINT_DAMPING = 0.5  # Nm s/rad (MyoSuite myoElbow)
 #: Reflected inertia of the exoskeleton segments at each joint, kg m^2 (default).
 EXO_ARMATURE = 0.02
-#: Largest weight the Armeo Spring's springs carry, kg (MODELS.md; the support
+#: Largest weight the Armeo Spring's springs carry, kg (docs/MODELS.md#3-d-arm; the support
 #: falls linearly with the upper-module angle at 0.046-0.082 kg/deg, which the
 #: fraction-of-gravity model folds into one configurable fraction).
 ARMEO_MAX_SUPPORT_KG = 6.3

@@ -33,14 +33,16 @@ After each trial the ILC updates ``v`` (only b and e: mask ``diag{0,1,0,0,1}``):
 
 from __future__ import annotations
 
-import threading
 import time
+from collections.abc import Mapping
+from typing import Any
 
 import mujoco
 import numpy as np
 
 from sim.ilc import PhaseLead
 from sim.ilc_newton import NewtonILC
+from sim.kinds import StationKind, quantities
 from sim.muscle import FatigueModel, ForceLengthVelocity, HammersteinMuscle, SpasticReflex
 from sim.patient import JOINT_NAMES, ArmAnthropometrics, VirtualPatient
 from sim.plants.arm5 import (
@@ -55,8 +57,17 @@ from sim.plants.arm5 import (
     spring_support_fraction,
 )
 from sim.protocol import Exo3dFesProtocol
+from sim.runner import run_batch as run_plan
 from sim.safety import SafetyLimits, SafetySupervisor
-from sim.station import BodyPose, FloatArray, Station, Tick, TrialResult, body_poses_of, run_trial
+from sim.station import (
+    BaseStation,
+    BodyPose,
+    FloatArray,
+    Tick,
+    TrialPlan,
+    TrialResult,
+    body_poses_of,
+)
 from sim.stations.exo3d_loop import Exo3dClosedLoop, MuscleModel
 from sim.trajectories import ReachReference, reach_reference
 from sim.workspace import (
@@ -67,7 +78,7 @@ from sim.workspace import (
     tilt_from_axis,
 )
 
-__all__ = ["Exo3dFesStation", "run_batch", "run_trial"]
+__all__ = ["KIND", "UNASSISTED_TASKS", "Exo3dFesStation", "plan", "run_batch"]
 
 CONTROL_PERIOD_S = 0.025
 #: Peak stimulated torques, Nm (defaults; paper 003 gives no figure).
@@ -127,7 +138,30 @@ def _spread(rng: np.random.Generator, sd: float) -> float:
     return float(np.clip(1.0 + sd * rng.standard_normal(), 1.0 - 2.5 * sd, 1.0 + 2.5 * sd))
 
 
-class Exo3dFesStation(Station):
+def task_key(task: str, reach_fraction: float) -> str:
+    """The key of one of the patient's nine tasks: ``front_0.8``."""
+    return f"{task}_{float(reach_fraction):g}"
+
+
+def _trial(label: str, task: str, fraction: float, block: str) -> TrialPlan:
+    return TrialPlan(
+        label, block, task_key(task, fraction), {"task": task, "reach_fraction": float(fraction)}
+    )
+
+
+def plan(protocol: Exo3dFesProtocol, context: Mapping[str, Any] | None = None) -> list[TrialPlan]:
+    """The assisted trials on the trained task, with the unassisted tests around them if asked."""
+    trials = [
+        _trial("assisted", protocol.task, protocol.reach_fraction, "assisted")
+    ] * protocol.trials
+    if protocol.unassisted_tracking:
+        start = [_trial("unassisted", t, f, "start") for t, f in UNASSISTED_TASKS]
+        end = [_trial("unassisted", t, f, "end") for t, f in UNASSISTED_TASKS]
+        trials = start + trials + end
+    return trials
+
+
+class Exo3dFesStation(BaseStation):
     """The 3-D FES station: PD feedback with phase-lead or Newton-method ILC (paper 003).
 
     Parameters
@@ -158,7 +192,14 @@ class Exo3dFesStation(Station):
     error_unit = "rad"
     sample_schema = _build_schema()
 
-    def __init__(self, protocol: Exo3dFesProtocol, arm: ArmAnthropometrics, seed: int = 0) -> None:
+    def __init__(
+        self,
+        protocol: Exo3dFesProtocol,
+        arm: ArmAnthropometrics,
+        seed: int = 0,
+        *,
+        context: Mapping[str, Any] | None = None,  # nothing stored is used (yet)
+    ) -> None:
         if not seed >= 0:
             raise ValueError(f"seed must be >= 0, got {seed!r}")
         self.protocol = protocol
@@ -242,17 +283,15 @@ class Exo3dFesStation(Station):
         )
         self.reference = self.assisted_reference
         self._gravity_ref = self._assisted_gravity
-        self._n = self.reference.t.shape[0]
-        #: (label, task, reach fraction) of every trial of the session
-        self.schedule: list[tuple[str, str, float]] = [
-            ("assisted", protocol.task, protocol.reach_fraction)
-        ] * protocol.trials
-        if protocol.unassisted_tracking:
-            tests = [("unassisted", task, f) for task, f in UNASSISTED_TASKS]
-            self.schedule = tests + self.schedule + tests
-        self.supervisor = SafetySupervisor(
-            SafetyLimits(max_pulse_width_us=protocol.max_pulse_width_us)
+        super().__init__(
+            protocol=protocol,
+            supervisor=SafetySupervisor(
+                SafetyLimits(max_pulse_width_us=protocol.max_pulse_width_us)
+            ),
+            plan=plan(protocol),
         )
+        self.protocol: Exo3dFesProtocol = protocol
+        self._n = self.reference.t.shape[0]
         self._kp = np.array([protocol.feedback_kp, protocol.feedback_kp])
         self._kd = np.array([protocol.feedback_kd, protocol.feedback_kd])
         self.phase_lead = PhaseLead(
@@ -273,13 +312,9 @@ class Exo3dFesStation(Station):
         self._label = "assisted"
         self._v = self.reference.q.copy()
         self._trials_learned = 0
-        self._lock = threading.Lock()
         self._applied_pw = {"pw_deltoid_us": 0.0, "pw_triceps_us": 0.0}
         self._drive = np.zeros((self._n, 5))
-        self._i = 0
-        self._index = -1
-        self._active = False
-        self._tripped = False
+        self.pose_bodies = self._body_ids
         self._cols: dict[str, FloatArray] = {}
         self._last_score: float | None = None
         self._last_update_s = 0.0
@@ -331,15 +366,6 @@ class Exo3dFesStation(Station):
             )
             self._references[key] = (ref, self._residual_gravity(ref.q))
         return self._references[key]
-
-    @property
-    def planned_trials(self) -> int | None:
-        """All trials of the session when unassisted tracking is added, else ``None``."""
-        return len(self.schedule) if self.protocol.unassisted_tracking else None
-
-    def trial_label(self, index: int) -> str:
-        """``assisted`` or ``unassisted`` (no stimulation, no learning) for trial ``index``."""
-        return self.schedule[min(max(index, 0), len(self.schedule) - 1)][0]
 
     def _muscle_model(self, name: str) -> MuscleModel:
         p = self.identified[name]
@@ -410,7 +436,8 @@ class Exo3dFesStation(Station):
         return fit_deltoid_axis(np.array(points), deltoid_axis())
 
     # ---------------------------------------------------------------- trials
-    def begin_trial(self, index: int) -> None:
+    def _begin(self, plan: TrialPlan) -> None:
+        index = self._index
         self._home()
         rest = self.protocol.rest_s if index > 0 else 0.0
         self.deltoid.rest(rest)
@@ -419,31 +446,21 @@ class Exo3dFesStation(Station):
             reflex.reset()
         self.patient.begin_trial(index)
         set_voluntary_impedance(self.model, self.patient.stiffness, self.patient.damping)
-        self._label, task, fraction = self.schedule[min(max(index, 0), len(self.schedule) - 1)]
-        self.reference, self._gravity_ref = self._reference_for(task, fraction)
+        self._label = plan.label
+        self.reference, self._gravity_ref = self._reference_for(
+            str(plan.params["task"]), float(plan.params["reach_fraction"])
+        )
         ref = self.reference
         self._drive = np.array(
             [self.patient.drive(ref.q[i], ref.qd[i], self._gravity_ref[i]) for i in range(self._n)]
         )
         self._cols = {name: np.zeros(self._n) for name in self.sample_schema}
-        self._i = 0
-        self._index = int(index)
-        self._active = True
-        self._tripped = self.supervisor.latched
-
-    @property
-    def trial_finished(self) -> bool:
-        return self._active and self._i >= self._n
 
     @property
     def trial_duration_s(self) -> float:
         return float(self.reference.duration_s)
 
-    def tick(self) -> Tick:
-        if not self._active:
-            raise RuntimeError("tick() before begin_trial()")
-        if self._i >= self._n:
-            raise RuntimeError("trial already finished")
+    def _tick(self) -> Tick:
         i = self._i
         ref = self.reference
         t = float(ref.t[i])
@@ -512,15 +529,13 @@ class Exo3dFesStation(Station):
         self._i += 1
         err_b = float(ref.q[i, _B] - q_meas[_B])
         err_e = float(ref.q[i, _E] - q_meas[_E])
-        # the stimulated joints' errors ride along with the commands (the live plots)
-        tick_commands = dict(commands)
-        tick_commands.update(error_b_rad=err_b, error_e_rad=err_e)
         return Tick(
             t=t,
             phase=_PHASES[int(ref.phase[i])],
             error=float(np.hypot(err_b, err_e)),
-            commands=tick_commands,
+            commands=dict(commands),
             events=list(events),
+            telemetry={"error_b_rad": err_b, "error_e_rad": err_e},
         )
 
     def _learn(self, cols: dict[str, FloatArray], err: FloatArray) -> None:
@@ -551,10 +566,7 @@ class Exo3dFesStation(Station):
         self._last_update_s = time.perf_counter() - start
         self._last_update_cpu_s = time.process_time() - cpu_start
 
-    def end_trial(self) -> TrialResult:
-        if not self.trial_finished:
-            raise RuntimeError("end_trial() before the trial finished")
-        self._active = False
+    def _end(self, plan: TrialPlan) -> TrialResult:
         cols = {k: v.copy() for k, v in self._cols.items()}
         q_ref = np.stack([cols[f"q_ref_{j}"] for j in JOINT_NAMES], axis=1)
         q = np.stack([cols[f"q_{j}"] for j in JOINT_NAMES], axis=1)
@@ -594,45 +606,25 @@ class Exo3dFesStation(Station):
             metrics=metrics,
             samples=cols,
             duration_s=float(self._n * CONTROL_PERIOD_S),
-            label=self._label,
         )
 
-    def abort_trial(self) -> None:
-        self._active = False
-        self._i = 0
-        with self._lock:
-            self.data.ctrl[self._fes_ids] = 0.0
-            self._applied_pw = {k: 0.0 for k in self._applied_pw}
+    # ---------------------------------------------------------------- safety
+    def applied_commands(self) -> dict[str, float]:
+        ctrl = self.data.ctrl
+        return {
+            **{k: float(v) for k, v in self._applied_pw.items()},
+            "tau_fes_deltoid_nm": float(ctrl[self._fes_ids[0]]),
+            "tau_fes_triceps_nm": float(ctrl[self._fes_ids[1]]),
+        }
+
+    def _zero_commands(self) -> None:
+        self.data.ctrl[self._fes_ids] = 0.0
+        self._applied_pw = {k: 0.0 for k in self._applied_pw}
         self.deltoid.reset()
         self.triceps.reset()
 
-    # ---------------------------------------------------------------- safety
-    def estop(self) -> None:
-        with self._lock:
-            t = float(self._i * CONTROL_PERIOD_S)
-            self.supervisor.estop(t)
-            self.data.ctrl[self._fes_ids] = 0.0
-            self._applied_pw = {k: 0.0 for k in self._applied_pw}
-            self.deltoid.reset()
-            self.triceps.reset()
-            self._tripped = self._tripped or self._active
-
-    def reset_estop(self) -> None:
-        self.supervisor.reset()
-
-    @property
-    def estopped(self) -> bool:
-        return self.supervisor.latched
-
-    def commands_zeroed(self) -> bool:
-        with self._lock:
-            return bool(
-                np.all(self.data.ctrl[self._fes_ids] == 0.0)
-                and all(v == 0.0 for v in self._applied_pw.values())
-            )
-
     # ---------------------------------------------------------------- memory
-    def get_state(self) -> dict[str, FloatArray]:
+    def _get_memory(self) -> dict[str, FloatArray]:
         fatigue = [m.fatigue.fitness if m.fatigue else 1.0 for m in (self.deltoid, self.triceps)]
         return {
             "ilc_v": self._v.copy(),
@@ -640,12 +632,10 @@ class Exo3dFesStation(Station):
             "muscle_fitness": np.array(fatigue, dtype=np.float64),
         }
 
-    def set_state(self, state: dict[str, FloatArray]) -> None:
+    def _set_memory(self, state: dict[str, FloatArray]) -> None:
         v = np.asarray(state["ilc_v"], dtype=np.float64)
         if v.shape != self._v.shape:
             raise ValueError(f"ilc_v has shape {v.shape}, this protocol needs {self._v.shape}")
-        if not np.all(np.isfinite(v)):
-            raise ValueError("ilc_v must be finite")
         self._v = v.copy()
         learned = state.get("trials_learned")
         self._trials_learned = int(np.asarray(learned).ravel()[0]) if learned is not None else 0
@@ -656,9 +646,6 @@ class Exo3dFesStation(Station):
                     muscle.fatigue.fitness = float(mu)
 
     # ---------------------------------------------------------------- viewer
-    def body_poses(self) -> list[BodyPose]:
-        return body_poses_of(self.model, self.data, self._body_ids)
-
     def start_poses(self) -> list[BodyPose]:
         """Body poses of the start pose, for the patient's reset ghost (paper 003 Fig. 16)."""
         d = mujoco.MjData(self.model)
@@ -670,12 +657,11 @@ class Exo3dFesStation(Station):
         i = min(self._i, self._n - 1)
         return np.array(self.reference.hand[i], dtype=np.float64)
 
-    def pose_from_samples(self, samples: dict[str, FloatArray], i: int) -> list[BodyPose]:
-        """Poses from the stored ``q_*`` columns at sample ``i`` (forward kinematics only)."""
+    def _pose_at(self, data: Any, samples: Mapping[str, FloatArray], i: int) -> None:
+        """The stored ``q_*`` columns at sample ``i`` (forward kinematics only)."""
         for k, j in enumerate(JOINT_NAMES):
-            self.data.qpos[self._qidx[k]] = samples[f"q_{j}"][i]
-        mujoco.mj_kinematics(self.model, self.data)
-        return self.body_poses()
+            data.qpos[self._qidx[k]] = samples[f"q_{j}"][i]
+        mujoco.mj_kinematics(self.model, data)
 
     def hand_error_m(self) -> float:
         """Current distance from the hand centre to the reference sphere, m."""
@@ -691,6 +677,76 @@ class Exo3dFesStation(Station):
 def run_batch(
     protocol: Exo3dFesProtocol, arm: ArmAnthropometrics, seed: int = 0
 ) -> list[TrialResult]:
-    """Run every trial of ``protocol`` as fast as possible (no rest, no pacing)."""
-    station = Exo3dFesStation(protocol, arm, seed)
-    return [run_trial(station, k)[0] for k in range(protocol.trials)]
+    """Run the whole session plan as fast as possible (no rest, no pacing)."""
+    return run_plan(Exo3dFesStation(protocol, arm, seed))
+
+
+KIND = StationKind(
+    name="exo3d_fes",
+    title="3-D reaching with FES of anterior deltoid and triceps (paper 003, 3-D)",
+    protocol=Exo3dFesProtocol,
+    factory=Exo3dFesStation,
+    plan=plan,
+    error_unit=Exo3dFesStation.error_unit,
+    metrics=quantities(
+        (
+            "rms_error_b_rad",
+            "rad",
+            "RMS error, shoulder flexion (b)",
+            "paper 003 eq. (20): RMS of q*_b - q_b over every sample of the trial",
+        ),
+        (
+            "rms_error_e_rad",
+            "rad",
+            "RMS error, elbow (e)",
+            "paper 003 eq. (20): RMS of q*_e - q_e over every sample of the trial",
+        ),
+        ("hand_rms_error_m", "m", "RMS hand error", "RMS distance of hand and sphere"),
+        ("final_hand_error_m", "m", "Final hand error", "hand-to-sphere distance at the end"),
+        (
+            "score_percent",
+            "%",
+            "Score",
+            "the patient's score: mean over samples of 1 - distance / 5 cm, clipped to 0-1",
+        ),
+        (
+            "mean_pulse_width_deltoid_us",
+            "us",
+            "Mean pulse width, deltoid",
+            "over every sample",
+            "mean_pulse_width",
+        ),
+        (
+            "mean_pulse_width_triceps_us",
+            "us",
+            "Mean pulse width, triceps",
+            "over every sample",
+            "mean_pulse_width",
+        ),
+        (
+            "peak_pulse_width_us",
+            "us",
+            "Peak pulse width",
+            "largest of either muscle",
+            "peak_pulse_width",
+        ),
+        ("mean_fes_torque_b_nm", "Nm", "Mean FES torque, b", "stimulated torque on joint b"),
+        ("mean_fes_torque_e_nm", "Nm", "Mean FES torque, e", "stimulated torque on joint e"),
+        ("ilc_updated", "1", "ILC updated", "1 when the trial updated the ILC input"),
+        ("ilc_update_s", "s", "ILC update time", "wall time of the ILC update"),
+        ("ilc_update_cpu_s", "s", "ILC update CPU time", "CPU time of the ILC update"),
+    ),
+    commands=quantities(
+        ("pw_deltoid_us", "us", "Deltoid pulse width"),
+        ("pw_triceps_us", "us", "Triceps pulse width"),
+    ),
+    telemetry=quantities(
+        ("error_b_rad", "rad", "Error, shoulder flexion (b)"),
+        ("error_e_rad", "rad", "Error, elbow (e)"),
+    ),
+    samples=Exo3dFesStation.sample_schema,
+    unassisted_tasks={
+        task_key(t, f): f"{t.capitalize()}, {round(100 * f)} % reach" for t, f in UNASSISTED_TASKS
+    },
+    muscles=("deltoid", "triceps"),
+)

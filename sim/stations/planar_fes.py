@@ -26,8 +26,8 @@ identified LAD. With ``assist_as_needed`` the gain is scaled by the observed
 error and the feedforward fades towards the plain reference while the error
 is below target, so stimulation falls as the patient's own effort rises.
 
-Session plan (one :class:`TrialPlan` per trial, fixed at construction and kept
-in the controller state): ``identification`` (isometric staircase test, arm
+Session plan (one :class:`~sim.station.TrialPlan` per trial, fixed at
+construction and kept in the controller state): ``identification`` (isometric staircase test, arm
 locked at 90 deg elbow) when needed; ``unassisted`` tracking of the four
 standard tasks (no FES, no robot help); ``assisted`` trials in blocks over the
 therapist's tasks; ``unassisted`` again.
@@ -36,7 +36,7 @@ therapist's tasks; ``unassisted`` again.
 from __future__ import annotations
 
 import math
-import threading
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -47,6 +47,7 @@ from sim.control.linearizing import LinearizingController, closed_loop_model
 from sim.control.pd import PDController
 from sim.identify import fit_hammerstein, settling_time_s, staircase
 from sim.ilc import Adjoint, NormOptimal, PhaseLead
+from sim.kinds import StationKind, quantities
 from sim.muscle import ForceLengthVelocity, HammersteinMuscle, PassiveJoint
 from sim.patient import ArmAnthropometrics, PlanarPatient, RecoveryState
 from sim.plants.planar_arm import (
@@ -61,27 +62,19 @@ from sim.plants.planar_arm import (
     robot_links,
 )
 from sim.protocol import PlanarFesProtocol
+from sim.runner import run_batch as run_plan
 from sim.safety import SafetyLimits, SafetySupervisor
-from sim.station import (
-    BodyPose,
-    FloatArray,
-    SafetyEvent,
-    Station,
-    Tick,
-    TrialResult,
-    body_poses_of,
-    run_trial,
-)
+from sim.station import BaseStation, FloatArray, SafetyEvent, Tick, TrialPlan, TrialResult
 
 __all__ = [
+    "KIND",
     "NOMINAL_MUSCLE",
     "STANDARD_TASKS",
     "PlanarFesStation",
     "PlanarReference",
-    "TrialPlan",
+    "plan",
     "planar_reference",
     "run_batch",
-    "run_trial",
 ]
 
 CONTROL_PERIOD_S = 0.025
@@ -97,7 +90,7 @@ STANDARD_TASKS: tuple[tuple[int, str], ...] = (
 )
 IDENTIFICATION_S = 20.0
 LOCK_ELBOW_RAD = math.pi / 2
-#: Assumed model before any identification (MODELS.md defaults).
+#: Assumed model before any identification (defaults, docs/MODELS.md#muscle-model).
 NOMINAL_MUSCLE = {
     "peak_torque_nm": 6.0,
     "threshold_us": 40.0,
@@ -118,18 +111,25 @@ AAN_FADE = 0.2
 _PHASES = ("wait", "move", "hold")
 
 
-@dataclass(frozen=True)
-class TrialPlan:
-    """What one trial of the session is."""
+def task_key(angle_deg: int, speed: str) -> str:
+    """The key of a planar task (and of its ILC memory): ``a20_slow``."""
+    return f"a{int(angle_deg)}_{speed}"
 
-    label: str  # "identification" | "unassisted" | "assisted"
-    angle_deg: int = 20
-    speed: str = "slow"
-    block: str = "assisted"  # "identification" | "start" | "assisted" | "end"
 
-    @property
-    def task_key(self) -> str:
-        return f"a{self.angle_deg}_{self.speed}"
+def _trial(
+    label: str, angle_deg: int = 20, speed: str = "slow", block: str = "assisted"
+) -> TrialPlan:
+    return TrialPlan(
+        label, block, task_key(angle_deg, speed), {"angle_deg": int(angle_deg), "speed": speed}
+    )
+
+
+def _angle(plan: TrialPlan) -> int:
+    return int(plan.params["angle_deg"])
+
+
+def _speed(plan: TrialPlan) -> str:
+    return str(plan.params["speed"])
 
 
 @dataclass(frozen=True)
@@ -205,27 +205,37 @@ def _build_schema() -> dict[str, tuple[str, str]]:
     }
 
 
-def _plan(protocol: PlanarFesProtocol, identify: bool) -> list[TrialPlan]:
-    plan: list[TrialPlan] = []
-    if identify:
-        plan.append(TrialPlan("identification", block="identification"))
-    standard = [TrialPlan("unassisted", a, s, "start") for a, s in STANDARD_TASKS]
+def needs_identification(protocol: PlanarFesProtocol, context: Mapping[str, Any]) -> bool:
+    """Identify first: ``always``, or ``auto`` without a stored model recent enough."""
+    stored = context.get("muscle_model")
+    recent = (
+        stored is not None
+        and float(stored.get("age_days", math.inf)) <= protocol.identification_max_age_days
+    )
+    return protocol.identification == "always" or (protocol.identification == "auto" and not recent)
+
+
+def plan(protocol: PlanarFesProtocol, context: Mapping[str, Any] | None = None) -> list[TrialPlan]:
+    """Identification when needed, unassisted tests, the assisted blocks, the tests again."""
+    trials: list[TrialPlan] = []
+    if needs_identification(protocol, context or {}):
+        trials.append(_trial("identification", block="identification"))
     if protocol.unassisted_tracking:
-        plan.extend(standard)
+        trials.extend(_trial("unassisted", a, s, "start") for a, s in STANDARD_TASKS)
     n_tasks = len(protocol.tasks)
     for j in range(protocol.trials):
         task = protocol.tasks[j * n_tasks // protocol.trials]
-        plan.append(TrialPlan("assisted", task.angle_deg, task.speed, "assisted"))
+        trials.append(_trial("assisted", task.angle_deg, task.speed, "assisted"))
     if protocol.unassisted_tracking:
-        plan.extend(TrialPlan("unassisted", p.angle_deg, p.speed, "end") for p in standard)
-    return plan
+        trials.extend(_trial("unassisted", a, s, "end") for a, s in STANDARD_TASKS)
+    return trials
 
 
 _LABELS = ("identification", "unassisted", "assisted")
 _BLOCKS = ("identification", "start", "assisted", "end")
 
 
-class PlanarFesStation(Station):
+class PlanarFesStation(BaseStation):
     """The planar FES + robot station with linearizing, PD and ILC control (paper 003).
 
     Parameters
@@ -243,8 +253,6 @@ class PlanarFesStation(Station):
 
     Attributes
     ----------
-    planned_trials : int
-        Trials this session runs (see :class:`sim.station.Station`).
     identified_model : dict or None
         After an identification trial: ``{"muscle": "triceps", "params", "vaf_percent",
         "excitation", "n_samples", "trial_index"}`` for the application to store.
@@ -261,7 +269,7 @@ class PlanarFesStation(Station):
         arm: ArmAnthropometrics,
         seed: int = 0,
         *,
-        context: dict[str, Any] | None = None,
+        context: Mapping[str, Any] | None = None,
     ) -> None:
         if not seed >= 0:
             raise ValueError(f"seed must be >= 0, got {seed!r}")
@@ -291,35 +299,29 @@ class PlanarFesStation(Station):
             else RecoveryState(),
         )
         stored = context.get("muscle_model")
-        recent = (
-            stored is not None
-            and float(stored.get("age_days", math.inf)) <= protocol.identification_max_age_days
-        )
-        identify = protocol.identification == "always" or (
-            protocol.identification == "auto" and not recent
-        )
         params = dict(stored["params"]) if stored is not None else dict(NOMINAL_MUSCLE)
-        self.plan = _plan(protocol, identify)
-        self._identified_model: dict[str, Any] | None = None
-        self.supervisor = SafetySupervisor(
-            SafetyLimits(max_pulse_width_us=protocol.max_pulse_width_us, max_joint_speed_rad_s=6.0)
+        super().__init__(
+            protocol=protocol,
+            supervisor=SafetySupervisor(
+                SafetyLimits(
+                    max_pulse_width_us=protocol.max_pulse_width_us, max_joint_speed_rad_s=6.0
+                )
+            ),
+            plan=plan(protocol, context),
         )
+        self.protocol: PlanarFesProtocol = protocol
+        self._identified_model: dict[str, Any] | None = None
         self.pd = PDController(protocol.kp, protocol.kd)
         self._set_model(params)
         self._refs: dict[tuple[int, str], PlanarReference] = {}
         self._v: dict[str, FloatArray] = {}
         self._laws: dict[str, PhaseLead | Adjoint | NormOptimal] = {}
-        self._lock = threading.Lock()
         self._applied_pw = 0.0
         self._excitation = np.zeros(0)
         self._ref = self._reference(20, "slow")
         self._line_angle = math.pi / 2 + math.radians(20)
-        self._current = self.plan[0]
         self._n = self._ref.n
-        self._i = 0
-        self._index = -1
-        self._active = False
-        self._tripped = False
+        self.pose_bodies = self._body_ids
         self._buf = np.zeros((0, len(self.sample_schema)))
         self._trials_learned = 0
         self._last_trial_index = -1
@@ -327,10 +329,6 @@ class PlanarFesStation(Station):
         mujoco.mj_forward(self.model, self.data)
 
     # ----------------------------------------------------------------- setup
-    @property
-    def planned_trials(self) -> int:
-        return len(self.plan)
-
     @property
     def identified_model(self) -> dict[str, Any] | None:
         return self._identified_model
@@ -358,9 +356,7 @@ class PlanarFesStation(Station):
 
     def _reference(self, angle_deg: int, speed: str) -> PlanarReference:
         key = (angle_deg, speed)
-        if key not in getattr(self, "_refs", {}):
-            if not hasattr(self, "_refs"):
-                self._refs = {}
+        if key not in self._refs:
             self._refs[key] = planar_reference(self.kin, angle_deg, MOVEMENT_S[speed])
         return self._refs[key]
 
@@ -386,11 +382,8 @@ class PlanarFesStation(Station):
         self.model.actuator_biasprm[aid, 2] = -b
 
     # ---------------------------------------------------------------- trials
-    def begin_trial(self, index: int) -> None:
-        if not 0 <= index < len(self.plan):
-            raise ValueError(f"trial {index} is outside the plan of {len(self.plan)} trials")
-        plan = self.plan[index]
-        self._current = plan
+    def _begin(self, plan: TrialPlan) -> None:
+        index = self._index
         if self._last_trial_index >= 0 or index > 0:
             self.patient.triceps.rest(self.protocol.rest_s)
         self.patient.begin_trial(index)
@@ -405,55 +398,40 @@ class PlanarFesStation(Station):
             s0 = float(self._ref.shoulder[0])
             self.data.qpos[:] = [s0, LOCK_ELBOW_RAD]
         else:
-            self._ref = self._reference(plan.angle_deg, plan.speed)
+            self._ref = self._reference(_angle(plan), _speed(plan))
             self._n = self._ref.n
             d = self._ref.line[1] - self._ref.line[0]
             self._line_angle = math.atan2(float(d[1]), float(d[0]))
             self.data.qpos[:] = [self._ref.shoulder[0], self._ref.elbow[0]]
-            if plan.label == "assisted" and plan.task_key not in self._v:
-                self._v[plan.task_key] = self._ref.elbow.copy()
+            if plan.label == "assisted" and plan.task not in self._v:
+                self._v[plan.task] = self._ref.elbow.copy()
         self._set_robot_assist(plan.label == "assisted")
         self.data.ctrl[:] = 0.0
         self.data.ctrl[self._act["robot_shoulder"]] = self.data.qpos[0]
         mujoco.mj_forward(self.model, self.data)
-        self._place_robot()
+        self._place_robot(self.data)
         self._buf = np.zeros((self._n, len(self.sample_schema)))
-        self._i = 0
-        self._index = int(index)
-        self._active = True
-        self._tripped = self.supervisor.latched
 
     @property
     def _cols(self) -> dict[str, FloatArray]:
         """The trial's sample columns (views into the row buffer)."""
         return {name: self._buf[:, j] for j, name in enumerate(self.sample_schema)}
 
-    @property
-    def trial_finished(self) -> bool:
-        return self._active and self._i >= self._n
-
-    @property
-    def trial_duration_s(self) -> float:
-        return float(self._n * CONTROL_PERIOD_S)
-
-    def _place_robot(self) -> None:
-        hand = np.array(self.kin.hand_xy(float(self.data.qpos[0]), float(self.data.qpos[1])))
+    def _place_robot(self, data: Any) -> None:
+        """Put the robot's links (mocap bodies) where the hand in ``data`` holds them."""
+        hand = np.array(self.kin.hand_xy(float(data.qpos[0]), float(data.qpos[1])))
         base, joint = robot_links(hand)
         z = TABLE_HEIGHT_M + 0.08
         for mid, (p0, p1) in zip(self._mocap, ((base, joint), (joint, hand)), strict=True):
             yaw = math.atan2(p1[1] - p0[1], p1[0] - p0[0])
-            self.data.mocap_pos[mid] = [p0[0], p0[1], z]
-            self.data.mocap_quat[mid] = [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
+            data.mocap_pos[mid] = [p0[0], p0[1], z]
+            data.mocap_quat[mid] = [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
 
     def _filter(self, pw: float, t: float, speeds: FloatArray) -> tuple[float, list[SafetyEvent]]:
         commands, events = self.supervisor.filter({"pw_triceps_us": pw}, t=t, joint_speeds=speeds)
         return commands["pw_triceps_us"], events
 
-    def tick(self) -> Tick:
-        if not self._active:
-            raise RuntimeError("tick() before begin_trial()")
-        if self._i >= self._n:
-            raise RuntimeError("trial already finished")
+    def _tick(self) -> Tick:
         if self._current.label == "identification":
             return self._tick_isometric()
         i = self._i
@@ -467,7 +445,7 @@ class PlanarFesStation(Station):
         v = vd = float(ref.elbow[i])
         pw_wanted = 0.0
         if plan.label == "assisted":
-            v_arr = self._v[plan.task_key]
+            v_arr = self._v[plan.task]
             v = float(v_arr[i])
             vd = float((v_arr[i] - v_arr[i - 1]) / CONTROL_PERIOD_S) if i > 0 else 0.0
             flexion_demand = self.pd(v, vd, elbow, elbow_rate)
@@ -579,12 +557,8 @@ class PlanarFesStation(Station):
             t=t, phase="hold", error=0.0, commands={"pw_triceps_us": pw}, events=list(events)
         )
 
-    def end_trial(self) -> TrialResult:
-        if not self.trial_finished:
-            raise RuntimeError("end_trial() before the trial finished")
-        self._active = False
+    def _end(self, plan: TrialPlan) -> TrialResult:
         self._last_trial_index = self._index
-        plan = self._current
         cols = {k: v.copy() for k, v in self._cols.items()}
         if plan.label == "identification":
             return self._end_identification(cols)
@@ -624,8 +598,8 @@ class PlanarFesStation(Station):
             "voluntary_share": share,
             "mean_fes_torque_nm": float(np.mean(cols["tau_fes_nm"])),
             "end_fitness": float(cols["fitness"][-1]),
-            "task_angle_deg": float(plan.angle_deg),
-            "task_movement_s": MOVEMENT_S[plan.speed],
+            "task_angle_deg": float(_angle(plan)),
+            "task_movement_s": MOVEMENT_S[_speed(plan)],
             "unassisted_block": {"start": 0.0, "end": 1.0}.get(plan.block, -1.0),
             "ilc_gain_scale": gain_scale,
             "ilc_updated": 1.0 if learned else 0.0,
@@ -638,12 +612,11 @@ class PlanarFesStation(Station):
             metrics=metrics,
             samples=cols,
             duration_s=float(self._n * CONTROL_PERIOD_S),
-            label=plan.label,
         )
 
     def _learn(self, plan: TrialPlan, ref: PlanarReference, e_el: FloatArray, rms: float) -> float:
         """ILC update of ``v`` for this task; returns the gain scale used."""
-        key = plan.task_key
+        key = plan.task
         v = self._v[key]
         scale = 1.0
         if self.protocol.assist_as_needed:
@@ -684,44 +657,27 @@ class PlanarFesStation(Station):
             metrics=metrics,
             samples=cols,
             duration_s=float(self._n * CONTROL_PERIOD_S),
-            label="identification",
         )
 
-    def abort_trial(self) -> None:
-        self._active = False
-        self._i = 0
-        with self._lock:
-            self.data.ctrl[self._act["fes_triceps"]] = 0.0
-            self._applied_pw = 0.0
+    # ---------------------------------------------------------------- safety
+    def applied_commands(self) -> dict[str, float]:
+        return {
+            "pw_triceps_us": float(self._applied_pw),
+            "tau_fes_triceps_nm": float(self.data.ctrl[self._act["fes_triceps"]]),
+        }
+
+    def _zero_commands(self) -> None:
+        self.data.ctrl[self._act["fes_triceps"]] = 0.0
+        self._applied_pw = 0.0
         self.patient.triceps.reset()
 
-    # ---------------------------------------------------------------- safety
-    def estop(self) -> None:
-        with self._lock:
-            self.supervisor.estop(float(self._i * CONTROL_PERIOD_S))
-            self.data.ctrl[self._act["fes_triceps"]] = 0.0
-            self._applied_pw = 0.0
-            self.patient.triceps.reset()
-            self._tripped = self._tripped or self._active
-
-    def reset_estop(self) -> None:
-        self.supervisor.reset()
-
-    @property
-    def estopped(self) -> bool:
-        return self.supervisor.latched
-
-    def commands_zeroed(self) -> bool:
-        with self._lock:
-            return bool(self.data.ctrl[self._act["fes_triceps"]] == 0.0 and self._applied_pw == 0.0)
-
     # ---------------------------------------------------------------- memory
-    def get_state(self) -> dict[str, FloatArray]:
+    def _get_memory(self) -> dict[str, FloatArray]:
         state: dict[str, FloatArray] = {
             "plan_label": np.array([_LABELS.index(p.label) for p in self.plan], dtype=np.float64),
             "plan_block": np.array([_BLOCKS.index(p.block) for p in self.plan], dtype=np.float64),
-            "plan_angle": np.array([p.angle_deg for p in self.plan], dtype=np.float64),
-            "plan_fast": np.array([p.speed == "fast" for p in self.plan], dtype=np.float64),
+            "plan_angle": np.array([_angle(p) for p in self.plan], dtype=np.float64),
+            "plan_fast": np.array([_speed(p) == "fast" for p in self.plan], dtype=np.float64),
             "muscle_params": np.array([self.muscle_params[k] for k in NOMINAL_MUSCLE]),
             "recovery": np.array(
                 [
@@ -737,13 +693,13 @@ class PlanarFesStation(Station):
             state[f"ilc_v_{key}"] = v.copy()
         return state
 
-    def set_state(self, state: dict[str, FloatArray]) -> None:
+    def _set_memory(self, state: dict[str, FloatArray]) -> None:
         labels = np.asarray(state["plan_label"]).astype(int)
         blocks = np.asarray(state["plan_block"]).astype(int)
         angles = np.asarray(state["plan_angle"]).astype(int)
         fast = np.asarray(state["plan_fast"]).astype(bool)
         self.plan = [
-            TrialPlan(_LABELS[lab], int(a), "fast" if f else "slow", _BLOCKS[b])
+            _trial(_LABELS[lab], int(a), "fast" if f else "slow", _BLOCKS[b])
             for lab, b, a, f in zip(labels, blocks, angles, fast, strict=True)
         ]
         params = np.asarray(state["muscle_params"], dtype=np.float64)
@@ -764,11 +720,10 @@ class PlanarFesStation(Station):
         self._trials_learned = int(np.asarray(state.get("trials_learned", [0])).ravel()[0])
 
     # ---------------------------------------------------------------- viewer
-    def body_poses(self) -> list[BodyPose]:
-        mujoco.mj_kinematics(self.model, self.data)
-        self._place_robot()
-        mujoco.mj_kinematics(self.model, self.data)
-        return body_poses_of(self.model, self.data, self._body_ids)
+    def _pose_kinematics(self, data: Any) -> None:
+        mujoco.mj_kinematics(self.model, data)
+        self._place_robot(data)
+        mujoco.mj_kinematics(self.model, data)
 
     def reference_position(self) -> FloatArray:
         i = min(self._i, self._ref.n - 1)
@@ -777,14 +732,13 @@ class PlanarFesStation(Station):
             x, y = self.kin.hand_xy(float(self.data.qpos[0]), float(self.data.qpos[1]))
         return np.array([x, y, TABLE_HEIGHT_M], dtype=np.float64)
 
-    def pose_from_samples(self, samples: dict[str, FloatArray], i: int) -> list[BodyPose]:
-        """Poses from the stored ``shoulder`` and ``elbow`` columns at sample ``i`` (replays)."""
-        self.data.qpos[:] = [samples["shoulder"][i], samples["elbow"][i]]
-        return self.body_poses()
+    def _pose_at(self, data: Any, samples: Mapping[str, FloatArray], i: int) -> None:
+        """The stored ``shoulder`` and ``elbow`` columns at sample ``i``."""
+        data.qpos[:] = [samples["shoulder"][i], samples["elbow"][i]]
 
     def add_scene_items(self, scene: Any) -> None:
         """Draw the reference lines of every task of the session (``sim.viz`` hook)."""
-        for angle in sorted({p.angle_deg for p in self.plan}):
+        for angle in sorted({_angle(p) for p in self.plan}):
             line = self._reference(angle, "slow").line
             points = np.column_stack([line, np.full(2, TABLE_HEIGHT_M)]).astype(np.float32)
             scene.add_line_segments(
@@ -801,8 +755,90 @@ def run_batch(
     protocol: PlanarFesProtocol,
     arm: ArmAnthropometrics,
     seed: int = 0,
-    context: dict[str, Any] | None = None,
+    context: Mapping[str, Any] | None = None,
 ) -> list[TrialResult]:
     """Run the whole session plan as fast as possible (no pacing)."""
-    station = PlanarFesStation(protocol, arm, seed, context=context)
-    return [run_trial(station, k)[0] for k in range(station.planned_trials)]
+    return run_plan(PlanarFesStation(protocol, arm, seed, context=context))
+
+
+_FIT_UNITS = {
+    "peak_torque_nm": ("Nm", "peak torque"),
+    "threshold_us": ("us", "recruitment threshold"),
+    "saturation_us": ("us", "recruitment saturation"),
+    "natural_frequency_rad_s": ("rad/s", "activation natural frequency"),
+    "delay_s": ("s", "activation delay"),
+}
+
+KIND = StationKind(
+    name="planar_fes",
+    title="Planar reaching with FES of the triceps and ILC (paper 003, planar)",
+    protocol=PlanarFesProtocol,
+    factory=PlanarFesStation,
+    plan=plan,
+    error_unit=PlanarFesStation.error_unit,
+    metrics=quantities(
+        (
+            "rms_error_mm",
+            "mm",
+            "RMS error",
+            "RMS over every sample of the trial (wait and "
+            "movement) of the hand's distance from the target spot",
+        ),
+        ("rms_error_elbow_rad", "rad", "RMS error, elbow", "RMS of elbow reference - angle"),
+        (
+            "rms_error_shoulder_rad",
+            "rad",
+            "RMS error, shoulder",
+            "RMS of shoulder reference - angle",
+        ),
+        ("final_error_mm", "mm", "Final error", "hand-to-target distance at the last sample"),
+        (
+            "mean_pulse_width_us",
+            "us",
+            "Mean pulse width",
+            "triceps, over every sample",
+            "mean_pulse_width",
+        ),
+        (
+            "peak_pulse_width_us",
+            "us",
+            "Peak pulse width",
+            "triceps, largest applied",
+            "peak_pulse_width",
+        ),
+        ("saturated_share", "1", "Saturated share", "share of samples at the pulse-width limit"),
+        (
+            "voluntary_share",
+            "1",
+            "Voluntary share",
+            "patient's share of the extension torque "
+            "during the movement: voluntary / (voluntary + FES)",
+        ),
+        ("mean_fes_torque_nm", "Nm", "Mean FES torque", "stimulated triceps torque, mean"),
+        (
+            "end_fitness",
+            "1",
+            "Muscle fitness at the end",
+            "1 = fresh, falls with fatigue",
+            "fitness",
+        ),
+        ("task_angle_deg", "deg", "Task line angle", "inclination of the reference line"),
+        ("task_movement_s", "s", "Task movement time", "duration of the reaching movement"),
+        ("unassisted_block", "1", "Unassisted block", "0 start, 1 end, -1 not unassisted"),
+        ("ilc_gain_scale", "1", "ILC gain scale", "assist-as-needed scaling of the gain"),
+        ("ilc_updated", "1", "ILC updated", "1 when the trial updated the ILC memory"),
+        ("voluntary_capacity", "1", "Voluntary capacity", "virtual patient's capacity, 0-1"),
+        ("vaf_percent", "%", "Variance accounted for", "identification: the fit's VAF"),
+        *(
+            (f"fit_{name}", unit, f"Identified {what}", "identification: fitted parameter")
+            for name, (unit, what) in _FIT_UNITS.items()
+        ),
+    ),
+    commands=quantities(("pw_triceps_us", "us", "Triceps pulse width")),
+    telemetry=(),
+    samples=PlanarFesStation.sample_schema,
+    unassisted_tasks={
+        task_key(a, s): f"{a} deg line, {s} ({MOVEMENT_S[s]:g} s)" for a, s in STANDARD_TASKS
+    },
+    muscles=("triceps",),
+)

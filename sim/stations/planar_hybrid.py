@@ -23,13 +23,15 @@ the guided target has arrived and held for 0.5 s.
 from __future__ import annotations
 
 import math
-import threading
+from collections.abc import Mapping
+from typing import Any
 
 import mujoco
 import numpy as np
 from scipy.linalg import expm, solve_discrete_lyapunov
 
 from sim.control.hybrid import HybridController, HybridGains
+from sim.kinds import StationKind, quantities
 from sim.paths import PlanarPath, planar_path
 from sim.patient import ArmAnthropometrics
 from sim.plants.five_bar import (
@@ -43,10 +45,11 @@ from sim.plants.five_bar import (
     set_pose,
 )
 from sim.protocol import PlanarHybridProtocol
+from sim.runner import run_batch as run_plan
 from sim.safety import MotionLimits, SafetyLimits, SafetySupervisor, check_motion
-from sim.station import BodyPose, FloatArray, Station, Tick, TrialResult, body_poses_of, run_trial
+from sim.station import BaseStation, FloatArray, Tick, TrialPlan, TrialResult
 
-__all__ = ["MovementNoise", "PlanarHybridStation", "run_batch", "run_trial", "shoulder_position"]
+__all__ = ["KIND", "MovementNoise", "PlanarHybridStation", "plan", "run_batch", "shoulder_position"]
 
 CONTROL_PERIOD_S = 0.02
 #: The subject's hand, like the paths, lies in this box (robot plane, m).
@@ -64,8 +67,9 @@ SUBJECT_LATERAL_NOISE_N = 1.5
 SUBJECT_TANGENTIAL_NOISE_N = 0.8
 SUBJECT_NOISE_TIME_S = 0.15
 #: The muscles turn that drive into force through their activation dynamics, a
-#: critically damped double pole; cat muscle: 1.55-2.8 Hz (Baratta & Solomonow
-#: 1990, MODELS.md), the middle taken here. Human force has no step changes.
+#: critically damped double pole; cat muscle: 1.55-2.8 Hz (Baratta & Solomonow 1990,
+#: docs/MODELS.md#linear-activation-dynamics), the middle taken here. Human force has
+#: no step changes.
 SUBJECT_ACTIVATION_HZ = 2.2
 SUBJECT_SPEED_SD = 0.05
 #: Spasticity: stretch-reflex gain at spasticity 1 (Nm s/rad), threshold (rad/s), delay (s).
@@ -182,7 +186,22 @@ def _schema() -> dict[str, tuple[str, str]]:
     }
 
 
-class PlanarHybridStation(Station):
+def trial_label(protocol: PlanarHybridProtocol) -> str:
+    """What each trial is: ``robot_alone``, ``passive``, ``resisted``, ``assisted``, ``active``."""
+    if protocol.mode in ("robot_alone", "passive"):
+        return protocol.mode
+    return protocol.load_kind + "ed" if protocol.load_n else "active"
+
+
+def plan(
+    protocol: PlanarHybridProtocol, context: Mapping[str, Any] | None = None
+) -> list[TrialPlan]:
+    """Every trial runs the protocol's path in its mode."""
+    task = f"{protocol.trajectory}_{protocol.direction}"
+    return [TrialPlan(trial_label(protocol), "assisted", task)] * protocol.trials
+
+
+class PlanarHybridStation(BaseStation):
     """The five-bar station of paper 001 with its hybrid fuzzy controller or PI.
 
     Parameters
@@ -213,6 +232,7 @@ class PlanarHybridStation(Station):
         seed: int = 0,
         *,
         gains: HybridGains | None = None,
+        context: Mapping[str, Any] | None = None,  # nothing stored is used
     ) -> None:
         if not seed >= 0:
             raise ValueError(f"seed must be >= 0, got {seed!r}")
@@ -249,11 +269,15 @@ class PlanarHybridStation(Station):
             max_speed_m_s=protocol.max_speed_m_s,
             max_force_n=protocol.max_force_n,
         )
-        self.supervisor = SafetySupervisor(
-            SafetyLimits(max_joint_torque_nm=MAX_JOINT_TORQUE_NM, max_joint_speed_rad_s=5.0)
+        super().__init__(
+            protocol=protocol,
+            supervisor=SafetySupervisor(
+                SafetyLimits(max_joint_torque_nm=MAX_JOINT_TORQUE_NM, max_joint_speed_rad_s=5.0)
+            ),
+            plan=plan(protocol),
         )
+        self.protocol: PlanarHybridProtocol = protocol
         self._seeds = (int(seed), int(protocol.seed))
-        self._lock = threading.Lock()
         speed = protocol.speed_m_s
         self._guided_s = self.path.length / speed + GUIDE_RAMP_S
         if protocol.mode == "active":
@@ -261,18 +285,15 @@ class PlanarHybridStation(Station):
         else:
             self._max_s = self._guided_s + HOLD_S
         self._n_max = math.ceil(self._max_s / CONTROL_PERIOD_S) + 1
+        self._n = self._n_max
         self._cols: dict[str, FloatArray] = {}
-        self._i = 0
-        self._index = -1
-        self._active = False
         self._done = False
-        self._tripped = False
         self._target = self.path.start
         self._delay = max(1, round(SPASTIC_DELAY_S / CONTROL_PERIOD_S))
         set_pose(m, self.data, self.path.start, self.robot, self.shoulder, self._arm_or_none)
         self._rng = np.random.default_rng(0)
         self._noise = MovementNoise((SUBJECT_LATERAL_NOISE_N, SUBJECT_TANGENTIAL_NOISE_N))
-        self._replay: mujoco.MjData | None = None
+        self.pose_bodies = list(range(1, m.nbody))
         self.scene_items: list[object] = []
 
     @property
@@ -280,7 +301,8 @@ class PlanarHybridStation(Station):
         return self.arm if self.with_arm else None
 
     # ------------------------------------------------------------------ trials
-    def begin_trial(self, index: int) -> None:
+    def _begin(self, plan: TrialPlan) -> None:
+        index = self._index
         set_pose(
             self.model, self.data, self.path.start, self.robot, self.shoulder, self._arm_or_none
         )
@@ -297,16 +319,11 @@ class PlanarHybridStation(Station):
         self._noise.reset()
         self._arm_v_hist: list[tuple[float, float]] = [(0.0, 0.0)] * self._delay
         self._cols = {name: np.zeros(self._n_max) for name in self.sample_schema}
-        self._i = 0
-        self._index = int(index)
-        self._active = True
         self._done = False
-        self._tripped = self.supervisor.latched
         self._target = self.path.start
 
-    @property
-    def trial_finished(self) -> bool:
-        return self._active and (self._done or self._i >= self._n_max)
+    def _trial_over(self) -> bool:
+        return self._done or self._i >= self._n_max
 
     @property
     def trial_duration_s(self) -> float:
@@ -328,11 +345,7 @@ class PlanarHybridStation(Station):
             s, sd = length - 0.5 * v * tail * tail / ramp, v * tail / ramp
         return min(s, length), max(sd, 0.0)
 
-    def tick(self) -> Tick:
-        if not self._active:
-            raise RuntimeError("tick() before begin_trial()")
-        if self.trial_finished:
-            raise RuntimeError("trial already finished")
+    def _tick(self) -> Tick:
         i = self._i
         t = i * CONTROL_PERIOD_S
         d = self.data
@@ -419,8 +432,7 @@ class PlanarHybridStation(Station):
             self._done = out.index >= path.points.shape[0] - 3 and (not path.closed or t > 1.0)
         else:
             self._done = t >= self._guided_s + HOLD_S
-        tick_commands = dict(commands)
-        tick_commands.update(
+        telemetry = dict(
             force_t_n=out.force_t_n,
             force_n_n=out.force_n_n,
             force_desired_n=desired,
@@ -430,7 +442,14 @@ class PlanarHybridStation(Station):
             target_x_cm=100.0 * float(self._target[0]),
             target_y_cm=100.0 * float(self._target[1]),
         )
-        return Tick(t=t, phase="move", error=err_cm, commands=tick_commands, events=list(events))
+        return Tick(
+            t=t,
+            phase="move",
+            error=err_cm,
+            commands=dict(commands),
+            events=list(events),
+            telemetry=telemetry,
+        )
 
     def _drive_arm(self, index: int, v_t: float, noise: FloatArray) -> None:
         """Voluntary torque and spasticity of the subject's arm for this period."""
@@ -439,7 +458,8 @@ class PlanarHybridStation(Station):
         e = float(d.qpos[self._arm_q[1]])
         tau0 = tau1 = 0.0
         if self.protocol.spasticity > 0.0:
-            # velocity-dependent stretch reflex with a delay (MODELS.md, Feng & Mak)
+            # velocity-dependent stretch reflex with a delay (Feng & Mak 2002;
+            # docs/MODELS.md#spastic-reflex)
             hist = self._arm_v_hist
             delayed = hist.pop(0)
             hist.append((float(d.qvel[self._arm_v[0]]), float(d.qvel[self._arm_v[1]])))
@@ -471,10 +491,7 @@ class PlanarHybridStation(Station):
         d.ctrl[self._arm_ids[0]] = tau0
         d.ctrl[self._arm_ids[1]] = tau1
 
-    def end_trial(self) -> TrialResult:
-        if not self.trial_finished:
-            raise RuntimeError("end_trial() before the trial finished")
-        self._active = False
+    def _end(self, plan: TrialPlan) -> TrialResult:
         n = self._i
         cols = {k: v[:n].copy() for k, v in self._cols.items()}
         err = cols["path_error_cm"]
@@ -495,9 +512,6 @@ class PlanarHybridStation(Station):
                 metrics["max_tangential_force_error_n"] = float(np.max(f_err))
                 metrics["p95_tangential_force_error_n"] = float(np.percentile(f_err, 95))
                 metrics["mean_tangential_force_n"] = float(np.mean(cols["force_t_n"][late]))
-        label = {"robot_alone": "robot_alone", "passive": "passive"}.get(
-            self.protocol.mode, self.protocol.load_kind + "ed" if self.protocol.load_n else "active"
-        )
         return TrialResult(
             index=self._index,
             rms_error=rms,
@@ -505,60 +519,31 @@ class PlanarHybridStation(Station):
             metrics=metrics,
             samples=cols,
             duration_s=float(n * CONTROL_PERIOD_S),
-            label=label,
         )
 
-    def force_finish(self) -> None:
-        """End the trial in progress now (after a protective stop) so it can be scored."""
-        if self._active:
-            self._done = True
-
-    def abort_trial(self) -> None:
-        self._active = False
-        self._i = 0
+    def _after_abort(self) -> None:
         with self._lock:
-            self.data.ctrl[:] = 0.0
+            self.data.ctrl[:] = 0.0  # the subject's arm actuators too
 
     # ------------------------------------------------------------------ safety
-    def estop(self) -> None:
-        with self._lock:
-            self.supervisor.estop(float(self._i * CONTROL_PERIOD_S))
-            self.data.ctrl[self._motor_ids] = 0.0
-            self._tripped = self._tripped or self._active
+    def applied_commands(self) -> dict[str, float]:
+        ctrl = self.data.ctrl
+        return {
+            "tau1_nm": float(ctrl[self._motor_ids[0]]) * GEAR_RATIO,
+            "tau2_nm": float(ctrl[self._motor_ids[1]]) * GEAR_RATIO,
+        }
 
-    def reset_estop(self) -> None:
-        self.supervisor.reset()
-
-    @property
-    def estopped(self) -> bool:
-        return self.supervisor.latched
-
-    def commands_zeroed(self) -> bool:
-        with self._lock:
-            return bool(np.all(self.data.ctrl[self._motor_ids] == 0.0))
-
-    # ------------------------------------------------------------------ memory
-    def get_state(self) -> dict[str, FloatArray]:
-        return {}
-
-    def set_state(self, state: dict[str, FloatArray]) -> None:
-        """No learning memory: the hybrid controller starts every trial afresh."""
+    def _zero_commands(self) -> None:
+        self.data.ctrl[self._motor_ids] = 0.0
 
     # ------------------------------------------------------------------ viewer
-    def body_poses(self) -> list[BodyPose]:
-        return body_poses_of(self.model, self.data, range(1, self.model.nbody))
-
     def reference_position(self) -> FloatArray:
         return np.array([self._target[0], self._target[1], PLANE_Z], dtype=np.float64)
 
-    def pose_from_samples(self, samples: dict[str, FloatArray], i: int) -> list[BodyPose]:
-        """Body poses at stored sample ``i`` (replays): the closed pose at the stored end point."""
-        if self._replay is None:
-            self._replay = mujoco.MjData(self.model)
+    def _pose_at(self, data: Any, samples: Mapping[str, FloatArray], i: int) -> None:
+        """The closed pose at the stored end point ``x``, ``y``."""
         point = (float(samples["x"][i]), float(samples["y"][i]))
-        set_pose(self.model, self._replay, point, self.robot, self.shoulder, self._arm_or_none)
-        d = self._replay
-        return body_poses_of(self.model, d, range(1, self.model.nbody))
+        set_pose(self.model, data, point, self.robot, self.shoulder, self._arm_or_none)
 
     def end_point(self) -> FloatArray:
         """End point from the encoders, robot plane, m."""
@@ -566,14 +551,12 @@ class PlanarHybridStation(Station):
             float(self.data.qpos[self._q[0]]), float(self.data.qpos[self._q[1]]), self.robot
         )
 
-    def add_scene_items(self, scene: object) -> None:
+    def add_scene_items(self, scene: Any) -> None:
         """Draw the planned path as a polyline (hook called by ``sim.viz.SceneStreamer``)."""
         pts = self.path.points[:: max(1, self.path.points.shape[0] // 200)]
         xyz = np.column_stack([pts, np.full(pts.shape[0], PLANE_Z)])
         segments = np.stack([xyz[:-1], xyz[1:]], axis=1).astype(np.float32)
-        handle = scene.add_line_segments(  # type: ignore[attr-defined]
-            "/path", segments, (40, 90, 220), thickness=0.004
-        )
+        handle = scene.add_line_segments("/path", segments, (40, 90, 220), thickness=0.004)
         self.scene_items.append(handle)
 
 
@@ -581,5 +564,66 @@ def run_batch(
     protocol: PlanarHybridProtocol, arm: ArmAnthropometrics, seed: int = 0
 ) -> list[TrialResult]:
     """Run every trial of ``protocol`` as fast as possible."""
-    station = PlanarHybridStation(protocol, arm, seed)
-    return [run_trial(station, k)[0] for k in range(protocol.trials)]
+    return run_plan(PlanarHybridStation(protocol, arm, seed))
+
+
+KIND = StationKind(
+    name="planar_hybrid",
+    title="Planar paths on a five-bar robot, hybrid fuzzy position/force control (paper 001)",
+    protocol=PlanarHybridProtocol,
+    factory=PlanarHybridStation,
+    plan=plan,
+    error_unit=PlanarHybridStation.error_unit,
+    metrics=quantities(
+        (
+            "mean_path_error_cm",
+            "cm",
+            "Mean path error",
+            "mean over every control period of the end point's distance from the planned path",
+        ),
+        ("max_path_error_cm", "cm", "Largest path error", "largest distance from the path"),
+        ("mean_speed_cm_s", "cm/s", "Mean speed", "mean end-point speed over the trial"),
+        ("max_normal_force_n", "N", "Largest normal force", "largest force across the path"),
+        ("completed", "1", "Completed", "1 when the path was finished without a stop"),
+        ("progress_fraction", "1", "Progress", "share of the path's length reached"),
+        (
+            "mean_tangential_force_error_n",
+            "N",
+            "Mean tangential force error",
+            "active mode, after the first 0.5 s: mean |F_t - F_desired| (paper 001, Fig. 12)",
+        ),
+        (
+            "max_tangential_force_error_n",
+            "N",
+            "Largest tangential force error",
+            "active mode, after the first 0.5 s",
+        ),
+        (
+            "p95_tangential_force_error_n",
+            "N",
+            "Tangential force error, 95th percentile",
+            "active mode, after the first 0.5 s",
+        ),
+        (
+            "mean_tangential_force_n",
+            "N",
+            "Mean tangential force",
+            "active mode, after the first 0.5 s: the load the subject felt",
+        ),
+    ),
+    commands=quantities(
+        ("tau1_nm", "Nm", "Motor 1 torque"),
+        ("tau2_nm", "Nm", "Motor 2 torque"),
+    ),
+    telemetry=quantities(
+        ("force_t_n", "N", "Tangential force"),
+        ("force_n_n", "N", "Normal force"),
+        ("force_desired_n", "N", "Desired tangential force"),
+        ("speed_cm_s", "cm/s", "Speed"),
+        ("x_cm", "cm", "End point x"),
+        ("y_cm", "cm", "End point y"),
+        ("target_x_cm", "cm", "Target x"),
+        ("target_y_cm", "cm", "Target y"),
+    ),
+    samples=PlanarHybridStation.sample_schema,
+)

@@ -17,6 +17,7 @@ from tests.backend.clinic import Clinic, SiteData, bearer, fma_items, make_clini
 #: routes anyone logged in may call; their answers must not leak another site's data
 OPEN_TO_ALL = {
     ("GET", "/api/health"),
+    ("GET", "/api/ready"),
     ("GET", "/api/auth/me"),
     ("POST", "/api/auth/login"),
     ("POST", "/api/auth/logout"),
@@ -33,7 +34,7 @@ def clinic(app_client: TestClient) -> Clinic:
     return make_clinic(app_client)
 
 
-def _body(method: str, path: str, target: SiteData) -> dict[str, Any] | None:
+def valid_body(method: str, path: str, target: SiteData) -> dict[str, Any] | None:
     """A valid body for each writing route, so a refusal can only come from access rules."""
     correction = {
         "assessed_on": "2026-01-06",
@@ -73,7 +74,7 @@ def _body(method: str, path: str, target: SiteData) -> dict[str, Any] | None:
     return bodies.get((method, path), {})
 
 
-def _url(path: str, target: SiteData) -> str:
+def route_url(path: str, target: SiteData) -> str:
     values = {
         "patient_id": target.patient["id"],
         "session_id": target.session["id"],
@@ -100,7 +101,7 @@ def walk_routes(app: Any) -> list[tuple[Any, str]]:
     return out
 
 
-def _http_routes(client: TestClient) -> list[tuple[str, str]]:
+def http_routes(client: TestClient) -> list[tuple[str, str]]:
     out = []
     for route, path in walk_routes(client.app):
         if isinstance(route, APIRoute) and path.startswith(("/api", "/viser")):
@@ -114,7 +115,7 @@ def _leaks(text: str, other: SiteData) -> bool:
 
 
 def test_route_list_covers_every_domain(app_client: TestClient) -> None:
-    paths = {p for _, p in _http_routes(app_client)}
+    paths = {p for _, p in http_routes(app_client)}
     for needle in ("patients", "sessions", "assessments", "sites", "users", "audit", "viser"):
         assert any(needle in p for p in paths), needle
     assert len(paths) >= 20
@@ -126,11 +127,11 @@ def test_a_user_of_site_a_gets_404_for_every_object_of_site_b(
 ) -> None:
     who = getattr(clinic.a, role)
     checked = 0
-    for method, path in _http_routes(app_client):
+    for method, path in http_routes(app_client):
         if path == "/api/auth/logout":
             continue
-        url = _url(path, clinic.b)
-        r = app_client.request(method, url, json=_body(method, path, clinic.b), headers=who)
+        url = route_url(path, clinic.b)
+        r = app_client.request(method, url, json=valid_body(method, path, clinic.b), headers=who)
         checked += 1
         assert not _leaks(r.text, clinic.b), (method, path, r.text)
         if (method, path) in OPEN_TO_ALL:
@@ -169,11 +170,14 @@ def test_a_researcher_changes_nothing_anywhere(
 ) -> None:
     headers = clinic.a.researcher if who == "researcher_a" else clinic.researcher_ab
     for target in (clinic.a, clinic.b):
-        for method, path in _http_routes(app_client):
+        for method, path in http_routes(app_client):
             if method == "GET" or path in ("/api/auth/login", "/api/auth/logout"):
                 continue
             r = app_client.request(
-                method, _url(path, target), json=_body(method, path, target), headers=headers
+                method,
+                route_url(path, target),
+                json=valid_body(method, path, target),
+                headers=headers,
             )
             assert not 200 <= r.status_code < 300, (who, method, path, r.status_code)
     admin_view = app_client.get(f"/api/patients/{clinic.a.patient['id']}", headers=clinic.admin)
@@ -301,7 +305,7 @@ def test_another_users_token_opens_only_that_users_site(
 def test_unknown_fields_are_refused(
     app_client: TestClient, clinic: Clinic, method: str, path: str, extra: dict[str, Any]
 ) -> None:
-    url = _url(path, clinic.a)
+    url = route_url(path, clinic.a)
     r = app_client.request(method, url, json=extra, headers=clinic.a.therapist)
     assert r.status_code == 422, r.text
     patient = app_client.get(f"/api/patients/{clinic.a.patient['id']}", headers=clinic.admin).json()

@@ -111,10 +111,10 @@ def test_a_bad_item_is_a_422_naming_the_item_and_the_allowed_values(
     items[item] = value
     r = _post(app_client, clinic, instrument, items)
     assert r.status_code == 422, r.text
-    detail = r.json()["detail"]
-    assert any(item in str(e["loc"]) for e in detail), detail
+    errors = r.json()["errors"]
+    assert any(item in str(e["loc"]) for e in errors), errors
     if not isinstance(value, bool) and abs(value) < 100:
-        assert any(allowed in e["msg"] for e in detail), detail
+        assert any(allowed in e["msg"] for e in errors), errors
     listed = app_client.get(
         f"/api/patients/{clinic.a.patient['id']}/assessments", headers=clinic.a.therapist
     )
@@ -129,7 +129,7 @@ def test_missing_unknown_and_av_rule_items_are_named(
     items["Z.bogus"] = 1
     items["A.V.normal_reflex_activity"] = 2
     r = _post(app_client, clinic, "fmaue", items)
-    msgs = " ".join(e["msg"] for e in r.json()["detail"])
+    msgs = " ".join(e["msg"] for e in r.json()["errors"])
     assert r.status_code == 422
     assert "B.circumduction: required" in msgs and "Z.bogus" in msgs
     assert "A.V.normal_reflex_activity: scored only when A.IV is full" in msgs

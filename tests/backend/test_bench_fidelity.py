@@ -85,7 +85,7 @@ EXO3D_FES_METRICS = {
 
 
 def _check_format(metrics: dict[str, dict[str, object]], names: set[str]) -> None:
-    """ARCHITECTURE.md's format: a number and its unit (``sd``, ``paper`` where they apply)."""
+    """The benchmark format: a number and its unit (``sd``, ``paper`` where they apply)."""
     assert set(metrics) >= names
     for name, m in metrics.items():
         assert isinstance(m["value"], int | float), name

@@ -80,12 +80,13 @@ def test_planar_fes_session_identifies_tracks_and_stores_the_muscle_model(server
     row = tracking["data"][0]
     assert (row["session_id"], row["kind"], row["error_unit"]) == (first["id"], "planar_fes", "mm")
     unassisted = [t for t in trials if t["label"] == "unassisted"]
-    standard = {(20.0, 7.5), (20.0, 5.0), (40.0, 7.5), (40.0, 5.0)}
+    standard = {"a20_slow", "a20_fast", "a40_slow", "a40_fast"}
     for block, expected in (("start", unassisted[:4]), ("end", unassisted[4:])):
         got = row[block]
         assert [t["trial_index"] for t in got] == [t["index"] for t in expected]
         assert [t["rms_error"] for t in got] == [t["rms_error"] for t in expected]
-        assert {(t["angle_deg"], t["movement_s"]) for t in got} == standard
+        assert {t["task"] for t in got} == standard
+        assert "20 deg line, slow (7.5 s)" in {t["title"] for t in got}
         mean = sum(t["rms_error"] for t in expected) / 4
         assert row[f"{block}_mean"] == pytest.approx(mean) and mean > 0
 
@@ -112,4 +113,4 @@ def test_nonsense_planar_fes_protocols_get_a_422_naming_the_field(server: Server
             json={"patient_id": pid, "kind": "planar_fes", "pacing": "batch", "protocol": protocol},
         )
         assert r.status_code == 422, (protocol, r.text)
-        assert any(field in d["loc"] for d in r.json()["detail"]), r.json()
+        assert any(field in d["loc"] for d in r.json()["errors"]), r.json()

@@ -24,7 +24,7 @@ def clinic(app_client: TestClient) -> Clinic:
     return make_clinic(app_client)
 
 
-def _numeric_fields(client: TestClient, schema_name: str) -> list[str]:
+def numeric_fields(client: TestClient, schema_name: str) -> list[str]:
     schemas = client.get("/api/openapi.json").json()["components"]["schemas"]
     out = []
     for name, prop in schemas[schema_name]["properties"].items():
@@ -34,7 +34,9 @@ def _numeric_fields(client: TestClient, schema_name: str) -> list[str]:
     return out
 
 
-def _raw(client: TestClient, method: str, url: str, body: str, headers: dict[str, str]) -> Any:
+def raw_request(
+    client: TestClient, method: str, url: str, body: str, headers: dict[str, str]
+) -> Any:
     return client.request(
         method, url, content=body, headers={**headers, "content-type": "application/json"}
     )
@@ -61,9 +63,9 @@ def test_every_numeric_field_refuses_nan_infinity_huge_and_wrong_types(
     t = clinic.a.therapist
     pid = clinic.a.patient["id"]
     before = _count(app_client, clinic)
-    patient_fields = _numeric_fields(app_client, "PatientCreate")
+    patient_fields = numeric_fields(app_client, "PatientCreate")
     assert {"height_m", "mass_kg", "max_pulse_width_us", "hand_length_m"} <= set(patient_fields)
-    update_fields = _numeric_fields(app_client, "PatientUpdate")
+    update_fields = numeric_fields(app_client, "PatientUpdate")
     protocol = {p["kind"]: p for p in app_client.get("/api/protocols", headers=t).json()["data"]}[
         "exo3d_fes"
     ]
@@ -76,20 +78,20 @@ def test_every_numeric_field_refuses_nan_infinity_huge_and_wrong_types(
     for bad in BAD_NUMBERS:
         for field in patient_fields:
             body = f'{{"code": "H-1", "affected_side": "left", "{field}": {bad}}}'
-            r = _raw(app_client, "POST", "/api/patients", body, t)
+            r = raw_request(app_client, "POST", "/api/patients", body, t)
             assert r.status_code == 422, (field, bad, r.text)
             checked += 1
         for field in update_fields:
-            r = _raw(app_client, "PATCH", f"/api/patients/{pid}", f'{{"{field}": {bad}}}', t)
+            r = raw_request(app_client, "PATCH", f"/api/patients/{pid}", f'{{"{field}": {bad}}}', t)
             assert r.status_code == 422, (field, bad, r.text)
             checked += 1
         for field in protocol_fields:
             body = f'{{"patient_id": {pid}, "kind": "exo3d_fes", "protocol": {{"{field}": {bad}}}}}'
-            r = _raw(app_client, "POST", "/api/sessions", body, t)
+            r = raw_request(app_client, "POST", "/api/sessions", body, t)
             assert r.status_code == 422, (field, bad, r.text)
             checked += 1
         body = f'{{"patient_id": {bad}, "kind": "exo3d_fes"}}'
-        assert _raw(app_client, "POST", "/api/sessions", body, t).status_code == 422
+        assert raw_request(app_client, "POST", "/api/sessions", body, t).status_code == 422
         items = dict(fma_items(1))
         import json
 
@@ -98,7 +100,7 @@ def test_every_numeric_field_refuses_nan_infinity_huge_and_wrong_types(
             '{"instrument": "fmaue", "assessed_on": "2026-01-01", "assessor": "X", '
             f'"phase": "interim", "arm": "left", "items": {text}}}'
         )
-        r = _raw(app_client, "POST", f"/api/patients/{pid}/assessments", body, t)
+        r = raw_request(app_client, "POST", f"/api/patients/{pid}/assessments", body, t)
         assert r.status_code == 422, (bad, r.text)
         for q in ("limit", "offset"):
             r = app_client.get("/api/patients", params={q: bad}, headers=t)

@@ -72,7 +72,7 @@ def test_bad_patient_input_is_a_422_naming_the_field(
     body = {"code": "P-BAD", "affected_side": "left", field: value}
     r = admin.post("/api/patients", json=body)
     assert r.status_code == 422, r.text
-    assert field in str(r.json()["detail"])
+    assert any(field in e["loc"] for e in r.json()["errors"]), r.text
     assert admin.get("/api/patients").json()["count"] == 0
 
 
@@ -146,14 +146,15 @@ def test_bad_protocol_is_a_422_naming_the_field(
         "/api/sessions", json={"patient_id": p["id"], "kind": "exo3d_fes", "protocol": protocol}
     )
     assert r.status_code == 422
-    locs = [e["loc"] for e in r.json()["detail"]]
+    locs = [e["loc"] for e in r.json()["errors"]]
     assert any(loc[:2] == ["body", "protocol"] and field in loc for loc in locs), locs
 
 
 def test_unknown_kind_and_pacing_are_422(admin: TestClient) -> None:
     p = make_patient(admin)
     r = admin.post("/api/sessions", json={"patient_id": p["id"], "kind": "teleport"})
-    assert r.status_code == 422 and "teleport" in str(r.json()["detail"])
+    assert r.status_code == 422 and "teleport" in r.json()["errors"][0]["msg"]
+    assert r.json()["errors"][0]["loc"] == ["body", "kind"]
     r = admin.post(
         "/api/sessions", json={"patient_id": p["id"], "kind": "exo3d_fes", "pacing": "warp"}
     )
@@ -163,7 +164,7 @@ def test_unknown_kind_and_pacing_are_422(admin: TestClient) -> None:
 def test_control_commands_that_do_not_fit_a_queued_session(admin: TestClient) -> None:
     p = make_patient(admin)
     s = admin.post("/api/sessions", json={"patient_id": p["id"], "kind": "exo3d_fes"}).json()
-    for command in ("pause", "resume", "reset", "estop"):
+    for command in ("pause", "resume", "reset"):
         r = admin.post(f"/api/sessions/{s['id']}/control", json={"command": command})
         assert r.status_code == 409 and "queued" in r.json()["detail"], command
     r = admin.post(f"/api/sessions/{s['id']}/control", json={"command": "fly"})
@@ -171,6 +172,20 @@ def test_control_commands_that_do_not_fit_a_queued_session(admin: TestClient) ->
     r = admin.post(f"/api/sessions/{s['id']}/control", json={"command": "stop"})
     assert r.status_code == 200 and r.json()["status"] == "stopped"
     r = admin.post(f"/api/sessions/{s['id']}/control", json={"command": "resume"})
+    assert r.status_code == 409 and "ended" in r.json()["detail"]
+
+
+def test_an_estop_of_a_queued_session_is_never_refused_it_ends_the_session(
+    admin: TestClient,
+) -> None:
+    p = make_patient(admin)
+    s = admin.post("/api/sessions", json={"patient_id": p["id"], "kind": "exo3d_fes"}).json()
+    r = admin.post(f"/api/sessions/{s['id']}/control", json={"command": "estop"})
+    assert r.status_code == 200 and r.json()["status"] == "stopped"
+    events = admin.get(f"/api/sessions/{s['id']}/events").json()["data"]
+    assert [e["kind"] for e in events][-1] == "estop"
+    assert events[-1]["detail"] == "e-stop before the start"
+    r = admin.post(f"/api/sessions/{s['id']}/control", json={"command": "estop"})
     assert r.status_code == 409 and "ended" in r.json()["detail"]
 
 

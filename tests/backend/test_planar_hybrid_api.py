@@ -50,8 +50,8 @@ def test_bad_planar_hybrid_protocol_is_a_422_that_says_what_is_wrong(
     p = make_patient(admin)
     r = _create(admin, p["id"], protocol)
     assert r.status_code == 422, r.text  # type: ignore[attr-defined]
-    detail = r.json()["detail"]  # type: ignore[attr-defined]
-    assert any(field in err["loc"] and words in err["msg"] for err in detail), detail
+    errors = r.json()["errors"]  # type: ignore[attr-defined]
+    assert any(field in err["loc"] and words in err["msg"] for err in errors), errors
     assert admin.get(f"/api/patients/{p['id']}/sessions").json()["count"] == 0
 
 
@@ -63,7 +63,7 @@ def test_nan_load_is_a_422(admin: TestClient) -> None:
     )
     r = admin.post("/api/sessions", content=body, headers={"content-type": "application/json"})
     assert r.status_code == 422, r.text
-    assert "load_n" in str(r.json()["detail"]) or "NaN" in str(r.json()["detail"])
+    assert "load_n" in str(r.json()["errors"]) or "NaN" in str(r.json()["errors"])
 
 
 def test_protocol_catalog_lists_planar_hybrid_with_documented_defaults(admin: TestClient) -> None:

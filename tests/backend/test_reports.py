@@ -50,7 +50,8 @@ def _replay_session(db, patient_id: int) -> int:  # type: ignore[no-untyped-def]
     from sim import samples as codec
     from sim.patient import ArmAnthropometrics
     from sim.protocol import Exo3dFesProtocol
-    from sim.stations.exo3d_fes import Exo3dFesStation, run_trial
+    from sim.station import run_trial
+    from sim.stations.exo3d_fes import Exo3dFesStation
 
     protocol = Exo3dFesProtocol(trials=1, movement_s=2.0, padding_s=0.5)
     station = Exo3dFesStation(protocol, ArmAnthropometrics(0.31, 0.26), 0)
@@ -355,7 +356,7 @@ def test_csv_cells_that_would_run_as_formulas_are_escaped() -> None:
         assert escape_cell(bad).startswith("'")
     assert escape_cell("DEMO-01") == "DEMO-01"
     now = datetime.now(UTC)
-    trial = TrialRow(1, 0, "@evil", -0.5, "rad", {}, {"x_m": -1.0}, 1.0, now, now)
+    trial = TrialRow(1, 0, "@evil", "assisted", "", -0.5, "rad", {}, {"x_m": -1.0}, 1.0, now, now)
     summary = SessionSummary(1, 7, "=kind", "completed", {}, now, now, now, 1, "rad", [trial], [])
     text = trials_csv(patient_code="=HYPERLINK(1)", sessions=[summary])
     rows = list(csv.reader(io.StringIO(text)))

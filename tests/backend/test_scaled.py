@@ -75,8 +75,7 @@ def test_two_sessions_at_once_on_two_workers_both_complete(scaled: Server) -> No
     b = start_session(c, pid, "batch", trials=3, task="side")
     both = wait_for(
         lambda: (
-            all(session(c, s)["status"] not in ("queued", "running") for s in (a, b))
-            and [session(c, s) for s in (a, b)]
+            all(not session(c, s)["active"] for s in (a, b)) and [session(c, s) for s in (a, b)]
         ),
         timeout=240,
         what="both sessions finished",

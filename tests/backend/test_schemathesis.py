@@ -12,7 +12,11 @@ schemathesis = pytest.importorskip("schemathesis")
 hypothesis = pytest.importorskip("hypothesis")
 
 MAX_EXAMPLES = 10  # per operation: the whole run stays around a minute on 2 shared cores
-SKIP = {("POST", "/api/auth/logout")}  # would revoke the token the run uses
+SKIP = {
+    ("POST", "/api/auth/logout"),  # would revoke the token the run uses
+    # readiness: no worker runs here, so its 503 is its right answer (tests/backend/test_guard)
+    ("GET", "/api/ready"),
+}
 
 
 @pytest.fixture

@@ -20,7 +20,8 @@ def _replay_html() -> str:
     from sim import samples as codec
     from sim.patient import ArmAnthropometrics
     from sim.protocol import Exo3dFesProtocol
-    from sim.stations.exo3d_fes import Exo3dFesStation, run_trial
+    from sim.station import run_trial
+    from sim.stations.exo3d_fes import Exo3dFesStation
 
     protocol = Exo3dFesProtocol(trials=1, movement_s=4.0, padding_s=0.5)
     station = Exo3dFesStation(protocol, ArmAnthropometrics(), 0)

@@ -1,4 +1,8 @@
-"""Station exo3d_fes: learning over trials, e-stop, resume, samples, protocol."""
+"""Station exo3d_fes: learning over trials, resume, samples, protocol.
+
+The e-stop, pulse-width, state round-trip and declaration checks every kind shares
+are in ``test_station_conformance.py``.
+"""
 
 from __future__ import annotations
 
@@ -8,11 +12,12 @@ import numpy as np
 import pydantic
 import pytest
 
+from sim.kinds import get_kind, make_station
 from sim.patient import ArmAnthropometrics
 from sim.protocol import Exo3dFesProtocol
 from sim.samples import decode, encode
-from sim.stations import PROTOCOLS, make_station
-from sim.stations.exo3d_fes import Exo3dFesStation, run_batch, run_trial
+from sim.station import run_trial
+from sim.stations.exo3d_fes import Exo3dFesStation, run_batch
 
 
 def test_phase_lead_ilc_reduces_the_error_over_five_trials(
@@ -53,32 +58,6 @@ def test_samples_follow_the_schema_and_survive_encoding(
         assert np.isfinite(result.metrics[key])
 
 
-def test_estop_zeroes_stimulation_immediately_and_holds_until_reset(
-    short_protocol: Exo3dFesProtocol, arm: ArmAnthropometrics
-) -> None:
-    station = Exo3dFesStation(short_protocol, arm, 0)
-    station.begin_trial(0)
-    for _ in range(80):
-        tick = station.tick()
-    assert tick.commands["pw_deltoid_us"] > 0 or tick.commands["pw_triceps_us"] > 0
-    assert not station.commands_zeroed()
-    station.estop()
-    assert station.estopped
-    assert station.commands_zeroed()
-    causes = []
-    for _ in range(20):  # the arm settles with no stimulation
-        tick = station.tick()
-        causes += [e.cause for e in tick.events]
-        stimulation = {k: v for k, v in tick.commands.items() if k.startswith("pw_")}
-        assert stimulation == {"pw_deltoid_us": 0.0, "pw_triceps_us": 0.0}
-        assert station.commands_zeroed()
-    assert causes == ["estop"]
-    station.abort_trial()
-    station.reset_estop()
-    assert not station.estopped
-    assert station.commands_zeroed()  # reset never starts stimulation by itself
-
-
 def test_pulse_width_respects_the_patient_maximum(arm: ArmAnthropometrics) -> None:
     p = Exo3dFesProtocol(movement_s=4.0, padding_s=1.0, trials=2, max_pulse_width_us=90.0)
     results = run_batch(p, arm, seed=0)
@@ -117,10 +96,12 @@ def test_body_poses_and_reference_are_world_frame(
 
 
 def test_make_station_and_protocol_validation(arm: ArmAnthropometrics) -> None:
-    assert PROTOCOLS["exo3d_fes"] is Exo3dFesProtocol
+    assert get_kind("exo3d_fes").protocol is Exo3dFesProtocol
     station = make_station("exo3d_fes", Exo3dFesProtocol(), arm, 1)
     assert station.kind == "exo3d_fes" and station.error_unit == "rad"
-    with pytest.raises(ValueError):
+    # the kind registry (sim.kinds.get_kind) refuses an unknown kind with a KeyError
+    # naming the known ones (before the registry: a ValueError from make_station)
+    with pytest.raises(KeyError, match=r"unknown station kind 'nope'.*exo3d_fes"):
         make_station("nope", Exo3dFesProtocol(), arm, 1)
     for bad in (
         {"reach_fraction": float("nan")},
@@ -152,17 +133,35 @@ def test_unassisted_tracking_runs_four_tasks_before_and_after_without_stimulatio
 ) -> None:
     p = Exo3dFesProtocol(trials=1, movement_s=2.0, padding_s=0.5, unassisted_tracking=True)
     station = Exo3dFesStation(p, arm, 0)
-    assert station.planned_trials == p.planned_trials == 9
+    assert station.planned_trials == len(get_kind("exo3d_fes").planned(p)) == 9
     v_before = station.get_state()["ilc_v"]
-    labels = []
+    labels, blocks, tasks = [], [], []
     for k in range(9):
         result, _ = run_trial(station, k)
         labels.append(result.label)
+        blocks.append(result.block)
+        tasks.append(result.task)
         if result.label == "unassisted":
             assert result.metrics["peak_pulse_width_us"] == 0.0
             assert result.metrics["ilc_updated"] == 0.0
     assert labels == ["unassisted"] * 4 + ["assisted"] + ["unassisted"] * 4
+    assert blocks == ["start"] * 4 + ["assisted"] + ["end"] * 4
+    standard = ["front_0.8", "side_0.8", "between_0.8", "front_1"]
+    assert tasks == [*standard, "front_0.8", *standard]
     assert not np.array_equal(station.get_state()["ilc_v"], v_before)  # only the assisted learned
+
+
+def test_run_batch_runs_the_whole_plan_unassisted_tests_included(arm: ArmAnthropometrics) -> None:
+    # a deliberate change with the session plan: run_batch runs every planned trial, as a
+    # session does; before, it ran only the first protocol.trials of them (here: one
+    # unassisted test and no assisted trial)
+    p = Exo3dFesProtocol(trials=1, movement_s=2.0, padding_s=0.5, unassisted_tracking=True)
+    results = run_batch(p, arm, seed=0)
+    assert [r.index for r in results] == list(range(9))
+    assert [r.label for r in results] == ["unassisted"] * 4 + ["assisted"] + ["unassisted"] * 4
+    station = Exo3dFesStation(p, arm, 0)
+    one_by_one = [run_trial(station, k)[0].rms_error for k in range(9)]
+    assert [r.rms_error for r in results] == one_by_one
 
 
 def test_newton_algorithm_runs_and_reports_its_update_time(arm: ArmAnthropometrics) -> None:
@@ -179,7 +178,8 @@ def test_ticks_carry_each_stimulated_joints_error(
     station.begin_trial(0)
     ticks = [station.tick() for _ in range(80)]
     for tick in ticks:
-        b, e = tick.commands["error_b_rad"], tick.commands["error_e_rad"]
+        # the joint errors are live-panel telemetry; commands are what reaches the plant
+        b, e = tick.telemetry["error_b_rad"], tick.telemetry["error_e_rad"]
         assert tick.error == pytest.approx(float(np.hypot(b, e)))
-        assert {"pw_deltoid_us", "pw_triceps_us"} <= set(tick.commands)
-    assert max(abs(t.commands["error_b_rad"]) for t in ticks) > 0.0
+        assert set(tick.commands) == {"pw_deltoid_us", "pw_triceps_us"}
+    assert max(abs(t.telemetry["error_b_rad"]) for t in ticks) > 0.0

@@ -8,7 +8,8 @@ import pytest
 from sim.ilc_newton import NewtonILC
 from sim.patient import ArmAnthropometrics
 from sim.protocol import Exo3dFesProtocol
-from sim.stations.exo3d_fes import Exo3dFesStation, run_trial
+from sim.station import run_trial
+from sim.stations.exo3d_fes import Exo3dFesStation
 from sim.stations.exo3d_loop import N_STATES, Exo3dClosedLoop
 
 

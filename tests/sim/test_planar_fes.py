@@ -1,6 +1,10 @@
 """Station planar_fes: plan and labels, identification fits the true muscle, ILC lowers
-the error, e-stop zeroes stimulation, state round trip, and no input, disturbance or
-model error ever makes the applied pulse width exceed the patient's maximum."""
+the error, an e-stopped trial does not learn, state round trip, and no input, disturbance
+or model error ever makes the applied pulse width exceed the patient's maximum.
+
+The e-stop, pulse-width, state round-trip and declaration checks every kind shares
+are in ``test_station_conformance.py``.
+"""
 
 from __future__ import annotations
 
@@ -10,13 +14,14 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from sim.control.linearizing import LinearizingController
+from sim.kinds import get_kind, make_station
 from sim.muscle import HammersteinMuscle
 from sim.patient import ArmAnthropometrics, RecoveryState
 from sim.plants.planar_arm import PlanarArmKinematics
 from sim.protocol import PlanarFesProtocol
 from sim.safety import SafetyLimits, SafetySupervisor
-from sim.stations import make_station
-from sim.stations.planar_fes import PlanarFesStation, planar_reference, run_trial
+from sim.station import run_trial
+from sim.stations.planar_fes import PlanarFesStation, planar_reference
 
 ARM = ArmAnthropometrics()
 MODEL = {
@@ -78,18 +83,28 @@ def test_plan_identifies_only_without_a_recent_model_and_counts_trials() -> None
     protocol = PlanarFesProtocol(
         trials=4, tasks=[{"angle_deg": 20}, {"angle_deg": 40, "speed": "fast"}]
     )
+    kind = get_kind("planar_fes")
     fresh = make_station("planar_fes", protocol, ARM, 0)
-    labels = [p.label for p in fresh.plan]  # type: ignore[attr-defined]
+    labels = [p.label for p in fresh.plan]
     assert labels == ["identification"] + ["unassisted"] * 4 + ["assisted"] * 4 + ["unassisted"] * 4
-    assert fresh.planned_trials == 13 == protocol.planned_trials
-    known = make_station("planar_fes", protocol, ARM, 0, context={"muscle_model": MODEL})
+    blocks = [p.block for p in fresh.plan]
+    assert blocks == ["identification"] + ["start"] * 4 + ["assisted"] * 4 + ["end"] * 4
+    assert fresh.planned_trials == 13 == len(kind.planned(protocol))
+    assert fresh.plan == kind.planned(protocol)  # the API sizes a session with the kind's plan
+    context = {"muscle_model": MODEL}
+    known = make_station("planar_fes", protocol, ARM, 0, context=context)
     assert known.planned_trials == 12
+    assert known.plan == kind.planned(protocol, context)
     old = make_station(
         "planar_fes", protocol, ARM, 0, context={"muscle_model": {**MODEL, "age_days": 30.0}}
     )
     assert old.planned_trials == 13
-    tasks = [(p.angle_deg, p.speed) for p in known.plan if p.label == "assisted"]  # type: ignore[attr-defined]
+    assisted = [p for p in known.plan if p.label == "assisted"]
+    tasks = [(p.params["angle_deg"], p.params["speed"]) for p in assisted]
     assert tasks == [(20, "slow"), (20, "slow"), (40, "fast"), (40, "fast")]
+    assert [p.task for p in assisted] == ["a20_slow", "a20_slow", "a40_fast", "a40_fast"]
+    unassisted = [p.task for p in known.plan if p.label == "unassisted"]
+    assert unassisted == list(kind.unassisted_tasks) * 2
 
 
 def test_identification_trial_fits_the_true_muscle_and_is_exposed() -> None:
@@ -127,20 +142,23 @@ def test_assisted_ilc_lowers_the_error_and_unassisted_trials_have_no_fes() -> No
     assert station.recovery_state["trials"] == 13
 
 
-def test_estop_zeroes_stimulation_at_once_and_skips_learning() -> None:
+def test_an_estopped_trial_does_not_learn() -> None:
+    # that the e-stop zeroes stimulation at once and holds: test_station_conformance.py
     protocol = PlanarFesProtocol(trials=2, unassisted_tracking=False, identification="never")
     station = PlanarFesStation(protocol, ARM, seed=0, context={"muscle_model": MODEL})
     station.begin_trial(0)
     for _ in range(300):
         station.tick()
-    before = station.get_state()["ilc_v_a20_slow"].copy()
+    before = station.get_state()
     station.estop()
-    assert station.commands_zeroed() and station.estopped
     while not station.trial_finished:
-        assert station.tick().commands["pw_triceps_us"] == 0.0
+        station.tick()
     result = station.end_trial()
     assert result.metrics["ilc_updated"] == 0.0
-    np.testing.assert_array_equal(station.get_state()["ilc_v_a20_slow"], before)
+    after = station.get_state()
+    np.testing.assert_array_equal(after["ilc_v_a20_slow"], before["ilc_v_a20_slow"])
+    np.testing.assert_array_equal(after["trials_learned"], before["trials_learned"])
+    np.testing.assert_array_equal(after["recovery"], before["recovery"])  # no practice credited
 
 
 def test_state_round_trip_keeps_plan_model_and_ilc_memory() -> None:

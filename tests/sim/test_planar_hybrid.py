@@ -8,18 +8,18 @@ import numpy as np
 import pytest
 
 from sim.control.hybrid import HybridController, HybridGains
+from sim.kinds import make_station
 from sim.paths import planar_path
 from sim.patient import ArmAnthropometrics
 from sim.plants.five_bar import FiveBarParams, inverse_kinematics, jacobian
 from sim.protocol import PlanarHybridProtocol
 from sim.safety import MotionLimits, SafetySupervisor, check_motion
-from sim.stations import make_station
+from sim.station import run_trial
 from sim.stations.planar_hybrid import (
     CONTROL_PERIOD_S,
     SUBJECT_NOISE_TIME_S,
     MovementNoise,
     PlanarHybridStation,
-    run_trial,
 )
 
 
@@ -109,8 +109,10 @@ def test_tick_carries_torques_forces_and_speed(arm: ArmAnthropometrics) -> None:
     station = PlanarHybridStation(PlanarHybridProtocol(mode="robot_alone"), arm, 0)
     station.begin_trial(0)
     tick = station.tick()
-    for key in ("tau1_nm", "tau2_nm", "force_t_n", "force_n_n", "speed_cm_s", "x_cm", "y_cm"):
-        assert key in tick.commands
+    # commands are the motor torques applied; forces, speed and position are telemetry
+    assert set(tick.commands) == {"tau1_nm", "tau2_nm"}
+    for key in ("force_t_n", "force_n_n", "speed_cm_s", "x_cm", "y_cm"):
+        assert math.isfinite(tick.telemetry[key])
     assert math.isfinite(tick.error)
 
 
@@ -170,18 +172,6 @@ def test_station_protective_stop_on_a_pushed_off_hand_zeroes_motors(
     assert station.estopped and station.commands_zeroed()
     station.reset_estop()
     assert not station.estopped
-
-
-def test_estop_zeroes_the_motors_at_once_and_holds(arm: ArmAnthropometrics) -> None:
-    station = PlanarHybridStation(PlanarHybridProtocol(mode="active"), arm, 0)
-    station.begin_trial(0)
-    for _ in range(10):
-        station.tick()
-    station.estop()
-    assert station.commands_zeroed() and station.estopped
-    tick = station.tick()
-    assert tick.commands["tau1_nm"] == 0.0 and tick.commands["tau2_nm"] == 0.0
-    assert [e.cause for e in tick.events] == ["estop"]
 
 
 def test_supervisor_trip_latches_with_its_cause() -> None:

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
+from sim.kinds import kinds
 from sim.protocol import field_title
-from sim.stations import PROTOCOLS
 
 
 @pytest.mark.parametrize(
@@ -27,7 +27,7 @@ def test_field_title_names_the_unit(name: str, title: str) -> None:
 
 
 def test_every_protocol_schema_carries_the_generated_titles() -> None:
-    for kind, model in PROTOCOLS.items():
-        schema = model.model_json_schema()
+    for kind, declared in kinds().items():
+        schema = declared.protocol.model_json_schema()
         for name, prop in schema["properties"].items():
             assert prop["title"] == field_title(name), (kind, name)

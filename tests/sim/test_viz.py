@@ -41,7 +41,7 @@ def test_streamer_follows_body_poses_and_reference() -> None:
 
 
 def test_patient_view_shows_start_ghost_and_score_after_a_trial() -> None:
-    from sim.stations.exo3d_fes import run_trial
+    from sim.station import run_trial
 
     station = Exo3dFesStation(
         Exo3dFesProtocol(movement_s=2.0, padding_s=0.0), ArmAnthropometrics(), 0

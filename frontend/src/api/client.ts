@@ -11,6 +11,8 @@ export type PatientRead = Schemas["PatientRead"];
 export type PatientList = Schemas["PatientList"];
 export type PatientCreate = Schemas["PatientCreate"];
 export type SessionRead = Schemas["SessionRead"];
+/** The session after a control command, with the acknowledgement (e-stop read-back). */
+export type SessionControlRead = Schemas["SessionControlRead"];
 export type SessionList = Schemas["SessionList"];
 export type SessionCreate = Schemas["SessionCreate"];
 export type SessionStatus = SessionRead["status"];
@@ -66,48 +68,81 @@ const authMiddleware: Middleware = {
 export const client = createClient<paths>({ baseUrl: "", credentials: "same-origin" });
 client.use(authMiddleware);
 
-/** Error thrown by every API helper; `messages` are human-readable lines from `detail`. */
+/**
+ * Error thrown by every API helper. The API answers every 4xx/5xx with an RFC 9457
+ * problem document (`application/problem+json`: `type`, `title`, `status`, `detail`,
+ * and for a 422 `errors`, the invalid fields). `messages` are the human-readable lines:
+ * one per invalid field for a 422, else the `detail` string.
+ */
 export class ApiError extends Error {
   readonly status: number;
   readonly messages: string[];
   /** Field name -> messages, for 422 validation errors (last `loc` element). */
   readonly fieldErrors: Record<string, string[]>;
+  /** The problem `type` URI (absent when the body was not a problem document). */
+  readonly type: string | undefined;
+  /** The problem `title` (same for every problem of one `type`). */
+  readonly title: string | undefined;
 
   constructor(status: number, body: unknown) {
-    const { messages, fieldErrors } = parseDetail(status, body);
+    const { messages, fieldErrors, type, title } = parseProblem(status, body);
     super(messages.join("; "));
     this.name = "ApiError";
     this.status = status;
     this.messages = messages;
     this.fieldErrors = fieldErrors;
+    this.type = type;
+    this.title = title;
   }
 }
 
-function parseDetail(
-  status: number,
-  body: unknown,
+interface ParsedProblem {
+  messages: string[];
+  fieldErrors: Record<string, string[]>;
+  type?: string;
+  title?: string;
+}
+
+/** `loc: msg` lines and field -> messages of a 422's invalid fields. */
+function parseInvalidFields(
+  items: unknown[],
 ): { messages: string[]; fieldErrors: Record<string, string[]> } {
+  const messages: string[] = [];
   const fieldErrors: Record<string, string[]> = {};
-  const detail =
-    body !== null && typeof body === "object" && "detail" in body
-      ? (body as { detail: unknown }).detail
-      : undefined;
-  if (typeof detail === "string" && detail) return { messages: [detail], fieldErrors };
-  if (Array.isArray(detail)) {
-    const messages: string[] = [];
-    for (const item of detail) {
-      if (item === null || typeof item !== "object") continue;
-      const loc = Array.isArray((item as { loc?: unknown }).loc)
-        ? ((item as { loc: unknown[] }).loc.filter((p) => p !== "body") as (string | number)[])
-        : [];
-      const msg = String((item as { msg?: unknown }).msg ?? "invalid value");
-      const field = loc.length ? String(loc[loc.length - 1]) : "";
-      messages.push(field ? `${loc.join(".")}: ${msg}` : msg);
-      if (field) (fieldErrors[field] ??= []).push(msg);
-    }
-    if (messages.length) return { messages, fieldErrors };
+  for (const item of items) {
+    if (item === null || typeof item !== "object") continue;
+    const loc = Array.isArray((item as { loc?: unknown }).loc)
+      ? ((item as { loc: unknown[] }).loc.filter((p) => p !== "body") as (string | number)[])
+      : [];
+    const msg = String((item as { msg?: unknown }).msg ?? "invalid value");
+    const field = loc.length ? String(loc[loc.length - 1]) : "";
+    messages.push(field ? `${loc.join(".")}: ${msg}` : msg);
+    if (field) (fieldErrors[field] ??= []).push(msg);
   }
-  return { messages: [`Request failed (HTTP ${status})`], fieldErrors };
+  return { messages, fieldErrors };
+}
+
+function parseProblem(status: number, body: unknown): ParsedProblem {
+  const doc =
+    body !== null && typeof body === "object" ? (body as Record<string, unknown>) : undefined;
+  const rawType = doc?.type;
+  const rawTitle = doc?.title;
+  const type = typeof rawType === "string" ? rawType : undefined;
+  const title = typeof rawTitle === "string" ? rawTitle : undefined;
+  // A 422 names its invalid fields in `errors`; before problem documents the list was
+  // `detail` itself, which is still understood.
+  const errors = doc?.errors;
+  const detail = doc?.detail;
+  const fields = Array.isArray(errors) ? errors : Array.isArray(detail) ? detail : undefined;
+  if (fields) {
+    const parsed = parseInvalidFields(fields);
+    if (parsed.messages.length) return { ...parsed, type, title };
+  }
+  if (typeof detail === "string" && detail) {
+    return { messages: [detail], fieldErrors: {}, type, title };
+  }
+  if (title) return { messages: [title], fieldErrors: {}, type, title };
+  return { messages: [`Request failed (HTTP ${status})`], fieldErrors: {}, type, title };
 }
 
 interface FetchResult<T> {
@@ -188,7 +223,7 @@ export const api = {
       }),
     );
   },
-  async control(id: number, command: ControlCommand): Promise<SessionRead> {
+  async control(id: number, command: ControlCommand): Promise<SessionControlRead> {
     const body: ControlRequest = { command };
     return unwrap(
       await client.POST("/api/sessions/{session_id}/control", {

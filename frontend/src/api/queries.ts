@@ -17,14 +17,14 @@ import {
   type LoginRequest,
   type PatientCreate,
   type SessionCreate,
+  type SessionControlRead,
   type SessionRead,
-  type SessionStatus,
   type Schemas,
 } from "./client";
 
-export const ACTIVE_STATUSES: readonly SessionStatus[] = ["queued", "running", "paused", "estopped"];
-export const isActive = (status: SessionStatus | string | undefined): boolean =>
-  status !== undefined && (ACTIVE_STATUSES as readonly string[]).includes(status);
+/** Not over yet (queued, or held by a session process): the API says so on each session. */
+export const isActive = (session: Pick<SessionRead, "active"> | undefined): boolean =>
+  session?.active ?? false;
 
 const POLL_MS = 2000;
 
@@ -43,7 +43,7 @@ export const keys = {
 };
 
 function sessionIsActive(qc: QueryClient, id: number): boolean {
-  return isActive(qc.getQueryData<SessionRead>(keys.session(id))?.status);
+  return isActive(qc.getQueryData<SessionRead>(keys.session(id)));
 }
 
 // ---- auth -----------------------------------------------------------------
@@ -111,7 +111,7 @@ export function usePatientSessions(id: number) {
     queryFn: () => api.patientSessions(id),
     enabled: Number.isFinite(id),
     refetchInterval: (query) =>
-      query.state.data?.data.some((s) => isActive(s.status)) ? POLL_MS * 2 : false,
+      query.state.data?.data.some((s) => isActive(s)) ? POLL_MS * 2 : false,
   });
 }
 
@@ -147,7 +147,7 @@ export function useSession(id: number) {
     queryKey: keys.session(id),
     queryFn: () => api.getSession(id),
     enabled: Number.isFinite(id),
-    refetchInterval: (query) => (isActive(query.state.data?.status) ? POLL_MS : false),
+    refetchInterval: (query) => (isActive(query.state.data) ? POLL_MS : false),
   });
 }
 
@@ -210,7 +210,7 @@ export function useSessionEvents(id: number) {
 
 export function useControl(id: number) {
   const qc = useQueryClient();
-  return useMutation<SessionRead, ApiError, ControlCommand>({
+  return useMutation<SessionControlRead, ApiError, ControlCommand>({
     mutationFn: (command) => api.control(id, command),
     onSuccess: (session) => {
       qc.setQueryData(keys.session(id), session);
@@ -229,7 +229,10 @@ export interface LiveFrame {
   phase: string;
   t: number;
   error: number;
+  /** What the station applied to the plant (pulse widths, motor torques). */
   commands: Record<string, number>;
+  /** Everything else it measured (forces, joint errors, positions), as its kind declares. */
+  telemetry: Record<string, number>;
   status: string;
 }
 

@@ -5,7 +5,7 @@ import { ErrorMessages } from "./ErrorMessages";
 const FITS: Record<Exclude<ControlCommand, "estop">, readonly SessionStatus[]> = {
   pause: ["running"],
   resume: ["paused"],
-  stop: ["queued", "running", "paused", "estopped"],
+  stop: ["queued", "starting", "running", "paused", "estopped"],
   reset: ["estopped"],
 };
 

@@ -1,6 +1,9 @@
 import type { ApiError } from "../api/client";
 
-/** Lists the `detail` messages of a failed request. */
+/**
+ * Lists the messages of a failed request: a problem document's `detail`, or for a 422
+ * one line per invalid field of its `errors` (see `ApiError`).
+ */
 export function ErrorMessages({ error, testId }: { error: ApiError | null; testId?: string }) {
   if (!error) return null;
   return (
@@ -18,7 +21,7 @@ export function ErrorMessages({ error, testId }: { error: ApiError | null; testI
   );
 }
 
-/** Inline messages for one form field (from a 422 response). */
+/** Inline messages for one form field (from a 422 problem document's `errors`). */
 export function FieldError({ error, field }: { error: ApiError | null; field: string }) {
   const msgs = error?.fieldErrors[field];
   if (!msgs?.length) return null;

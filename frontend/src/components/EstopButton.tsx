@@ -26,8 +26,12 @@ export default function EstopButton({ sessionId }: { sessionId: number }) {
         </p>
       )}
       {estop.isSuccess && !estop.isError && (
-        <p role="status" className="estop-ok">
-          E-stop sent
+        <p role="status" className="estop-ok" data-testid="estop-ok">
+          {estop.data.ack.zeroed_at != null
+            ? "E-stop: every command read back zero"
+            : estop.data.ack.latched
+              ? "E-stop latched: the session will not move"
+              : "E-stop sent"}
         </p>
       )}
     </div>

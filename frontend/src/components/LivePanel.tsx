@@ -45,6 +45,7 @@ function Readout({ frame, unit, active }: { frame: LiveFrame | null; unit: strin
     return <p className="muted">{active ? "Waiting for live data…" : "The session is not running."}</p>;
   }
   const commands = Object.entries(frame.commands ?? {});
+  const telemetry = Object.entries(frame.telemetry ?? {});
   return (
     <div data-testid="live-readout">
       <dl className="facts compact">
@@ -72,6 +73,19 @@ function Readout({ frame, unit, active }: { frame: LiveFrame | null; unit: strin
           <caption>Commands</caption>
           <tbody>
             {commands.map(([k, v]) => (
+              <tr key={k}>
+                <th scope="row">{k}</th>
+                <td className="num">{fmtNum(v, 3)}</td>
+              </tr>
+            ))}
+          </tbody>
+        </table>
+      )}
+      {telemetry.length > 0 && (
+        <table className="table compact" data-testid="live-telemetry">
+          <caption>Measured</caption>
+          <tbody>
+            {telemetry.map(([k, v]) => (
               <tr key={k}>
                 <th scope="row">{k}</th>
                 <td className="num">{fmtNum(v, 3)}</td>

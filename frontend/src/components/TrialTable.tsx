@@ -1,8 +1,26 @@
 import { Link } from "react-router-dom";
 import type { TrialRead } from "../api/client";
+import { useProtocols } from "../api/queries";
 import { fmtNum } from "../format";
 
-export default function TrialTable({ trials, total }: { trials: TrialRead[]; total: number }) {
+/** The session's trials; metric headers are the labels and units the station kind declares. */
+export default function TrialTable({
+  trials,
+  total,
+  kind,
+}: {
+  trials: TrialRead[];
+  total: number;
+  kind?: string;
+}) {
+  const protocols = useProtocols();
+  const declared = new Map(
+    (protocols.data?.data.find((p) => p.kind === kind)?.metrics ?? []).map((m) => [m.name, m]),
+  );
+  const header = (name: string) => {
+    const m = declared.get(name);
+    return m ? (m.unit && m.unit !== "1" ? `${m.label}, ${m.unit}` : m.label) : name;
+  };
   const sorted = [...trials].sort((a, b) => a.index - b.index);
   const joints = [...new Set(sorted.flatMap((t) => Object.keys(t.joint_rms_error ?? {})))];
   const metrics = [...new Set(sorted.flatMap((t) => Object.keys(t.metrics ?? {})))];
@@ -30,8 +48,13 @@ export default function TrialTable({ trials, total }: { trials: TrialRead[]; tot
                   </th>
                 ))}
                 {metrics.map((m) => (
-                  <th scope="col" key={`m-${m}`} className="num metric">
-                    {m}
+                  <th
+                    scope="col"
+                    key={`m-${m}`}
+                    className="num metric"
+                    title={declared.get(m)?.meaning || m}
+                  >
+                    {header(m)}
                   </th>
                 ))}
               </tr>

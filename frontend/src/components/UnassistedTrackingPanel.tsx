@@ -1,5 +1,5 @@
 // Unassisted tracking (no FES, no robot help) at the start and end of every session of a
-// patient: the four standard tasks' RMS errors per block, and the start-of-session mean over
+// patient: its kind's standard tasks' RMS errors per block, and the start-of-session mean over
 // the sessions (the measure of paper 003, Fig. 13).
 import { Link } from "react-router-dom";
 import type { UnassistedSession } from "../api/client";
@@ -9,15 +9,13 @@ import LineChart from "./LineChart";
 
 type Task = UnassistedSession["start"][number];
 
-const taskKey = (t: Task) => `${t.angle_deg ?? "?"}/${t.movement_s ?? "?"}`;
+const taskKey = (t: Task) => t.task;
 
 function taskColumns(sessions: UnassistedSession[]): Task[] {
   const seen = new Map<string, Task>();
-  for (const s of sessions) for (const t of [...s.start, ...s.end]) seen.set(taskKey(t), t);
-  // by angle, then the slower task first
-  return [...seen.values()].sort(
-    (a, b) => (a.angle_deg ?? 0) - (b.angle_deg ?? 0) || (b.movement_s ?? 0) - (a.movement_s ?? 0),
-  );
+  // in the order the sessions ran them (each kind declares its tasks in order)
+  for (const s of sessions) for (const t of [...s.start, ...s.end]) if (!seen.has(taskKey(t))) seen.set(taskKey(t), t);
+  return [...seen.values()];
 }
 
 function BlockRow({
@@ -90,7 +88,7 @@ export default function UnassistedTrackingPanel({
             <th scope="col">Block</th>
             {columns.map((c) => (
               <th scope="col" key={taskKey(c)} className="num">
-                {fmtNum(c.angle_deg, 0)}°, {fmtNum(c.movement_s, 1)} s
+                {c.title}
               </th>
             ))}
             <th scope="col" className="num">

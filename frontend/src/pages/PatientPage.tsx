@@ -112,7 +112,7 @@ export default function PatientPage() {
       </section>
       <UnassistedTrackingPanel
         patientId={p.id}
-        sessionsActive={sessions.data?.data.some((s) => isActive(s.status)) ?? false}
+        sessionsActive={sessions.data?.data.some((s) => isActive(s)) ?? false}
       />
       {canWrite && !p.archived_at && <StartSessionForm patientId={p.id} />}
     </div>

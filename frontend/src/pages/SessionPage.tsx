@@ -23,7 +23,7 @@ function SessionBody({ id }: { id: number }) {
     );
   }
   const s = session.data;
-  const active = isActive(s.status);
+  const active = isActive(s);
   const trialRows = trials.data?.data ?? [];
   const pct = s.trials_total > 0 ? Math.round((100 * s.trials_done) / s.trials_total) : 0;
 
@@ -64,7 +64,7 @@ function SessionBody({ id }: { id: number }) {
         viewer={<ViewerFrame session={s} />}
         kind={s.kind}
       />
-      <TrialTable trials={trialRows} total={s.trials_total} />
+      <TrialTable trials={trialRows} total={s.trials_total} kind={s.kind} />
       <EventList events={events.data?.data ?? []} />
     </div>
   );

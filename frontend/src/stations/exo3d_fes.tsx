@@ -80,7 +80,7 @@ function TrialExtra({ samples }: { samples: TrialSamples }) {
 }
 
 function LiveExtra({ frames }: LiveExtraProps) {
-  const error = (k: string) => frames.map((f) => f.commands?.[`error_${k}_rad`] ?? Number.NaN);
+  const error = (k: string) => frames.map((f) => f.telemetry?.[`error_${k}_rad`] ?? Number.NaN);
   return (
     <div className="stack" data-testid="live-exo3d">
       <JointErrors t={frames.map((f) => f.t)} errors={{ b: error("b"), e: error("e") }} testPrefix="live-exo3d-error" />

@@ -78,7 +78,7 @@ function tangentialLabel(desired: number[]): string {
 }
 
 function fromFrames(frames: LiveFrame[]): Fig12Data {
-  const c = (k: string) => frames.map((f) => f.commands?.[k] ?? Number.NaN);
+  const c = (k: string) => frames.map((f) => f.telemetry?.[k] ?? f.commands?.[k] ?? Number.NaN);
   return {
     t: frames.map((f) => f.t),
     x: c("x_cm"),
