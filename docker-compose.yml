@@ -38,6 +38,8 @@ services:
   api:
     build: .
     command: ["rehab", "api", "--host", "0.0.0.0", "--port", "8000"]
+    stop_signal: SIGTERM
+    stop_grace_period: 10s
     environment:
       <<: *app-env
     ports:
@@ -61,9 +63,11 @@ services:
       # viser and the control endpoint bind inside the compose network only;
       # the API reaches them by this container's hostname.
       REHAB_VISER_BIND_HOST: 0.0.0.0
-    # Huey shuts down gracefully on SIGINT (finishes running tasks).
-    stop_signal: SIGINT
-    stop_grace_period: 60s
+    # SIGTERM: the worker protective-stops its sessions first (each commits what it has
+    # and ends `interrupted`, cause "server shutdown"; `resume` continues it), then the
+    # queue stops; it exits within a few seconds, well inside the grace period.
+    stop_signal: SIGTERM
+    stop_grace_period: 20s
     volumes:
       - workerdata:/data
     depends_on:

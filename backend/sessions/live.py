@@ -37,6 +37,7 @@ def _load(session_id: int) -> dict[str, Any] | None:
             "status": row.status,
             "trials_done": row.trials_done,
             "control_address": row.control_address,
+            "control_secret": row.control_secret,
         }
 
 
@@ -60,6 +61,7 @@ async def _pump(session_id: int, latest: dict[str, Any], fresh: asyncio.Event) -
                 session_id=session_id,
                 control_address=info["control_address"],
                 redis_url=settings.redis_url,
+                secret=info["control_secret"],
             ):
                 if frame.get("type") == "idle":
                     break

@@ -40,6 +40,8 @@ class RehabSession(Base):
     process_pid: Mapped[int | None] = mapped_column(default=None)
     viewer_address: Mapped[str | None] = mapped_column(String(200), default=None)
     control_address: Mapped[str | None] = mapped_column(String(200), default=None)
+    #: the session process's key for signed control messages (see backend.worker.bus)
+    control_secret: Mapped[str | None] = mapped_column(String(64), default=None)
     detail: Mapped[str | None] = mapped_column(Text, default=None)
     #: the status is written only by ``backend.sessions.lifecycle.transition``
     #: learning memory of the controllers after the last committed trial (npz bytes)

@@ -343,6 +343,8 @@ def control(
             control_address=row.control_address,
             redis_url=settings.redis_url,
             command=command,
+            secret=row.control_secret,
+            user_id=user_id,
         )
     except bus.BusError as exc:
         raise Unavailable(f"session process not reachable: {exc}") from exc

@@ -10,25 +10,94 @@ Two transports with one interface:
 
 Telemetry is latest-frame-wins: a reader that falls behind skips to the newest
 frame, so a slow browser never slows the simulation.
+
+Every message to a session process is authenticated: an HMAC-SHA256 over the
+operation, the session, the command, the user, a timestamp and a nonce, keyed with
+the session's own secret (``rehab_session.control_secret``, made by the session
+process when it starts). A message without a valid MAC, older than
+:data:`MAX_AGE_S` or replayed is refused, so no other local process can send
+``estop``, ``reset`` or ``resume``, or subscribe to the telemetry.
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
+import hashlib
+import hmac
 import json
 import secrets
 import socket
 import socketserver
 import threading
+import time
+from collections import OrderedDict
 from collections.abc import AsyncIterator, Callable
-from typing import Any
+from typing import Any, cast
 
 import redis
 import redis.asyncio as aioredis
 
 Ack = dict[str, Any]
-ControlHandler = Callable[[str], Ack]
+#: (command, the user who sent it) -> ack
+ControlHandler = Callable[[str, int | None], Ack]
+#: a signed message older (or newer) than this is refused, s
+MAX_AGE_S = 30.0
+
+
+def new_secret() -> str:
+    """A session's control secret (256 bits, hex)."""
+    return secrets.token_hex(32)
+
+
+def _mac(*parts: object, secret: str) -> str:
+    """HMAC-SHA256 of ``op|session|command|user|ts|nonce`` under the session's secret."""
+    text = "|".join(str(p) for p in parts)
+    return hmac.new(bytes.fromhex(secret), text.encode(), hashlib.sha256).hexdigest()
+
+
+def sign(
+    secret: str, *, op: str, session_id: int, command: str = "", user_id: int | None = None
+) -> dict[str, str]:
+    """The authentication fields of a message to session ``session_id``."""
+    user = "" if user_id is None else str(int(user_id))
+    ts, nonce = repr(time.time()), secrets.token_hex(8)
+    return {
+        "user": user,
+        "ts": ts,
+        "nonce": nonce,
+        "mac": _mac(op, session_id, command, user, ts, nonce, secret=secret),
+    }
+
+
+class _Verifier:
+    """Checks a message's MAC, its age and that its nonce was not seen before."""
+
+    def __init__(self, session_id: int, secret: str) -> None:
+        self.session_id, self.secret = session_id, secret
+        self._seen: OrderedDict[str, float] = OrderedDict()
+        self._lock = threading.Lock()
+
+    def check(self, op: str, command: str, fields: dict[str, Any]) -> tuple[bool, int | None]:
+        """(authentic, user id)."""
+        try:
+            user, ts, nonce, mac = (str(fields[k]) for k in ("user", "ts", "nonce", "mac"))
+            age = abs(time.time() - float(ts))
+        except (KeyError, ValueError, TypeError):
+            return False, None
+        want = _mac(op, self.session_id, command, user, ts, nonce, secret=self.secret)
+        if not hmac.compare_digest(want, mac) or age > MAX_AGE_S:
+            return False, None
+        with self._lock:
+            if nonce in self._seen:
+                return False, None
+            self._seen[nonce] = time.monotonic()
+            while len(self._seen) > 10000:
+                self._seen.popitem(last=False)
+        return True, int(user) if user else None
+
+
+REFUSED: Ack = {"ok": False, "error": "not authenticated: a signed command is required"}
 
 
 class BusError(RuntimeError):
@@ -49,8 +118,9 @@ def _telemetry_key(session_id: int) -> str:
 class SessionEndpoint:
     """The session process's end of the bus."""
 
-    def __init__(self, session_id: int, redis_url: str | None, host: str) -> None:
+    def __init__(self, session_id: int, redis_url: str | None, host: str, secret: str) -> None:
         self.session_id = session_id
+        self._verify = _Verifier(session_id, secret)
         self._redis_url = redis_url
         self._host = host
         self._latest: dict[str, Any] | None = None
@@ -81,15 +151,23 @@ class SessionEndpoint:
                     msg = json.loads(line)
                 except ValueError:
                     return
-                if msg.get("op") == "control":
+                if not isinstance(msg, dict):
+                    return
+                op, command = str(msg.get("op", "")), str(msg.get("command", ""))
+                ok, user = endpoint._verify.check(op, command, msg)
+                if not ok:
+                    self.wfile.write(json.dumps(REFUSED).encode() + b"\n")
+                    self.wfile.flush()
+                    return
+                if op == "control":
                     endpoint._begin_command()
                     try:
-                        ack = on_control(str(msg.get("command", "")))
+                        ack = on_control(command, user)
                         self.wfile.write(json.dumps(ack).encode() + b"\n")
                         self.wfile.flush()
                     finally:
                         endpoint._end_command()
-                elif msg.get("op") == "subscribe":
+                elif op == "subscribe":
                     endpoint._serve_subscriber(self.wfile)
 
         class Server(socketserver.ThreadingTCPServer):
@@ -152,11 +230,13 @@ class SessionEndpoint:
             for _stream, entries in streams:
                 for entry_id, fields in entries:
                     last = entry_id.decode() if isinstance(entry_id, bytes) else entry_id
-                    command = fields.get(b"command", b"").decode()
-                    reply_to = fields.get(b"reply_to", b"").decode()
+                    text = {k.decode(): v.decode() for k, v in fields.items()}
+                    command = text.get("command", "")
+                    reply_to = text.get("reply_to", "")
+                    ok, user = self._verify.check("control", command, text)
                     self._begin_command()
                     try:
-                        ack = on_control(command)
+                        ack = on_control(command, user) if ok else REFUSED
                         if reply_to:
                             pipe = self._redis.pipeline()
                             pipe.rpush(reply_to, json.dumps(ack))
@@ -220,16 +300,21 @@ def send_control(
     control_address: str | None,
     redis_url: str | None,
     command: str,
+    secret: str | None,
+    user_id: int | None = None,
     timeout_s: float = 5.0,
 ) -> Ack:
-    """Deliver a control command to a running session process and wait for its ack."""
+    """Deliver a signed control command to a running session process; wait for its ack."""
+    if not secret:
+        raise BusError("the session process has not published its control secret yet")
+    auth = sign(secret, op="control", session_id=session_id, command=command, user_id=user_id)
     if redis_url:
         client = redis.Redis.from_url(redis_url)
         try:
             reply_to = f"rehab:reply:{secrets.token_hex(8)}"
             client.xadd(
                 _control_key(session_id),
-                {"command": command, "reply_to": reply_to},
+                cast(Any, {"command": command, "reply_to": reply_to, **auth}),
                 maxlen=1000,
                 approximate=True,
             )
@@ -247,7 +332,8 @@ def send_control(
     try:
         with socket.create_connection((host, int(port)), timeout=timeout_s) as sock:
             sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-            sock.sendall(json.dumps({"op": "control", "command": command}).encode() + b"\n")
+            message = {"op": "control", "command": command, **auth}
+            sock.sendall(json.dumps(message).encode() + b"\n")
             data = sock.makefile("rb").readline(65536)
     except OSError as exc:
         raise BusError(f"session process unreachable: {exc}") from exc
@@ -257,7 +343,11 @@ def send_control(
 
 
 async def telemetry(
-    *, session_id: int, control_address: str | None, redis_url: str | None
+    *,
+    session_id: int,
+    control_address: str | None,
+    redis_url: str | None,
+    secret: str | None = None,
 ) -> AsyncIterator[dict[str, Any]]:
     """Yield the newest telemetry frames of a session until its process goes away."""
     if redis_url:
@@ -277,7 +367,7 @@ async def telemetry(
         finally:
             await client.aclose()
         return
-    if not control_address:
+    if not control_address or not secret:
         return
     host, _, port = control_address.rpartition(":")
     try:
@@ -285,7 +375,8 @@ async def telemetry(
     except OSError:
         return
     try:
-        writer.write(b'{"op": "subscribe"}\n')
+        subscribe = {"op": "subscribe", **sign(secret, op="subscribe", session_id=session_id)}
+        writer.write(json.dumps(subscribe).encode() + b"\n")
         await writer.drain()
         while True:
             line = await reader.readline()

@@ -40,6 +40,7 @@ from backend.sessions.models import RehabSession, SessionEvent, Trial
 from backend.sessions.schemas import Command
 from backend.worker import lease
 from backend.worker.bus import Ack, SessionEndpoint
+from backend.worker.bus import new_secret as bus_secret
 from backend.worker.timing import TickTiming
 from sim import samples as sample_codec
 from sim.kinds import get_kind
@@ -114,7 +115,10 @@ class SessionRun(SessionSink):
         self.station: BaseStation
         self.viewer: Any = None
         self.streamer: Any = None
-        self.endpoint = SessionEndpoint(session_id, settings.redis_url, settings.viser_bind_host)
+        self.secret = bus_secret()
+        self.endpoint = SessionEndpoint(
+            session_id, settings.redis_url, settings.viser_bind_host, self.secret
+        )
 
     # ------------------------------------------------------------------ setup / teardown
 
@@ -165,6 +169,7 @@ class SessionRun(SessionSink):
                     process_pid=os.getpid(),
                     viewer_address=viewer_address,
                     control_address=advertised,
+                    control_secret=self.secret,
                     error_unit=self.station.error_unit,
                 )
             )
@@ -233,8 +238,9 @@ class SessionRun(SessionSink):
 
     # ------------------------------------------------------------------ control
 
-    def on_control(self, command: str) -> Ack:
-        """Called from the bus thread for each command; returns the ack."""
+    def on_control(self, command: str, user_id: int | None = None) -> Ack:
+        """Called from the bus thread for each authenticated command; returns the ack."""
+        by = f" (user {user_id})" if user_id is not None else ""
         received_at = time.time()
         if command not in COMMANDS:
             return {"ok": False, "error": f"unknown command {command!r}", "status": self.state}
@@ -264,11 +270,12 @@ class SessionRun(SessionSink):
             self.state = "stopping" if command == "stop" else lifecycle.target(event)
         self.wake.set()
         if command == "estop":
-            self._record(event, "e-stop pressed: stimulation and motors zeroed")
+            self._record(event, f"e-stop pressed{by}: stimulation and motors zeroed")
         elif command == "stop":
+            self._event("stop", f"stop{by}")
             self.done.wait(10.0)
         else:
-            self._record(event, "")
+            self._record(event, f"{command}{by}")
         ack: Ack = {"ok": True, "status": self._public_state()}
         if read_back is not None:
             ack["commands"] = read_back

@@ -220,3 +220,62 @@ def test_an_estop_at_every_moment_of_the_start_is_honoured(serve: Server) -> Non
     assert ack["zeroed_at"] is not None and ack["latched"] is False
     assert float(r.headers["X-Commands-Zeroed-At"]) == ack["zeroed_at"]
     c.post(f"/api/sessions/{sid}/control", json={"command": "stop"})
+
+
+def _control_endpoint(srv: Server, sid: int) -> tuple[str, int, str]:
+    engine = _db(srv)
+    with engine.connect() as conn:
+        address, secret = conn.execute(
+            text("SELECT control_address, control_secret FROM rehab_session WHERE id = :i"),
+            {"i": sid},
+        ).one()
+    engine.dispose()
+    host, _, port = str(address).rpartition(":")
+    return host, int(port), str(secret)
+
+
+def _send(host: str, port: int, message: dict[str, Any]) -> dict[str, Any]:
+    import json
+    import socket
+
+    with socket.create_connection((host, port), timeout=5) as sock:
+        sock.sendall(json.dumps(message).encode() + b"\n")
+        return dict(json.loads(sock.makefile("rb").readline()))
+
+
+def test_the_control_endpoint_refuses_unsigned_forged_and_replayed_commands(
+    serve: Server,
+) -> None:
+    from backend.worker.bus import sign
+
+    c = serve.client()
+    sid = _session(c, _patient(c, "FS-AUTH"), **LIVE)
+    _running(c, sid)
+    host, port, secret = _control_endpoint(serve, sid)
+    for message in (
+        {"op": "control", "command": "estop"},  # no MAC
+        {
+            "op": "control",
+            "command": "estop",
+            **sign("00" * 32, op="control", session_id=sid, command="estop"),
+        },  # wrong key
+        {
+            "op": "control",
+            "command": "reset",
+            **sign(secret, op="control", session_id=sid, command="estop"),
+        },  # MAC of another
+        {"op": "subscribe"},
+    ):
+        ack = _send(host, port, message)
+        assert ack["ok"] is False and "not authenticated" in ack["error"], (message, ack)
+    assert _get(c, sid)["status"] == "running"
+    signed = {
+        "op": "control",
+        "command": "pause",
+        **sign(secret, op="control", session_id=sid, command="pause", user_id=1),
+    }
+    assert _send(host, port, signed)["ok"] is True
+    assert _send(host, port, signed)["ok"] is False  # the same message again: a replay
+    events = _events(c, sid)
+    assert any(e["kind"] == "pause" and "(user 1)" in e["detail"] for e in events)
+    c.post(f"/api/sessions/{sid}/control", json={"command": "stop"})

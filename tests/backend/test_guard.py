@@ -101,3 +101,19 @@ def test_readiness_names_what_is_missing(app_client: Any) -> None:
         beat(db=db, worker_id="w-1", sessions=0)
     r = app_client.get("/api/ready")
     assert r.status_code == 200 and r.json()["ready"] is True
+
+
+def test_the_estop_ack_says_zeroed_only_when_the_read_back_is_zero(app_client: Any) -> None:
+    run = _run(app_client)
+    run._record = lambda *_a, **_k: None  # type: ignore[method-assign]  (no session row here)
+    ack = run.on_control("estop", 7)
+    assert ack["ok"] is True and ack["zeroed_at"] >= ack["received_at"]
+    assert ack["commands"] and all(v == 0.0 for v in ack["commands"].values())
+
+    broken = _run(app_client)  # a station whose e-stop zeroes nothing: the ack must not lie
+    broken._record = lambda *_a, **_k: None  # type: ignore[method-assign]
+    broken.station.supervisor.estop = lambda *_a, **_k: None  # type: ignore[method-assign]
+    broken.station._zero_commands = lambda: None  # type: ignore[method-assign]
+    ack = broken.on_control("estop", 7)
+    assert "zeroed_at" not in ack
+    assert any(v != 0.0 for v in ack["commands"].values())

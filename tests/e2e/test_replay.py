@@ -125,7 +125,7 @@ def test_patient_page_downloads_the_progress_report_and_shows_unassisted_errors(
             row = page.get_by_test_id(f"unassisted-{sid}-{block}").inner_text()
             for task in tracking[block]:
                 assert f"{task['rms_error']:.1f}" in row
-        assert "40°, 7.5 s" in panel.inner_text()
+        assert "40 deg line, slow (7.5 s)" in panel.inner_text()  # the kind's task title
         panel.screenshot(path=str(tmp_path / "patient-unassisted.png"))
         # the assisted trial's angle plots: side by side, drawn at the page's text size
         trials = c.get(f"/api/sessions/{sid}/trials").json()["data"]

@@ -90,6 +90,14 @@ function TrialBody({ sessionId, index }: { sessionId: number; index: number }) {
             ))}
           </tbody>
         </table>
+        {trial.timing && (
+          <p className="muted" data-testid="trial-timing">
+            Control timing: tick lateness p50 {fmtNum(trial.timing.lateness_p50_ms, 1)} ms, p99{" "}
+            {fmtNum(trial.timing.lateness_p99_ms, 1)} ms, max {fmtNum(trial.timing.lateness_max_ms, 1)}{" "}
+            ms; {fmtNum(trial.timing.missed_deadlines, 0)} missed deadlines of{" "}
+            {fmtNum(trial.timing.ticks, 0)} ticks.
+          </p>
+        )}
       </section>
       {samples.isError && (
         <p role="alert" className="error">
