@@ -22,7 +22,7 @@ import threading
 import time
 import traceback
 from collections import Counter
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from multiprocessing.connection import Connection
 from multiprocessing.connection import wait as wait_for_connections
@@ -30,6 +30,7 @@ from typing import Any, cast, get_args
 
 import numpy as np
 from sqlalchemy import select, update
+from sqlalchemy.exc import OperationalError
 
 from backend.config import Settings, get_settings
 from backend.db import get_sessionmaker, utcnow
@@ -441,13 +442,17 @@ class SessionRun(SessionSink):
         self.trial_index = index
         self._started_at = utcnow()
         self._events: Counter[str] = Counter()
-        with self.db() as db:
-            db.execute(
-                update(RehabSession)
-                .where(RehabSession.id == self.session_id)
-                .values(current_trial=index)
-            )
-            db.commit()
+
+        def write() -> None:
+            with self.db() as db:
+                db.execute(
+                    update(RehabSession)
+                    .where(RehabSession.id == self.session_id)
+                    .values(current_trial=index)
+                )
+                db.commit()
+
+        self._retry(f"trial {index + 1} start", write)
         self._timing = TickTiming(self.station.control_period_s)
         self._last_frame = 0.0
 
@@ -561,9 +566,33 @@ class SessionRun(SessionSink):
         }
 
     def _event(self, kind: str, detail: str) -> None:
-        with self.db() as db:
-            db.add(SessionEvent(session_id=self.session_id, kind=kind, detail=detail))
-            db.commit()
+        def write() -> None:
+            with self.db() as db:
+                db.add(SessionEvent(session_id=self.session_id, kind=kind, detail=detail))
+                db.commit()
+
+        self._retry(f"event {kind}", write)
+
+    def _retry(self, what: str, write: Callable[[], None]) -> None:
+        """Run a database ``write``; while the database is down, retry it with back-off.
+
+        What is being written stays in memory meanwhile. The session goes on only while
+        its lease holds: when the lease would lapse, the guard stops it (rule 1) and
+        this gives up, so the trial is not committed and ``resume`` runs it again.
+        """
+        delay = 0.1
+        while True:
+            try:
+                write()
+                return
+            except OperationalError as exc:
+                if self._lost.is_set():
+                    raise
+                log.warning(
+                    "session %s: %s not written yet (%s); retrying", self.session_id, what, exc.orig
+                )
+                self.done.wait(delay)
+                delay = min(1.0, 2 * delay)
 
     def _commit_trial(
         self,
@@ -573,8 +602,27 @@ class SessionRun(SessionSink):
         events: Counter[str],
         timing: dict[str, float] | None,
     ) -> None:
+        ended_at = utcnow()
+        self._retry(
+            f"trial {result.index + 1}",
+            lambda: self._write_trial(result, started_at, ended_at, state_blob, events, timing),
+        )
+        self.trials_done = result.index + 1
+        self.endpoint.publish(
+            {"type": "status", "status": self._public_state(), "trials_done": self.trials_done}
+        )
+
+    def _write_trial(
+        self,
+        result: TrialResult,
+        started_at: Any,
+        ended_at: Any,
+        state_blob: bytes,
+        events: Counter[str],
+        timing: dict[str, float] | None,
+    ) -> None:
         with self.db() as db:
-            row = trial_row(self.session_id, self.station, result, started_at, utcnow())
+            row = trial_row(self.session_id, self.station, result, started_at, ended_at)
             row.timing = timing
             db.add(row)
             if timing is not None and timing["missed_deadlines"] > 0:
@@ -613,10 +661,6 @@ class SessionRun(SessionSink):
                 session_id=self.session_id,
             )
             db.commit()
-        self.trials_done = result.index + 1
-        self.endpoint.publish(
-            {"type": "status", "status": self._public_state(), "trials_done": self.trials_done}
-        )
 
     def _finish(self, outcome: str) -> None:
         if outcome == "lost" or self._lost.is_set():

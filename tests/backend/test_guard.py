@@ -117,3 +117,45 @@ def test_the_estop_ack_says_zeroed_only_when_the_read_back_is_zero(app_client: A
     ack = broken.on_control("estop", 7)
     assert "zeroed_at" not in ack
     assert any(v != 0.0 for v in ack["commands"].values())
+
+
+def test_a_trial_is_committed_once_after_the_database_comes_back(app_client: Any) -> None:
+    from collections import Counter
+    from contextlib import contextmanager
+
+    from sqlalchemy import select
+    from sqlalchemy.exc import OperationalError
+
+    from backend.db import get_sessionmaker, utcnow
+    from backend.sessions.models import Trial
+    from backend.worker.session_process import encode_state
+    from sim.station import run_trial
+    from tests.backend.clinic import make_clinic
+
+    sid = make_clinic(app_client).a.session["id"]
+    run = _run(app_client)
+    run.session_id, run.patient_id, run.kind = sid, 1, "planar_hybrid"
+    run.station.abort_trial()
+    result, _ = run_trial(run.station, 0)
+    real, down = run.db, {"calls": 3}
+
+    @contextmanager
+    def flaky() -> Any:
+        if down["calls"] > 0:  # the database is unreachable for three attempts
+            down["calls"] -= 1
+            raise OperationalError("SELECT 1", {}, Exception("connection refused"))
+        with real() as db:
+            yield db
+
+    run.db = flaky  # type: ignore[assignment]
+    blob = encode_state(run.station.get_state())
+    run._commit_trial(result, utcnow(), blob, Counter(), None)
+    assert down["calls"] == 0 and run.trials_done == 1
+    with get_sessionmaker()() as db:
+        rows = list(db.scalars(select(Trial).where(Trial.session_id == sid)))
+    assert [t.index for t in rows] == [0]  # once
+
+    down["calls"] = 10**6  # down for good: once the lease is lost, it gives up
+    run._lost.set()
+    with pytest.raises(OperationalError):
+        run._commit_trial(result, utcnow(), blob, Counter(), None)
