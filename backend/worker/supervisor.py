@@ -62,12 +62,17 @@ def shutdown_all(cause: str = "server shutdown") -> list[int]:
         proc.join(timeout=max(0.0, deadline - time.monotonic()))
         if proc.exitcode is None:
             log.warning("session %s: still alive after shutdown; terminating", sid)
-            proc.terminate()
-            proc.join(timeout=2.0)
-            if proc.exitcode is None:
-                proc.kill()
-                proc.join()
+            _end(proc, wait_s=2.0)
     return list(children)
+
+
+def _end(proc: BaseProcess, *, wait_s: float) -> None:
+    """SIGTERM, then SIGKILL if it is still there after ``wait_s``."""
+    proc.terminate()
+    proc.join(timeout=wait_s)
+    if proc.exitcode is None:
+        proc.kill()
+        proc.join()
 
 
 def supervise(session_id: int) -> None:
@@ -136,9 +141,5 @@ def _watch(proc: BaseProcess, *, session_id: int, worker_id: str, lease_s: float
                 lost_at = time.monotonic()
         elif time.monotonic() - lost_at > GRACE_S:
             log.warning("session %s: process still alive after losing its lease", session_id)
-            proc.terminate()
-            proc.join(timeout=10.0)
-            if proc.exitcode is None:
-                proc.kill()
-                proc.join()
+            _end(proc, wait_s=10.0)
             return

@@ -40,6 +40,24 @@ function appendFrame(trace: Trace, f: LiveFrame): Trace {
   return { trial: f.trial, xs, ys };
 }
 
+/** A frame's named numbers (what the station applied, or what it measured). */
+function Values({ caption, rows, testId }: { caption: string; rows: [string, number][]; testId: string }) {
+  if (rows.length === 0) return null;
+  return (
+    <table className="table compact" data-testid={testId}>
+      <caption>{caption}</caption>
+      <tbody>
+        {rows.map(([k, v]) => (
+          <tr key={k}>
+            <th scope="row">{k}</th>
+            <td className="num">{fmtNum(v, 3)}</td>
+          </tr>
+        ))}
+      </tbody>
+    </table>
+  );
+}
+
 function Readout({ frame, unit, active }: { frame: LiveFrame | null; unit: string; active: boolean }) {
   if (!frame) {
     return <p className="muted">{active ? "Waiting for live data…" : "The session is not running."}</p>;
@@ -68,32 +86,8 @@ function Readout({ frame, unit, active }: { frame: LiveFrame | null; unit: strin
           </dd>
         </div>
       </dl>
-      {commands.length > 0 && (
-        <table className="table compact" data-testid="live-commands">
-          <caption>Commands</caption>
-          <tbody>
-            {commands.map(([k, v]) => (
-              <tr key={k}>
-                <th scope="row">{k}</th>
-                <td className="num">{fmtNum(v, 3)}</td>
-              </tr>
-            ))}
-          </tbody>
-        </table>
-      )}
-      {telemetry.length > 0 && (
-        <table className="table compact" data-testid="live-telemetry">
-          <caption>Measured</caption>
-          <tbody>
-            {telemetry.map(([k, v]) => (
-              <tr key={k}>
-                <th scope="row">{k}</th>
-                <td className="num">{fmtNum(v, 3)}</td>
-              </tr>
-            ))}
-          </tbody>
-        </table>
-      )}
+      <Values caption="Commands" rows={commands} testId="live-commands" />
+      <Values caption="Measured" rows={telemetry} testId="live-telemetry" />
     </div>
   );
 }
