@@ -180,13 +180,20 @@ def test_an_estop_at_every_moment_of_the_start_is_honoured(serve: Server) -> Non
     c = serve.client()
     pid = _patient(c, "FS-START")
 
-    # queued: accepted, the session never begins
+    # at once after the start: queued (it ends stopped) or, when the idle worker claimed
+    # it first, starting (latched, it begins held); test_patients_sessions_api has the
+    # queued case with no worker at all. Either way it never moves.
     sid = _session(c, pid, **LIVE)
     r = c.post(f"/api/sessions/{sid}/control", json={"command": "estop"})
     assert r.status_code == 200, r.text
-    assert r.json()["status"] == "stopped" and r.json()["ack"]["latched"] is True
+    first = r.json()["status"]
+    assert first in ("stopped", "estopped"), r.json()
+    assert first == "estopped" or r.json()["ack"]["latched"] is True
     time.sleep(1.0)
-    assert _get(c, sid)["status"] == "stopped" and _get(c, sid)["trials_done"] == 0
+    s = _get(c, sid)
+    assert s["status"] == first and s["trials_done"] == 0, s
+    if first == "estopped":
+        c.post(f"/api/sessions/{sid}/control", json={"command": "stop"})
 
     # starting: latched in the row; the process comes up held, every command zeroed
     sid = _session(c, pid, **LIVE)
