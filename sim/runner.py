@@ -22,8 +22,8 @@ keeps the results in memory.
 from __future__ import annotations
 
 import contextlib
-from collections.abc import Iterator
-from typing import Final, Literal
+from contextlib import AbstractContextManager
+from typing import Any, Final, Literal
 
 from sim.safety import SafetyEvent
 from sim.station import BaseStation, Tick, TrialResult
@@ -40,6 +40,8 @@ __all__ = [
 ]
 
 SinkState = Literal["running", "paused", "held", "stopping"]
+#: one shared no-op guard: a batch run pays no context-manager setup per tick
+_NO_LOCK = contextlib.nullcontext()
 RUNNING: Final = "running"
 PAUSED: Final = "paused"
 HELD: Final = "held"
@@ -51,10 +53,9 @@ TrialOutcome = Literal["done", "aborted", "stopped"]
 class SessionSink:
     """What :func:`run_session` asks and tells while it runs a plan (defaults: a batch run)."""
 
-    @contextlib.contextmanager
-    def guard(self) -> Iterator[None]:
+    def guard(self) -> AbstractContextManager[Any]:
         """Held while the state is read and a tick runs (default: no lock)."""
-        yield
+        return _NO_LOCK
 
     def sink_state(self) -> SinkState:
         """The session's state now (read under :meth:`guard`)."""

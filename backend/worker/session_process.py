@@ -22,8 +22,7 @@ import threading
 import time
 import traceback
 from collections import Counter
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable
 from multiprocessing.connection import Connection
 from multiprocessing.connection import wait as wait_for_connections
 from typing import Any, cast, get_args
@@ -406,10 +405,8 @@ class SessionRun(SessionSink):
 
     # ------------------------------------------------------------------ the sink
 
-    @contextmanager
-    def guard(self) -> Iterator[None]:
-        with self.lock:
-            yield
+    def guard(self) -> threading.Lock:
+        return self.lock  # the lock itself: no generator per control tick
 
     def sink_state(self) -> SinkState:
         return _SINK_STATE[self.state]
