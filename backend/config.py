@@ -42,6 +42,10 @@ class Settings(BaseSettings):
         "default: the bind host, or this machine's hostname when binding to 0.0.0.0",
     )
     worker_id: str = Field(default_factory=lambda: f"{socket.gethostname()}-{os.getpid()}")
+    fhir_base: str = Field(
+        default="https://rehab-station.invalid/fhir",
+        description="base of the FHIR identifier systems and canonical URLs of this installation",
+    )
 
     @model_validator(mode="after")
     def _refuse_weak_secret_in_production(self) -> Settings:

@@ -196,12 +196,14 @@ def trial_samples_csv(
 @router.get(
     "/patients/{patient_id}/fhir",
     response_class=Response,
-    responses={200: {"content": {"application/fhir+json": {}}, "description": "FHIR R4 Bundle"}},
+    responses={
+        200: {"content": {"application/fhir+json": {}}, "description": "FHIR R4 transaction Bundle"}
+    },
 )
 def patient_fhir(
     patient: PatientDep, db: SessionDep, access: AccessDep, user: CurrentUser
 ) -> Response:
-    """The patient's record as a FHIR R4 Bundle (type collection)."""
+    """The patient's record as a FHIR R4 transaction Bundle (conditional creates)."""
     h = service.history(db=db, patient=patient, pseudonymised=access.pseudonymised)
     body = json.dumps(fhir.bundle(h), separators=(",", ":"))
     _audit(
