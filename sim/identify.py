@@ -33,10 +33,14 @@ from sim.muscle import MAX_PULSE_WIDTH_US, HammersteinMuscle
 __all__ = [
     "EXCITATIONS",
     "HammersteinFit",
+    "IdentificationError",
+    "IsometricRecording",
     "excitation",
     "filtered_noise",
     "fit_hammerstein",
+    "identification_error",
     "prms",
+    "record_isometric",
     "settling_time_s",
     "staircase",
     "triangular_ramp",
@@ -271,3 +275,98 @@ def fit_hammerstein(
         excitation=excitation_kind,
         n_samples=int(u.shape[0]),
     )
+
+
+@dataclass(frozen=True)
+class IsometricRecording:
+    """One muscle's isometric identification test: the applied pulse widths and the torque."""
+
+    muscle: str
+    pulse_width_us: FloatArray
+    torque_nm: FloatArray
+    dt: float
+    angle_rad: float
+
+    def as_dict(self) -> dict[str, object]:
+        return {
+            "muscle": self.muscle,
+            "pulse_width_us": [float(x) for x in self.pulse_width_us],
+            "torque_nm": [float(x) for x in self.torque_nm],
+            "dt": self.dt,
+            "angle_rad": self.angle_rad,
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, object]) -> IsometricRecording:
+        u = np.asarray(data["pulse_width_us"], dtype=np.float64)
+        y = np.asarray(data["torque_nm"], dtype=np.float64)
+        if u.shape != y.shape or u.ndim != 1:
+            raise ValueError("an isometric recording needs equal-length 1-D series")
+        return cls(
+            str(data["muscle"]),
+            u,
+            y,
+            float(data["dt"]),  # type: ignore[arg-type]
+            float(data["angle_rad"]),  # type: ignore[arg-type]
+        )
+
+
+def record_isometric(
+    muscle: HammersteinMuscle,
+    name: str,
+    pulse_width_us: npt.ArrayLike,
+    dt: float,
+    angle_rad: float,
+    *,
+    noise_nm: float,
+    rng: np.random.Generator,
+) -> IsometricRecording:
+    """Run an isometric test on a (true) muscle held at ``angle_rad``: torque with sensor noise.
+
+    The muscle is stepped as the plant steps it (its F_m at the locked angle,
+    its fatigue), so the recording is what a torque sensor would measure.
+    """
+    u = np.asarray(pulse_width_us, dtype=np.float64)
+    muscle.reset()
+    y = np.array([muscle.step(float(p), dt, angle_rad, 0.0) for p in u])
+    y = y + noise_nm * rng.standard_normal(y.shape[0])
+    muscle.reset()
+    return IsometricRecording(name, u, np.asarray(y, dtype=np.float64), float(dt), float(angle_rad))
+
+
+@dataclass(frozen=True)
+class IdentificationError:
+    """How far an identified muscle is from the hidden true one (simulation only)."""
+
+    #: RMS over 0..max pulse width of the steady torque curves' difference, % of true peak
+    irc_error_percent: float
+    #: relative error of the LAD natural frequency, %
+    lad_error_percent: float
+    #: identified minus true delay, ms
+    delay_error_ms: float
+
+    def as_dict(self) -> dict[str, float]:
+        return {
+            "irc_error_percent": self.irc_error_percent,
+            "lad_error_percent": self.lad_error_percent,
+            "delay_error_ms": self.delay_error_ms,
+        }
+
+
+def identification_error(
+    truth: HammersteinMuscle,
+    model: HammersteinMuscle,
+    max_us: float = MAX_PULSE_WIDTH_US,
+    *,
+    truth_scale: float = 1.0,
+) -> IdentificationError:
+    """Compare an identified model with the true muscle (IRC in torque, LAD, delay).
+
+    ``truth_scale`` multiplies the true torque curve (its F_m at the test angle
+    when the model's peak is the torque measured there).
+    """
+    grid = np.linspace(0.0, float(max_us), 121)
+    diff = truth_scale * truth.torque_curve(grid) - model.torque_curve(grid)
+    irc = 100.0 * float(np.sqrt(np.mean(diff**2))) / (truth_scale * truth.peak_torque_nm)
+    lad = 100.0 * abs(model.natural_frequency_rad_s / truth.natural_frequency_rad_s - 1.0)
+    return IdentificationError(irc, lad, 1000.0 * (model.delay_s - truth.delay_s))

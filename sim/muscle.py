@@ -39,6 +39,8 @@ __all__ = [
 FloatArray = npt.NDArray[np.float64]
 
 MAX_PULSE_WIDTH_US = 300.0
+#: Forms of the isometric recruitment curve (:class:`HammersteinMuscle`).
+RECRUITMENT_SHAPES: tuple[str, ...] = ("smoothstep", "logistic")
 #: Default LAD natural frequency, rad/s. Paper 003 quotes 2.7 rad/s for the
 #: Southampton upper-limb models; with it the 40 Hz PD loop through the muscle is
 #: too slow for 2-10 s reaches, so the default is the lower end of Baratta &
@@ -228,7 +230,12 @@ class HammersteinMuscle:
         x = \\operatorname{clip}\\left(\\frac{u - u_{th}}{u_{sat} - u_{th}}, 0, 1\\right),
 
     which is smooth at both ends and has the closed-form inverse
-    :math:`x = 1/2 - \\sin(\\arcsin(1 - 2w)/3)`. The LAD is
+    :math:`x = 1/2 - \\sin(\\arcsin(1 - 2w)/3)`. With ``recruitment_shape="logistic"``
+    the IRC is instead a logistic of steepness :math:`k` normalised to 0 at the
+    threshold and 1 at saturation,
+    :math:`w = (L(x) - L(0)) / (L(1) - L(0))`, :math:`L(x) = 1 / (1 + e^{-k (x - 1/2)})`:
+    the form of the virtual patients' true muscles (:mod:`sim.population`),
+    which the identification (a smoothstep fit) never matches exactly. The LAD is
     :math:`\\omega_n^2 / (s + \\omega_n)^2` (paper 003) driven by
     :math:`w(t - T_d)`; it is integrated exactly for piecewise-constant input
     (matrix exponential), and :meth:`step` returns the torque averaged over the
@@ -248,6 +255,10 @@ class HammersteinMuscle:
         :math:`F_m` of eq. (5), applied when :meth:`step` gets the joint state.
     fatigue : FatigueModel, optional
         Fitness that falls under stimulation and recovers in rest.
+    recruitment_shape : {"smoothstep", "logistic"}
+        Form of the IRC (the controllers' models are smoothstep).
+    steepness : float
+        Logistic steepness :math:`k` (``recruitment_shape="logistic"`` only).
     """
 
     def __init__(
@@ -260,7 +271,18 @@ class HammersteinMuscle:
         delay_s: float = 0.02,
         force_length_velocity: ForceLengthVelocity | None = None,
         fatigue: FatigueModel | None = None,
+        recruitment_shape: str = "smoothstep",
+        steepness: float = 8.0,
     ) -> None:
+        if recruitment_shape not in RECRUITMENT_SHAPES:
+            raise ValueError(f"recruitment_shape must be one of {RECRUITMENT_SHAPES}")
+        if not steepness > 0:
+            raise ValueError(f"steepness must be > 0, got {steepness!r}")
+        self.recruitment_shape = recruitment_shape
+        self.steepness = float(steepness)
+        k = self.steepness
+        self._l0 = 1.0 / (1.0 + math.exp(0.5 * k))
+        self._l1 = 1.0 / (1.0 + math.exp(-0.5 * k))
         if not peak_torque_nm > 0:
             raise ValueError(f"peak_torque_nm must be > 0, got {peak_torque_nm!r}")
         if not 0 <= threshold_us < saturation_us <= MAX_PULSE_WIDTH_US:
@@ -298,12 +320,18 @@ class HammersteinMuscle:
     def _recruitment_scalar(self, u: float) -> float:
         x = (u - self.threshold_us) / (self.saturation_us - self.threshold_us)
         x = 0.0 if x < 0.0 else (1.0 if x > 1.0 else x)
+        if self.recruitment_shape == "logistic":
+            lx = 1.0 / (1.0 + math.exp(-self.steepness * (x - 0.5)))
+            return (lx - self._l0) / (self._l1 - self._l0)
         return x * x * (3.0 - 2.0 * x)
 
     def recruitment(self, pulse_width_us: npt.ArrayLike) -> FloatArray:
         """IRC: pulse width (us) -> normalised activation in [0, 1]."""
         u = np.asarray(pulse_width_us, dtype=np.float64)
         x = np.clip((u - self.threshold_us) / (self.saturation_us - self.threshold_us), 0.0, 1.0)
+        if self.recruitment_shape == "logistic":
+            lx = 1.0 / (1.0 + np.exp(-self.steepness * (x - 0.5)))
+            return np.asarray((lx - self._l0) / (self._l1 - self._l0), dtype=np.float64)
         return np.asarray(x * x * (3.0 - 2.0 * x), dtype=np.float64)
 
     def inverse_recruitment(self, activation: npt.ArrayLike) -> FloatArray:
@@ -313,7 +341,11 @@ class HammersteinMuscle:
         pulse width.
         """
         w = np.clip(np.asarray(activation, dtype=np.float64), 0.0, 1.0)
-        x = 0.5 - np.sin(np.arcsin(1.0 - 2.0 * w) / 3.0)
+        if self.recruitment_shape == "logistic":
+            lx = np.clip(self._l0 + w * (self._l1 - self._l0), 1e-300, 1.0 - 1e-16)
+            x = np.clip(0.5 - np.log(1.0 / lx - 1.0) / self.steepness, 0.0, 1.0)
+        else:
+            x = 0.5 - np.sin(np.arcsin(1.0 - 2.0 * w) / 3.0)
         pw = self.threshold_us + x * (self.saturation_us - self.threshold_us)
         return np.asarray(np.where(w > 0.0, pw, 0.0), dtype=np.float64)
 

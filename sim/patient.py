@@ -375,6 +375,12 @@ class PlanarPatient:
         How much the patient tries to follow the spot, 0-1.
     recovery : RecoveryState, optional
         Recovery so far (from earlier sessions).
+    triceps : HammersteinMuscle, optional
+        The true triceps (a population patient's, :mod:`sim.population`); drawn
+        around the defaults from ``seed`` when omitted.
+    spasticity, elbow_tone_nm_per_rad : float, optional
+        Reflex gain factor (0-1) and passive elbow stiffness, Nm/rad; from the
+        impairment when omitted.
     """
 
     #: voluntary tracking gains and reaction delay (defaults)
@@ -394,6 +400,9 @@ class PlanarPatient:
         sensor_noise_rad: float = 0.002,
         trial_variation: float = 0.1,
         noise_torque_nm: float = 0.05,
+        triceps: HammersteinMuscle | None = None,
+        spasticity: float | None = None,
+        elbow_tone_nm_per_rad: float | None = None,
     ) -> None:
         if not 0.0 <= impairment <= 1.0:
             raise ValueError(f"impairment must lie in [0, 1], got {impairment!r}")
@@ -432,9 +441,16 @@ class PlanarPatient:
             force_length_velocity=self.fm,
             fatigue=FatigueModel(),
         )
-        self.passive = PassiveJoint(stiffness_nm_per_rad=0.3 + 2.0 * impairment)
+        if triceps is not None:
+            self.triceps = triceps
+            self.true_params = triceps.params()
+            if triceps.force_length_velocity is not None:
+                self.fm = triceps.force_length_velocity
+        spastic = impairment if spasticity is None else float(spasticity)
+        tone = 0.3 + 2.0 * impairment if elbow_tone_nm_per_rad is None else elbow_tone_nm_per_rad
+        self.passive = PassiveJoint(stiffness_nm_per_rad=float(tone))
         self.reflex = SpasticReflex(
-            gain_nm_s_per_rad=3.0 * impairment, threshold_rad_s=0.3 - 0.2 * impairment
+            gain_nm_s_per_rad=3.0 * spastic, threshold_rad_s=0.3 - 0.2 * spastic
         )
         self._rng = np.random.default_rng([self.seed, 0])
         self._gain = 1.0

@@ -40,11 +40,26 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from sim.identify import (
+    HammersteinFit,
+    IsometricRecording,
+    fit_hammerstein,
+    identification_error,
+    record_isometric,
+    settling_time_s,
+    staircase,
+)
 from sim.ilc import PhaseLead
 from sim.ilc_newton import NewtonILC
 from sim.kinds import StationKind, quantities
-from sim.muscle import FatigueModel, ForceLengthVelocity, HammersteinMuscle, SpasticReflex
-from sim.patient import JOINT_NAMES, ArmAnthropometrics, VirtualPatient
+from sim.muscle import (
+    MAX_PULSE_WIDTH_US,
+    FatigueModel,
+    ForceLengthVelocity,
+    HammersteinMuscle,
+    SpasticReflex,
+)
+from sim.patient import JOINT_NAMES, ArmAnthropometrics, RecoveryState, VirtualPatient
 from sim.plants.arm5 import (
     FES_ACTUATORS,
     HOME_POSE,
@@ -56,9 +71,10 @@ from sim.plants.arm5 import (
     set_voluntary_impedance,
     spring_support_fraction,
 )
+from sim.population import MuscleTruth, from_record
 from sim.protocol import Exo3dFesProtocol
 from sim.runner import run_batch as run_plan
-from sim.safety import SafetyLimits, SafetySupervisor
+from sim.safety import SafetyEvent, SafetyLimits, SafetySupervisor
 from sim.station import (
     BaseStation,
     BodyPose,
@@ -98,6 +114,29 @@ MODEL_TIMESTEP_S = 0.0125
 TRUE_SPREAD = 0.15
 AXIS_TILT_SD_RAD = 0.08
 IDENTIFICATION_ERROR = 0.08
+#: The controllers' force-length-velocity factor F_m of each muscle (defaults).
+NOMINAL_FM = {
+    "deltoid": ForceLengthVelocity(optimal_angle_rad=1.2, width_rad=1.8),
+    "triceps": ForceLengthVelocity(optimal_angle_rad=1.4, width_rad=1.8),
+}
+#: LAD natural frequency the identification test is timed for (paper 003: 2.7 rad/s), and
+#: the models kept when identification fails (defaults).
+NOMINAL_LAD_RAD_S = 2.7
+NOMINAL_MUSCLES = {
+    name: {
+        "peak_torque_nm": peak,
+        "threshold_us": 40.0,
+        "saturation_us": 250.0,
+        "natural_frequency_rad_s": NOMINAL_LAD_RAD_S,
+        "delay_s": 0.02,
+    }
+    for name, peak in (("deltoid", 10.0), ("triceps", 6.0))
+}
+#: Isometric identification test: duration s, torque sensor noise Nm, and the VAF below
+#: which a fit is refused (defaults).
+IDENTIFICATION_S = 20.0
+TORQUE_SENSOR_NOISE_NM = 0.03
+MIN_IDENTIFICATION_VAF_PERCENT = 60.0
 #: Hand-to-sphere distance at which the patient's score for a sample is zero, m.
 SCORE_ZERO_AT_M = 0.05
 #: The standardized unassisted tracking tasks at the start and end of a session
@@ -198,15 +237,42 @@ class Exo3dFesStation(BaseStation):
         arm: ArmAnthropometrics,
         seed: int = 0,
         *,
-        context: Mapping[str, Any] | None = None,  # nothing stored is used (yet)
+        context: Mapping[str, Any] | None = None,
     ) -> None:
         if not seed >= 0:
             raise ValueError(f"seed must be >= 0, got {seed!r}")
+        context = context or {}
         self.protocol = protocol
         self.arm = arm
         entropy = np.random.SeedSequence([int(seed), int(protocol.seed)])
         patient_seed, truth_seed = (int(s) for s in entropy.generate_state(2))
         truth = np.random.default_rng(truth_seed)
+        #: the population patient (sim.population) when the context names one, else None:
+        #: then the patient is the protocol's (impairment, spasticity, tone) with spread
+        self.virtual_patient = from_record(context.get("virtual_patient"))
+        draw = self.virtual_patient
+        stored_recovery = context.get("recovery")
+        if draw is not None:
+            recovery = (
+                RecoveryState.from_dict(stored_recovery).next_session()
+                if stored_recovery
+                else draw.recovery()
+            )
+            draw = draw.session(recovery.sessions)
+            # voluntary help on b and e: capacity (impairment, recovery) times participation
+            self.voluntary_capacity = recovery.capacity(draw.impairment)
+            self.effort_impairment = 1.0 - self.voluntary_capacity * draw.participation
+            self.spasticity = draw.spasticity
+            self.elbow_tone_nm_per_rad = draw.elbow_tone_nm_per_rad
+        else:
+            recovery = RecoveryState()
+            self.voluntary_capacity = 1.0 - protocol.impairment
+            self.effort_impairment = protocol.impairment
+            self.spasticity = protocol.spasticity
+            self.elbow_tone_nm_per_rad = protocol.elbow_tone_nm_per_rad
+        #: the patient's recovery (sim.patient.RecoveryState), updated after every trial of a
+        #: population patient; its capacity sets the voluntary help on b and e
+        self.recovery = recovery
 
         # ---- the true patient (the plant)
         self.true_axis_tilt = (
@@ -223,6 +289,16 @@ class Exo3dFesStation(BaseStation):
         self._body_ids = list(range(1, self.model.nbody))
         self._nstep = max(1, round(CONTROL_PERIOD_S / self.model.opt.timestep))
         wn = HammersteinMuscle(1.0).natural_frequency_rad_s
+        #: the controllers' F_m (nominal); the plant's is shifted for a population patient
+        self._fm_model = dict(NOMINAL_FM)
+        self._fm = dict(NOMINAL_FM)
+        self._truths: dict[str, MuscleTruth] | None = None
+        if draw is not None:
+            self._truths = dict(draw.muscles)
+            self._fm = {
+                name: self._truths[name].force_length_velocity(NOMINAL_FM[name])
+                for name in NOMINAL_FM
+            }
         self._true_params = {
             name: {
                 "peak_torque_nm": peak
@@ -238,31 +314,42 @@ class Exo3dFesStation(BaseStation):
                 ("triceps", TRICEPS_PEAK_TORQUE_NM),
             )
         }
-        self._fm = {
-            "deltoid": ForceLengthVelocity(optimal_angle_rad=1.2, width_rad=1.8),
-            "triceps": ForceLengthVelocity(optimal_angle_rad=1.4, width_rad=1.8),
-        }
+        if self._truths is not None:
+            self._true_params = {n: t.hammerstein_params() for n, t in self._truths.items()}
         self.deltoid = self._true_muscle("deltoid")
         self.triceps = self._true_muscle("triceps")
         self.reflex = {
-            "b": SpasticReflex(gain_nm_s_per_rad=1.5 * protocol.spasticity, threshold_rad_s=0.3),
-            "e": SpasticReflex(gain_nm_s_per_rad=3.0 * protocol.spasticity, threshold_rad_s=0.2),
+            "b": SpasticReflex(gain_nm_s_per_rad=1.5 * self.spasticity, threshold_rad_s=0.3),
+            "e": SpasticReflex(gain_nm_s_per_rad=3.0 * self.spasticity, threshold_rad_s=0.2),
         }
         self.patient = VirtualPatient(
-            protocol.impairment,
+            self.effort_impairment,
             patient_seed,
             trial_variation=0.1,
-            tone_stiffness_nm_per_rad=protocol.elbow_tone_nm_per_rad,
+            tone_stiffness_nm_per_rad=self.elbow_tone_nm_per_rad,
         )
 
         # ---- what the controller knows (identified model)
-        self.identified = {
-            name: {
-                k: (v * _spread(truth, IDENTIFICATION_ERROR) if k != "delay_s" else v)
-                for k, v in params.items()
+        #: the isometric tests the muscle models were identified from (population patient)
+        self.identification_recordings: dict[str, IsometricRecording] = {}
+        self.identification_fits: dict[str, HammersteinFit] = {}
+        self._events: list[SafetyEvent] = []
+        if self._truths is None:
+            self.identified = {
+                name: {
+                    k: (v * _spread(truth, IDENTIFICATION_ERROR) if k != "delay_s" else v)
+                    for k, v in params.items()
+                }
+                for name, params in self._true_params.items()
             }
-            for name, params in self._true_params.items()
-        }
+        else:
+            given = context.get("identification_recordings")
+            self.identification_recordings = (
+                {n: IsometricRecording.from_dict(r) for n, r in given.items()}
+                if given
+                else self.record_identification(patient_seed)
+            )
+            self.identified = self._identify(self.identification_recordings)
         self.id_deltoid = HammersteinMuscle.from_params(self.identified["deltoid"])
         self.id_triceps = HammersteinMuscle.from_params(self.identified["triceps"])
         self.axis_fit = self.identify_deltoid_axis()
@@ -274,7 +361,7 @@ class Exo3dFesStation(BaseStation):
             timestep=MODEL_TIMESTEP_S,
         )
         self.workspace = identify_workspace(
-            self.control_model, ReachCapacity.for_impairment(protocol.impairment)
+            self.control_model, ReachCapacity.for_impairment(self.effort_impairment)
         )
         self._references: dict[tuple[str, float], tuple[ReachReference, FloatArray]] = {}
         #: the trained task (ILC memory ``v`` belongs to it)
@@ -291,6 +378,7 @@ class Exo3dFesStation(BaseStation):
             plan=plan(protocol),
         )
         self.protocol: Exo3dFesProtocol = protocol
+        self.identification_metrics = self._identification_metrics()
         self._n = self.reference.t.shape[0]
         self._kp = np.array([protocol.feedback_kp, protocol.feedback_kp])
         self._kd = np.array([protocol.feedback_kd, protocol.feedback_kd])
@@ -324,6 +412,8 @@ class Exo3dFesStation(BaseStation):
 
     # ----------------------------------------------------------------- helpers
     def _true_muscle(self, name: str) -> HammersteinMuscle:
+        if self._truths is not None:
+            return self._truths[name].muscle(self._fm[name])
         p = self._true_params[name]
         return HammersteinMuscle(
             p["peak_torque_nm"],
@@ -334,6 +424,74 @@ class Exo3dFesStation(BaseStation):
             force_length_velocity=self._fm[name],
             fatigue=FatigueModel(),
         )
+
+    def record_identification(self, seed: int) -> dict[str, IsometricRecording]:
+        """Paper 003's isometric staircase test on each stimulated muscle (arm locked).
+
+        Each muscle (a fresh copy of the true one) is held at its home angle and
+        given a randomized staircase up to the patient's pulse-width limit; the
+        joint torque is recorded with sensor noise.
+        """
+        rng = np.random.default_rng([int(seed), 31])
+        max_us = min(MAX_PULSE_WIDTH_US, self.protocol.max_pulse_width_us)
+        tau_s = settling_time_s(NOMINAL_LAD_RAD_S) / 4.0
+        out = {}
+        for k, name in enumerate(("deltoid", "triceps")):
+            u = staircase(IDENTIFICATION_S, CONTROL_PERIOD_S, tau_s, max_us=max_us, seed=seed + k)
+            out[name] = record_isometric(
+                self._true_muscle(name),
+                name,
+                u,
+                CONTROL_PERIOD_S,
+                HOME_POSE["b" if name == "deltoid" else "e"],
+                noise_nm=TORQUE_SENSOR_NOISE_NM,
+                rng=rng,
+            )
+        return out
+
+    def _identify(
+        self, recordings: Mapping[str, IsometricRecording]
+    ) -> dict[str, dict[str, float]]:
+        """Hammerstein fits of the recordings; the controllers' muscle models.
+
+        The fitted peak is divided by the controllers' (nominal) F_m at the test
+        angle. A muscle whose fit accounts for less than
+        :data:`MIN_IDENTIFICATION_VAF_PERCENT` of the torque variance (or that
+        gave no torque) keeps the nominal model and raises an
+        ``identification_failure`` event.
+        """
+        out: dict[str, dict[str, float]] = {}
+        for name in ("deltoid", "triceps"):
+            rec = recordings.get(name)
+            fit = None
+            if rec is not None and rec.torque_nm.shape[0] >= 20 and np.ptp(rec.torque_nm) > 0.05:
+                fit = fit_hammerstein(rec.pulse_width_us, rec.torque_nm, rec.dt)
+            if fit is None or fit.vaf_percent < MIN_IDENTIFICATION_VAF_PERCENT:
+                vaf = "no torque" if fit is None else f"VAF {fit.vaf_percent:.0f} %"
+                self._events.append(
+                    SafetyEvent("identification_failure", f"{name}: {vaf}; nominal model used", 0.0)
+                )
+                out[name] = dict(NOMINAL_MUSCLES[name])
+                continue
+            self.identification_fits[name] = fit
+            params = dict(fit.params)
+            at = self._fm_model[name](rec.angle_rad if rec is not None else 0.0, 0.0)
+            params["peak_torque_nm"] = params["peak_torque_nm"] / max(at, 0.05)
+            out[name] = params
+        return out
+
+    def _identification_metrics(self) -> dict[str, float]:
+        """VAF of each fit and its error against the hidden true muscle (every trial's metrics)."""
+        metrics: dict[str, float] = {}
+        limit = self.supervisor.limits.pulse_width_limit_us
+        for name, model in (("deltoid", self.id_deltoid), ("triceps", self.id_triceps)):
+            fit = self.identification_fits.get(name)
+            metrics[f"id_vaf_{name}_percent"] = fit.vaf_percent if fit is not None else 0.0
+            err = identification_error(self._true_muscle(name), model, limit)
+            metrics[f"id_irc_error_{name}_percent"] = err.irc_error_percent
+            metrics[f"id_lad_error_{name}_percent"] = err.lad_error_percent
+        metrics["id_failed"] = float(any(e.cause == "identification_failure" for e in self._events))
+        return metrics
 
     def _home(self) -> None:
         mujoco.mj_resetDataKeyframe(self.model, self.data, self.model.key("home").id)
@@ -375,14 +533,16 @@ class Exo3dFesStation(BaseStation):
             natural_frequency_rad_s=p["natural_frequency_rad_s"],
             delay_s=p["delay_s"],
             max_activation=float(muscle.recruitment(self.supervisor.limits.pulse_width_limit_us)),
-            force_length_velocity=self._fm[name],
+            force_length_velocity=self._fm_model[name],
         )
 
     def closed_loop_model(self) -> Exo3dClosedLoop:
         """The identified closed loop (eq. 12) of this session's reference, built once."""
         if self._loop is None:
+            # the controller assumes the patient's effort from the protocol it was given
+            # (a population patient's hidden participation is not known to it)
             nominal = VirtualPatient(
-                self.protocol.impairment,
+                self.protocol.impairment if self._truths is not None else self.effort_impairment,
                 0,
                 trial_variation=0.0,
                 tone_stiffness_nm_per_rad=self.protocol.elbow_tone_nm_per_rad,
@@ -534,7 +694,7 @@ class Exo3dFesStation(BaseStation):
             phase=_PHASES[int(ref.phase[i])],
             error=float(np.hypot(err_b, err_e)),
             commands=dict(commands),
-            events=list(events),
+            events=[*self._take_events(), *events],
             telemetry={"error_b_rad": err_b, "error_e_rad": err_e},
         )
 
@@ -584,6 +744,9 @@ class Exo3dFesStation(BaseStation):
         learned = not self._tripped and self._label == "assisted"
         if learned:
             self._learn(cols, err)
+        share = self._voluntary_share(cols, q)
+        if self.virtual_patient is not None and not self._tripped:
+            self.recovery = self.recovery.after_trial(share)
         metrics = {
             "rms_error_b_rad": joint_rms["b"],
             "rms_error_e_rad": joint_rms["e"],
@@ -598,6 +761,9 @@ class Exo3dFesStation(BaseStation):
             "ilc_updated": 1.0 if learned else 0.0,
             "ilc_update_s": self._last_update_s if learned else 0.0,
             "ilc_update_cpu_s": self._last_update_cpu_s if learned else 0.0,
+            "voluntary_capacity": self.voluntary_capacity,
+            "voluntary_share": share,
+            **self.identification_metrics,
         }
         return TrialResult(
             index=self._index,
@@ -607,6 +773,30 @@ class Exo3dFesStation(BaseStation):
             samples=cols,
             duration_s=float(self._n * CONTROL_PERIOD_S),
         )
+
+    def _voluntary_share(self, cols: dict[str, FloatArray], q: FloatArray) -> float:
+        """The patient's share of the b and e torque over the trial: voluntary / (voluntary + FES).
+
+        The voluntary torque is the effort law's (drive - K q - D q') without the
+        elbow tone, reconstructed from the recorded angles.
+        """
+        qd = np.stack([cols[f"qd_{j}"] for j in JOINT_NAMES], axis=1)
+        effort = self._drive - self.patient.stiffness * q - self.patient.damping * qd
+        tone = self.patient.impairment * self.patient.tone_stiffness_nm_per_rad
+        effort[:, _E] -= tone * (self.patient.tone_rest_angle_rad - q[:, _E])
+        vol = float(np.abs(effort[:, _BE]).sum())
+        fes = float(np.abs(cols["tau_fes_b"]).sum() + np.abs(cols["tau_fes_e"]).sum())
+        return float(min(1.0, max(0.0, vol / (vol + fes)))) if vol + fes > 0 else 0.0
+
+    @property
+    def recovery_state(self) -> dict[str, Any] | None:
+        """A population patient's :class:`~sim.patient.RecoveryState` now (None otherwise)."""
+        return self.recovery.as_dict() if self.virtual_patient is not None else None
+
+    def _take_events(self) -> list[SafetyEvent]:
+        """Construction events (identification failure), reported once with the first tick."""
+        events, self._events = self._events, []
+        return events
 
     # ---------------------------------------------------------------- safety
     def applied_commands(self) -> dict[str, float]:
@@ -735,6 +925,38 @@ KIND = StationKind(
         ("ilc_updated", "1", "ILC updated", "1 when the trial updated the ILC input"),
         ("ilc_update_s", "s", "ILC update time", "wall time of the ILC update"),
         ("ilc_update_cpu_s", "s", "ILC update CPU time", "CPU time of the ILC update"),
+        ("voluntary_capacity", "1", "Voluntary capacity", "virtual patient's capacity, 0-1"),
+        (
+            "voluntary_share",
+            "1",
+            "Voluntary share",
+            "patient's share of the b and e torque: voluntary / (voluntary + FES)",
+        ),
+        *(
+            row
+            for name in ("deltoid", "triceps")
+            for row in (
+                (
+                    f"id_vaf_{name}_percent",
+                    "%",
+                    f"Identification VAF, {name}",
+                    "variance of the isometric test's torque the fitted model accounts for",
+                ),
+                (
+                    f"id_irc_error_{name}_percent",
+                    "%",
+                    f"Identification error, {name} recruitment",
+                    "RMS over 0..limit of identified minus true steady torque, % of true peak",
+                ),
+                (
+                    f"id_lad_error_{name}_percent",
+                    "%",
+                    f"Identification error, {name} activation",
+                    "|identified / true LAD natural frequency - 1|",
+                ),
+            )
+        ),
+        ("id_failed", "1", "Identification failed", "1 when a muscle kept the nominal model"),
     ),
     commands=quantities(
         ("pw_deltoid_us", "us", "Deltoid pulse width"),

@@ -45,7 +45,7 @@ import numpy as np
 
 from sim.control.linearizing import LinearizingController, closed_loop_model
 from sim.control.pd import PDController
-from sim.identify import fit_hammerstein, settling_time_s, staircase
+from sim.identify import fit_hammerstein, identification_error, settling_time_s, staircase
 from sim.ilc import Adjoint, NormOptimal, PhaseLead
 from sim.kinds import StationKind, quantities
 from sim.muscle import ForceLengthVelocity, HammersteinMuscle, PassiveJoint
@@ -61,6 +61,7 @@ from sim.plants.planar_arm import (
     forearm_inertia,
     robot_links,
 )
+from sim.population import from_record
 from sim.protocol import PlanarFesProtocol
 from sim.runner import run_batch as run_plan
 from sim.safety import SafetyLimits, SafetySupervisor
@@ -289,15 +290,36 @@ class PlanarFesStation(BaseStation):
             for n in ("upper_arm", "forearm", "hand", "robot_link1", "robot_link2")
         ]
         entropy = np.random.SeedSequence([int(seed), int(protocol.seed)])
-        self.patient = PlanarPatient(
-            arm,
-            protocol.impairment,
-            int(entropy.generate_state(1)[0]),
-            participation=protocol.participation,
-            recovery=RecoveryState.from_dict(context.get("recovery")).next_session()
-            if context.get("recovery")
-            else RecoveryState(),
-        )
+        #: the population patient (sim.population) the context names, else None (then the
+        #: patient is the protocol's impairment and participation)
+        self.virtual_patient = from_record(context.get("virtual_patient"))
+        draw = self.virtual_patient
+        if context.get("recovery"):
+            recovery = RecoveryState.from_dict(context.get("recovery")).next_session()
+        else:
+            recovery = draw.recovery() if draw is not None else RecoveryState()
+        if draw is None:
+            self.patient = PlanarPatient(
+                arm,
+                protocol.impairment,
+                int(entropy.generate_state(1)[0]),
+                participation=protocol.participation,
+                recovery=recovery,
+            )
+        else:
+            draw = draw.session(recovery.sessions)
+            truth = draw.muscles["triceps"]
+            self.patient = PlanarPatient(
+                arm,
+                draw.impairment,
+                int(entropy.generate_state(1)[0]),
+                participation=draw.participation,
+                recovery=recovery,
+                triceps=truth.muscle(truth.force_length_velocity(ForceLengthVelocity())),
+                spasticity=draw.spasticity,
+                # the planar arm's passive elbow: tone scaled from the exoskeleton's (defaults)
+                elbow_tone_nm_per_rad=0.3 + 0.5 * draw.elbow_tone_nm_per_rad * draw.impairment,
+            )
         stored = context.get("muscle_model")
         params = dict(stored["params"]) if stored is not None else dict(NOMINAL_MUSCLE)
         super().__init__(
@@ -649,6 +671,14 @@ class PlanarFesStation(BaseStation):
             }
             self._set_model(fit.params)
             metrics["vaf_percent"] = fit.vaf_percent
+            err = identification_error(
+                self.patient.triceps,
+                self.controller_muscle,
+                self.supervisor.limits.pulse_width_limit_us,
+                truth_scale=self.patient.fm(LOCK_ELBOW_RAD, 0.0),
+            )
+            metrics["id_irc_error_triceps_percent"] = err.irc_error_percent
+            metrics["id_lad_error_triceps_percent"] = err.lad_error_percent
             metrics.update({f"fit_{k}": float(v) for k, v in fit.params.items()})
         return TrialResult(
             index=self._index,
@@ -829,6 +859,19 @@ KIND = StationKind(
         ("ilc_updated", "1", "ILC updated", "1 when the trial updated the ILC memory"),
         ("voluntary_capacity", "1", "Voluntary capacity", "virtual patient's capacity, 0-1"),
         ("vaf_percent", "%", "Variance accounted for", "identification: the fit's VAF"),
+        (
+            "id_irc_error_triceps_percent",
+            "%",
+            "Identification error, triceps recruitment",
+            "identification: RMS over 0..limit of identified minus true steady torque, "
+            "% of true peak",
+        ),
+        (
+            "id_lad_error_triceps_percent",
+            "%",
+            "Identification error, triceps activation",
+            "identification: |identified / true LAD natural frequency - 1|",
+        ),
         *(
             (f"fit_{name}", unit, f"Identified {what}", "identification: fitted parameter")
             for name, (unit, what) in _FIT_UNITS.items()
