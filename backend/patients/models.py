@@ -53,3 +53,5 @@ class Patient(Base):
         ForeignKey("user_account.id", ondelete="SET NULL"), default=None
     )
     created_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
+    #: days a pseudonymised export adds to every date (drawn once; backend.reports.research)
+    export_date_shift_days: Mapped[int | None] = mapped_column(default=None)

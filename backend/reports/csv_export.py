@@ -1,5 +1,10 @@
 """CSV exports: one row per trial (every metric, units in the header), or one trial's samples.
 
+The units of the metric columns are the station kinds' declarations (``sim.kinds``); a
+metric no installed kind declares gets ``[?]``. These files are for reading in a
+spreadsheet; the research archive (``backend.reports.research``) has safe variable names
+and a data dictionary instead.
+
 Numbers are written with ``repr`` (shortest text that reads back to the same float).
 Text cells that a spreadsheet would run as a formula (starting with ``= + - @``, tab
 or carriage return) are prefixed with a single quote (OWASP "CSV injection").
@@ -16,24 +21,9 @@ import numpy as np
 
 from backend.reports.service import SessionSummary, TrialRow
 from sim import samples as sample_codec
+from sim.kinds import get_kind
 
 FORMULA_START = ("=", "+", "-", "@", "\t", "\r")
-#: metric-name suffix -> unit (metric names carry their unit, see ``sim.station.TrialResult``)
-SUFFIX_UNITS = {
-    "_us": "us",
-    "_m": "m",
-    "_mm": "mm",
-    "_cm": "cm",
-    "_rad": "rad",
-    "_deg": "deg",
-    "_nm": "N m",
-    "_n": "N",
-    "_j": "J",
-    "_w": "W",
-    "_s": "s",
-    "_hz": "Hz",
-    "_pct": "%",
-}
 
 
 def escape_cell(value: str) -> str:
@@ -56,12 +46,16 @@ def _cell(value: object) -> str:
     return escape_cell(str(value))
 
 
-def metric_unit(name: str) -> str:
-    lower = name.lower()
-    for suffix in sorted(SUFFIX_UNITS, key=len, reverse=True):
-        if lower.endswith(suffix):
-            return SUFFIX_UNITS[suffix]
-    return "1"
+def metric_unit(kinds: Iterable[str], name: str) -> str:
+    """The unit the station kinds declare for metric ``name`` (``sim.kinds``), "?" if none."""
+    for kind in kinds:
+        try:
+            q = get_kind(kind).metric(name)
+        except KeyError:
+            continue
+        if q is not None:
+            return q.unit
+    return "?"
 
 
 def _header(name: str, unit: str) -> str:
@@ -83,6 +77,7 @@ def trials_csv(*, patient_code: str, sessions: Sequence[SessionSummary]) -> str:
     joints = sorted({j for _, t in trials for j in t.joint_rms_error})
     metrics = sorted({m for _, t in trials for m in t.metrics})
     unit = next((t.error_unit for _, t in trials if t.error_unit), "1")
+    kinds = sorted({s.kind for s in sessions})
     header = [
         "patient_code",
         "session_id",
@@ -95,7 +90,7 @@ def trials_csv(*, patient_code: str, sessions: Sequence[SessionSummary]) -> str:
         _header("duration_s", "s"),
         _header("rms_error", unit),
         *[_header(f"joint_rms_error_{j}", unit) for j in joints],
-        *[_header(m, metric_unit(m)) for m in metrics],
+        *[_header(m, metric_unit(kinds, m)) for m in metrics],
     ]
     rows = (
         [

@@ -1,4 +1,4 @@
-"""Export routes: progress report PDF, CSV, FHIR Bundle, trial replays.
+"""Export routes: progress report PDF, CSV, FHIR Bundle, research archive, trial replays.
 
 Every route looks its object up through the same dependencies as the records
 (``valid_patient``, ``valid_session``: out of reach answers 404), and every download
@@ -20,7 +20,7 @@ from backend.deps import AccessDep, CurrentUser, SessionDep
 from backend.errors import Conflict, unprocessable
 from backend.patients import service as patients
 from backend.patients.deps import PatientDep
-from backend.reports import csv_export, fhir, pdf, replay, service
+from backend.reports import csv_export, fhir, pdf, replay, research, service
 from backend.sessions import service as sessions
 from backend.sessions.deps import SessionRowDep
 
@@ -205,7 +205,8 @@ def patient_fhir(
 ) -> Response:
     """The patient's record as a FHIR R4 transaction Bundle (conditional creates)."""
     h = service.history(db=db, patient=patient, pseudonymised=access.pseudonymised)
-    body = json.dumps(fhir.bundle(h), separators=(",", ":"))
+    shift = research.date_shift_days(db, patient) if access.pseudonymised else 0
+    body = json.dumps(fhir.bundle(h, shift_days=shift), separators=(",", ":"))
     _audit(
         db=db,
         user=user,
@@ -219,6 +220,64 @@ def patient_fhir(
         content=body,
         media_type="application/fhir+json",
         headers={"Content-Disposition": f'inline; filename="fhir-{_safe_code(patient.code)}.json"'},
+    )
+
+
+@router.get(
+    "/patients/{patient_id}/research.zip",
+    response_class=Response,
+    responses={
+        200: {
+            "content": {"application/zip": {}},
+            "description": "tidy CSVs and their data dictionary (REDCap layout)",
+        }
+    },
+)
+def patient_research_zip(
+    patient: PatientDep, db: SessionDep, access: AccessDep, user: CurrentUser
+) -> Response:
+    """The research archive of the patient (dates shifted per patient for a researcher)."""
+    sel = research.select_patients(db, [patient], pseudonymised=access.pseudonymised)
+    data = research.archive(db, sel)
+    _audit(
+        db=db,
+        user=user,
+        object_type="patient",
+        object_id=patient.id,
+        site_id=patient.site_id,
+        fmt="research.zip",
+        pseudonymised=access.pseudonymised,
+    )
+    return _attachment(data, "application/zip", f"research-{_safe_code(patient.code)}.zip")
+
+
+@router.get(
+    "/patients/{patient_id}/timeseries.mat",
+    response_class=Response,
+    responses={
+        200: {
+            "content": {"application/x-matlab-data": {}},
+            "description": "every trial's samples, MATLAB v5 (a cell array of structs)",
+        }
+    },
+)
+def patient_timeseries_mat(
+    patient: PatientDep, db: SessionDep, access: AccessDep, user: CurrentUser
+) -> Response:
+    """Every stored trial time series of the patient as a MATLAB .mat file."""
+    sel = research.select_patients(db, [patient], pseudonymised=access.pseudonymised)
+    data = research.timeseries_mat(db, sel)
+    _audit(
+        db=db,
+        user=user,
+        object_type="patient",
+        object_id=patient.id,
+        site_id=patient.site_id,
+        fmt="timeseries.mat",
+        pseudonymised=access.pseudonymised,
+    )
+    return _attachment(
+        data, "application/x-matlab-data", f"timeseries-{_safe_code(patient.code)}.mat"
     )
 
 
