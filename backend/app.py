@@ -18,7 +18,9 @@ from fastapi.staticfiles import StaticFiles
 from sqlalchemy.exc import OperationalError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
+from backend import metrics
 from backend.assessments.router import router as assessments_router
+from backend.audit.anchor import Anchorer
 from backend.audit.router import router as audit_router
 from backend.auth.router import router as auth_router
 from backend.auth.router import users_router
@@ -33,6 +35,7 @@ from backend.errors import (
     problem_response,
 )
 from backend.identification.router import router as identification_router
+from backend.observability import RequestContext, configure_logging
 from backend.patients.router import router as patients_router
 from backend.reports.router import router as reports_router
 from backend.sessions.router import router as sessions_router
@@ -46,15 +49,20 @@ STATIC_DIR = Path(__file__).parent / "static"
 
 def create_app(*, start_reaper: bool = True) -> FastAPI:
     settings = get_settings()
+    configure_logging("api")
 
     @asynccontextmanager
     async def lifespan(_app: FastAPI) -> AsyncIterator[None]:
         reaper = Reaper(period_s=min(2.0, settings.lease_s / 2)) if start_reaper else None
         if reaper is not None:
             reaper.start()
+        # the chain's head goes to the anchor file periodically and once more at the end
+        anchorer = Anchorer(period_s=settings.audit_anchor_period_s)
+        anchorer.start()
         yield
         if reaper is not None:
             reaper.stop()
+        anchorer.stop()
 
     app = FastAPI(
         title="Rehab station API",
@@ -64,6 +72,7 @@ def create_app(*, start_reaper: bool = True) -> FastAPI:
         redoc_url=None,
         lifespan=lifespan,
     )
+    app.add_middleware(RequestContext)  # request id, access log line, latency histogram
     api = APIRouter(prefix="/api")
 
     @api.get("/health", tags=["health"])
@@ -100,6 +109,11 @@ def create_app(*, start_reaper: bool = True) -> FastAPI:
 
     if (STATIC_DIR / "assets").is_dir():
         app.mount("/assets", StaticFiles(directory=STATIC_DIR / "assets"), name="assets")
+
+    @app.get("/metrics", include_in_schema=False)
+    def metrics_endpoint() -> Response:
+        """Prometheus metrics (README, "Metrics")."""
+        return Response(metrics.render(), media_type=metrics.CONTENT_TYPE_LATEST)
 
     @app.get("/", include_in_schema=False)
     def index() -> Response:

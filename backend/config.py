@@ -12,6 +12,7 @@ from pydantic import Field, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 DEFAULT_SECRET = "change-me-local-development-secret"
+DEFAULT_AUDIT_KEY = "change-me-local-development-audit-key"
 
 
 class Settings(BaseSettings):
@@ -42,6 +43,44 @@ class Settings(BaseSettings):
         "default: the bind host, or this machine's hostname when binding to 0.0.0.0",
     )
     worker_id: str = Field(default_factory=lambda: f"{socket.gethostname()}-{os.getpid()}")
+    # -- logs and metrics
+    log_level: str = Field(default="INFO", description="root log level (JSON lines on stderr)")
+    log_format: Literal["json", "text"] = Field(default="json", description="json or text")
+    worker_metrics_port: int = Field(
+        default=0,
+        ge=0,
+        le=65535,
+        description="a worker serves Prometheus metrics on this port (0: off)",
+    )
+    worker_metrics_host: str = Field(default="127.0.0.1", description="bind host of that port")
+    # -- login limits (README, "Login limits")
+    trusted_proxies: str = Field(
+        default="",
+        description="comma-separated addresses or networks of reverse proxies whose "
+        "X-Forwarded-For entry names the client",
+    )
+    login_free_failures: int = Field(
+        default=5, ge=1, description="failures per account and address before back-off"
+    )
+    login_free_failures_per_address: int = Field(
+        default=20, ge=1, description="failures per address (any account) before back-off"
+    )
+    login_backoff_base_s: float = Field(default=1.0, gt=0, description="first back-off, s")
+    login_backoff_max_s: float = Field(default=900.0, gt=0, description="longest back-off, s")
+    login_forget_s: float = Field(
+        default=3600.0, gt=0, description="failures older than this (none since) are forgotten"
+    )
+    # -- audit chain (README, "Audit trail")
+    audit_key: str = Field(default=DEFAULT_AUDIT_KEY, description="HMAC key of the audit chain")
+    audit_anchor_period_s: float = Field(
+        default=60.0, gt=0, description="the API anchors the chain head this often, s"
+    )
+    audit_anchor_file: Path | None = Field(
+        default=None, description="default {data_dir}/audit-anchors.log"
+    )
+    site_time_zone: str = Field(
+        default="UTC", description="IANA time zone of a new site (session days, report dates)"
+    )
     fhir_base: str = Field(
         default="https://rehab-station.invalid/fhir",
         description="base of the FHIR identifier systems and canonical URLs of this installation",
@@ -56,7 +95,18 @@ class Settings(BaseSettings):
                 "REHAB_SECRET_KEY must be set to a random value of at least 32 characters "
                 "when REHAB_ENV=production"
             )
+        if self.env == "production" and (
+            self.audit_key == DEFAULT_AUDIT_KEY or len(self.audit_key) < 32
+        ):
+            raise ValueError(
+                "REHAB_AUDIT_KEY must be set to a random value of at least 32 characters "
+                "when REHAB_ENV=production"
+            )
         return self
+
+    @property
+    def audit_anchor_path(self) -> Path:
+        return self.audit_anchor_file or self.data_dir / "audit-anchors.log"
 
     @property
     def advertised_host(self) -> str:

@@ -1,9 +1,16 @@
 """The audit trail: one append-only table, each row hash-chained to the previous one.
 
 Rows are never updated or deleted: triggers created by the migration refuse it on
-SQLite and PostgreSQL. ``hash`` is SHA-256 over the row's canonical JSON and
-``prev_hash``, so an edit made with the triggers bypassed is found by
-``rehab audit verify``.
+SQLite and PostgreSQL. ``hash`` covers the row's canonical JSON and ``prev_hash``, so
+an edit made with the triggers bypassed is found by ``rehab audit verify``:
+
+- ``hash_version`` 2 (every row written since migration 0008): HMAC-SHA256 with the
+  server key ``REHAB_AUDIT_KEY``; whoever can drop the triggers cannot recompute it.
+- ``hash_version`` 1 (rows written before): plain SHA-256, kept as written. They are
+  protected by the first version-2 row, whose keyed hash covers the last of them.
+
+The chain head is anchored outside the database (``backend.audit.anchor``), so deleting
+the newest rows is found too.
 """
 
 from __future__ import annotations
@@ -50,3 +57,4 @@ class AuditEvent(Base):
     detail: Mapped[str] = mapped_column(Text, default="")
     prev_hash: Mapped[str] = mapped_column(String(64))
     hash: Mapped[str] = mapped_column(String(64))
+    hash_version: Mapped[int] = mapped_column(default=2, server_default="1")

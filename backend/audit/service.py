@@ -3,25 +3,36 @@
 from __future__ import annotations
 
 import hashlib
+import hmac
 import json
 import threading
 from dataclasses import dataclass
 from datetime import UTC, datetime
+from pathlib import Path
 from typing import Any
 
 from sqlalchemy import func, select, text
 from sqlalchemy.orm import Session
 
 from backend.audit.models import ACTIONS, AuditEvent
+from backend.config import get_settings
 from backend.db import utcnow
 
 GENESIS = "0" * 64
+#: the hash every new row gets: HMAC-SHA256 with the server key (1: unkeyed SHA-256)
+HASH_VERSION = 2
 # This lock keeps two threads of one API process from reading the same chain tail.
 # Across processes (the API and `rehab create-user`, or two API processes), PostgreSQL
 # takes a transaction-level advisory lock and SQLite its database write lock, both before
 # the tail is read, so two writers can never chain to the same row.
 _LOCK = threading.Lock()
 _PG_LOCK_KEY = 727_001
+
+
+def chain_key(secret: str | None = None) -> bytes:
+    """The chain's HMAC key, derived from ``REHAB_AUDIT_KEY`` (one use per derived key)."""
+    secret = get_settings().audit_key if secret is None else secret
+    return hmac.new(secret.encode(), b"rehab audit chain v2", hashlib.sha256).digest()
 
 
 def _canonical(row: AuditEvent) -> bytes:
@@ -43,8 +54,15 @@ def _canonical(row: AuditEvent) -> bytes:
     return json.dumps(body, sort_keys=True, separators=(",", ":"), default=str).encode()
 
 
-def compute_hash(row: AuditEvent) -> str:
-    return hashlib.sha256(_canonical(row)).hexdigest()
+def compute_hash(row: AuditEvent, key: bytes | None = None) -> str:
+    """The row's hash as its ``hash_version`` defines it (version 2 needs the key)."""
+    if row.hash_version == 1:
+        return hashlib.sha256(_canonical(row)).hexdigest()
+    if row.hash_version != HASH_VERSION:
+        raise ValueError(f"unknown audit hash_version {row.hash_version!r}")
+    # the version is hashed too: turning a keyed row into an unkeyed one changes its hash
+    body = b"v2:" + _canonical(row)
+    return hmac.new(key if key is not None else chain_key(), body, hashlib.sha256).hexdigest()
 
 
 def _jsonable(values: dict[str, Any] | None) -> dict[str, Any] | None:
@@ -91,6 +109,7 @@ def commit_with(
             new=_jsonable(new),
             detail=detail,
             prev_hash=last.hash if last else GENESIS,
+            hash_version=HASH_VERSION,
         )
         row.hash = compute_hash(row)
         db.add(row)
@@ -111,26 +130,66 @@ class VerifyResult:
     bad_seq: int | None = None
     bad_id: int | None = None
     reason: str = ""
+    #: the newest anchor the chain was checked against (its seq), if any
+    anchored_seq: int | None = None
 
 
-def verify(*, db: Session) -> VerifyResult:
-    """Walk the chain in order; the first row whose link or hash is wrong is named."""
+def verify(*, db: Session, anchors: Path | None = None, key: bytes | None = None) -> VerifyResult:
+    """Walk the chain in order; the first row whose link or hash is wrong is named.
+
+    Rows are checked against every anchor in ``anchors`` (default: the settings' anchor
+    file): the row at an anchor's seq must carry the anchored hash, and the chain must
+    reach the newest anchor (rows deleted from the end are found that way). A version-1
+    (unkeyed) row after a version-2 row is refused: it could have been appended by
+    anyone.
+    """
+    from backend.audit import anchor
+
+    key = key if key is not None else chain_key()
+    path = anchors if anchors is not None else get_settings().audit_anchor_path
+    try:
+        marks = anchor.read(path, key=anchor.anchor_key())
+    except anchor.BadAnchor as exc:
+        return VerifyResult(False, 0, exc.seq, None, str(exc))
+    newest = max(marks) if marks else None
     prev = GENESIS
     expected_seq = 1
+    keyed = False
     n = 0
     for row in db.scalars(select(AuditEvent).order_by(AuditEvent.seq)).yield_per(1000):
         n += 1
+
+        def bad(reason: str, row: AuditEvent = row, n: int = n) -> VerifyResult:
+            return VerifyResult(False, n, row.seq, row.id, reason, newest)
+
         if row.seq != expected_seq:
-            return VerifyResult(False, n, row.seq, row.id, f"expected seq {expected_seq}")
+            return bad(f"expected seq {expected_seq}")
         if row.prev_hash != prev:
-            return VerifyResult(
-                False, n, row.seq, row.id, "prev_hash does not match the row before"
-            )
-        if compute_hash(row) != row.hash:
-            return VerifyResult(False, n, row.seq, row.id, "content does not match its hash")
+            return bad("prev_hash does not match the row before")
+        if row.hash_version not in (1, HASH_VERSION):
+            return bad(f"unknown hash_version {row.hash_version!r}")
+        if row.hash_version == 1 and keyed:
+            return bad("an unkeyed (version 1) row after keyed rows")
+        keyed = keyed or row.hash_version == HASH_VERSION
+        if not hmac.compare_digest(compute_hash(row, key), row.hash):
+            return bad("content does not match its hash (or the audit key is not this one)")
+        mark = marks.get(row.seq)
+        if mark is not None and mark.hash != row.hash:
+            return bad(f"the row differs from the head anchored at {mark.at}")
         prev = row.hash
         expected_seq += 1
-    return VerifyResult(True, n)
+    if newest is not None and newest >= expected_seq:
+        mark = marks[newest]
+        return VerifyResult(
+            False,
+            n,
+            newest,
+            None,
+            f"the chain ends at seq {expected_seq - 1} but seq {newest} was anchored at "
+            f"{mark.at}: rows were deleted from its end",
+            newest,
+        )
+    return VerifyResult(True, n, anchored_seq=newest)
 
 
 def list_(
@@ -163,18 +222,3 @@ def list_(
     count = db.scalar(select(func.count()).select_from(stmt.subquery())) or 0
     rows = db.scalars(stmt.order_by(AuditEvent.seq.desc()).limit(limit).offset(offset)).all()
     return list(rows), count
-
-
-def recent_failures(*, db: Session, email: str, since: datetime) -> list[datetime]:
-    return list(
-        db.scalars(
-            select(AuditEvent.at)
-            .where(
-                AuditEvent.action == "login_failed",
-                AuditEvent.object_type == "login",
-                AuditEvent.object_id == email,
-                AuditEvent.at >= since,
-            )
-            .order_by(AuditEvent.at)
-        )
-    )

@@ -2,14 +2,12 @@
 
 from __future__ import annotations
 
-import math
-from datetime import timedelta
 from typing import Annotated
 
-from fastapi import APIRouter, Path, Query, Response, status
+from fastapi import APIRouter, Path, Query, Request, Response, status
 
 from backend.audit import service as audit
-from backend.auth import service
+from backend.auth import service, throttle
 from backend.auth.models import User
 from backend.auth.schemas import (
     LoginRequest,
@@ -21,7 +19,6 @@ from backend.auth.schemas import (
     UserUpdate,
 )
 from backend.config import get_settings
-from backend.db import utcnow
 from backend.deps import (
     CSRF_COOKIE,
     SESSION_COOKIE,
@@ -35,38 +32,54 @@ from backend.errors import NotAuthenticated, NotFound, TooManyRequests
 router = APIRouter(prefix="/auth", tags=["auth"])
 users_router = APIRouter(prefix="/users", tags=["users"])
 
-LOCKOUT_FAILURES = 5
-LOCKOUT_WINDOW = timedelta(minutes=15)
+
+def _client(request: Request) -> str:
+    return throttle.client_address(
+        request.client.host if request.client else None,
+        request.headers.get("x-forwarded-for"),
+        get_settings().trusted_proxies,
+    )
 
 
 @router.post(
     "/login",
     response_model=LoginResponse,
-    responses={429: {"description": "too many failed logins; see Retry-After"}},
+    responses={
+        429: {
+            "description": "too many failed logins from this address (for this account, "
+            "or for any); see Retry-After"
+        }
+    },
 )
-def login(body: LoginRequest, response: Response, db: SessionDep) -> LoginResponse:
+def login(
+    body: LoginRequest, request: Request, response: Response, db: SessionDep
+) -> LoginResponse:
     """Exchange email and password for a bearer token and a browser cookie.
 
-    After 5 failed logins for one account within 15 minutes the account answers 429
-    (with ``Retry-After``) until the oldest of those failures is 15 minutes old.
+    Failed logins slow down the client address they come from, never the account
+    elsewhere: past a few failures for one account from one address, and past more for
+    any accounts from one address, each failure doubles the wait (429 with
+    ``Retry-After``). Existing and unknown accounts answer alike (README, "Login limits").
     """
     email = service.normalize_email(body.email)
-    now = utcnow()
-    failures = audit.recent_failures(db=db, email=email, since=now - LOCKOUT_WINDOW)
-    if len(failures) >= LOCKOUT_FAILURES:
-        retry = failures[-LOCKOUT_FAILURES] + LOCKOUT_WINDOW - now
+    client = _client(request)
+    try:
+        attempt = throttle.begin(
+            db=db, email=email, address=client, limits=throttle.Limits.of(get_settings())
+        )
+    except throttle.Throttled as exc:
         audit.commit_with(
             db=db,
             action="login_failed",
             object_type="login",
             object_id=email,
             user_email=email,
-            detail="locked out: too many failed logins",
+            detail=f"from {client}: throttled, retry after {exc.retry_after_s} s",
         )
         raise TooManyRequests(
-            "too many failed logins for this account; try again later",
-            retry_after=math.ceil(retry.total_seconds()),
-        )
+            "too many failed logins from this address; try again later",
+            retry_after=exc.retry_after_s,
+        ) from None
     user = service.authenticate(db=db, email=email, password=body.password)
     if user is None:
         audit.commit_with(
@@ -75,9 +88,10 @@ def login(body: LoginRequest, response: Response, db: SessionDep) -> LoginRespon
             object_type="login",
             object_id=email,
             user_email=email,
-            detail="wrong email or password, or account inactive",
+            detail=f"from {client}: wrong email or password, or account inactive",
         )
         raise NotAuthenticated("wrong email or password")
+    throttle.succeeded(db=db, attempt=attempt)
     settings = get_settings()
     issued = service.issue_token(db=db, user=user, ttl_s=settings.token_ttl_s)
     audit.commit_with(

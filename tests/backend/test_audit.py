@@ -1,5 +1,5 @@
-"""The audit trail: append-only by trigger, hash-chained, verified by `rehab audit verify`;
-login lockout after 5 failures."""
+"""The audit trail: append-only by trigger, hash-chained, verified by `rehab audit verify`
+(the keyed chain and its anchors: test_audit_chain.py; login limits: test_login_limits.py)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,6 @@ import sqlalchemy as sa
 from fastapi.testclient import TestClient
 
 from tests.backend.clinic import Clinic, make_clinic
-from tests.conftest import ADMIN_EMAIL, ADMIN_PASSWORD
 
 
 @pytest.fixture
@@ -94,27 +93,6 @@ def test_audit_verify_passes_on_real_history_and_names_the_first_altered_row(
     err = capsys.readouterr().err
     expected = "seq 5" if statement.startswith("DELETE") else "seq 4"
     assert expected in err, err
-
-
-def test_five_failed_logins_lock_the_account_with_retry_after(app_client: TestClient) -> None:
-    bad = {"email": ADMIN_EMAIL, "password": "wrong-password"}
-    for _ in range(5):
-        assert app_client.post("/api/auth/login", json=bad).status_code == 401
-    r = app_client.post("/api/auth/login", json={"email": ADMIN_EMAIL, "password": ADMIN_PASSWORD})
-    assert r.status_code == 429
-    assert 800 < int(r.headers["Retry-After"]) <= 900
-    # another account is not affected
-    other = app_client.post("/api/auth/login", json={"email": "x@example.org", "password": "y"})
-    assert other.status_code == 401
-    from backend.audit.models import AuditEvent
-    from backend.db import get_sessionmaker
-
-    with get_sessionmaker()() as db:
-        failures = db.scalars(
-            sa.select(AuditEvent).where(AuditEvent.action == "login_failed")
-        ).all()
-    assert len(failures) == 7
-    assert {f.object_id for f in failures} == {ADMIN_EMAIL, "x@example.org"}
 
 
 def _append_audit_rows(url: str, n: int, start_at: float) -> int:
