@@ -87,13 +87,14 @@ def cmd_api(args: argparse.Namespace) -> int:
 
 
 def cmd_worker(args: argparse.Namespace) -> int:
-    import logging
-
     from backend.config import get_settings
+    from backend.metrics import start_worker_metrics
+    from backend.observability import configure_logging
     from backend.worker import tasks  # noqa: F401  (registers the tasks)
     from backend.worker.queue import huey
 
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s worker %(message)s")
+    configure_logging("worker")
+    start_worker_metrics()  # before any session process: they inherit its directory
     threads = args.threads or get_settings().worker_threads
     from backend.worker.serving import stop_sessions_first
 

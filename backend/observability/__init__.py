@@ -40,6 +40,7 @@ __all__ = [
     "current_request_id",
     "new_request_id",
     "request_context",
+    "request_note",
 ]
 
 REQUEST_ID_HEADER = "X-Request-ID"
@@ -59,6 +60,12 @@ log = logging.getLogger("backend.request")
 def current_request_id() -> str | None:
     """The id of the request this code runs for, or None outside one."""
     return _request_id.get()
+
+
+def request_note() -> str:
+    """`` [request <id>]`` to append to a record's text, or "" outside a request."""
+    rid = _request_id.get()
+    return f" [request {rid}]" if rid else ""
 
 
 def new_request_id() -> str:

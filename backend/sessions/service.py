@@ -13,6 +13,7 @@ from backend.config import get_settings
 from backend.db import utcnow
 from backend.errors import Conflict, Invalid, NotFound, Unavailable, unprocessable
 from backend.identification import service as identification
+from backend.observability import request_note
 from backend.patients import service as patients
 from backend.sessions import lifecycle
 from backend.sessions.models import RehabSession, SessionEvent, Trial
@@ -133,7 +134,8 @@ def create(*, db: Session, body: SessionCreate, created_by_id: int) -> RehabSess
     )
     db.add(row)
     db.flush()
-    db.add(SessionEvent(session_id=row.id, kind="created", detail=f"{body.kind}, {body.pacing}"))
+    detail = f"{body.kind}, {body.pacing}{request_note()}"  # the id ties it to the logs
+    db.add(SessionEvent(session_id=row.id, kind="created", detail=detail))
     if clipped:
         db.add(SessionEvent(session_id=row.id, kind="pulse_width_clipped", detail=clipped))
     db.commit()

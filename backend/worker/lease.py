@@ -11,6 +11,7 @@ from sqlalchemy import select, update
 from sqlalchemy.orm import Session
 
 from backend.db import get_sessionmaker, utcnow
+from backend.metrics import count_lease
 from backend.sessions import lifecycle
 from backend.sessions.models import RehabSession
 
@@ -80,6 +81,7 @@ def reap_expired(*, db: Session) -> list[int]:
     for sid in ids:
         if mark_interrupted(db=db, session_id=sid, reason="lease expired: worker lost"):
             log.warning("session %s interrupted: lease expired", sid)
+            count_lease("expired")
     return ids
 
 

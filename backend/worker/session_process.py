@@ -34,6 +34,8 @@ from sqlalchemy.exc import OperationalError
 from backend.config import Settings, get_settings
 from backend.db import get_sessionmaker, utcnow
 from backend.identification import service as identification
+from backend.metrics import count_lease, count_safety_trip
+from backend.observability import configure_logging
 from backend.patients.models import Patient
 from backend.sessions import lifecycle
 from backend.sessions.models import RehabSession, SessionEvent, Trial
@@ -321,9 +323,11 @@ class SessionRun(SessionSink):
                 self.done.wait(1.0)
                 continue
             if not ok:
+                count_lease("lost")
                 self.protective_stop("lease lost")
                 return
             self._lease_ok_at = started
+            count_lease("renewed")
             self.done.wait(1.0)
 
     # ------------------------------------------------------------------ the guard
@@ -378,6 +382,7 @@ class SessionRun(SessionSink):
                 self.state = "estopped"
         self.wake.set()
         log.warning("session %s: protective stop: %s", self.session_id, cause)
+        count_safety_trip(f"protective_stop_{cause}")
         self.stop_cause = cause
         if cause == "lease lost":
             return  # fencing: another worker may hold the session now; write nothing
@@ -459,6 +464,7 @@ class SessionRun(SessionSink):
             if self._events[ev.cause] == 1:
                 self._event(ev.cause, f"trial {index + 1} at {ev.t:.2f} s: {ev.detail}")
         if tripped:
+            count_safety_trip(tick.events[-1].cause if tick.events else "station")
             self._record(
                 "protective_stop", f"trial {index + 1}: protective stop; reset to continue"
             )
@@ -757,7 +763,7 @@ def main(session_id: int, worker_id: str, parent: Connection | None = None) -> N
     # The control listener must get the GIL at once when an e-stop arrives, not after
     # the default 5 ms switch interval of whichever thread (loop, viser) holds it.
     sys.setswitchinterval(CONTROL_SWITCH_INTERVAL_S)
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s session-%(process)d %(message)s")
+    configure_logging("session")
     settings = get_settings()
     run = SessionRun(session_id, worker_id, settings, parent)
     # Ctrl+C reaches the whole process group: the worker stops this session through the

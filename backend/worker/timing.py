@@ -15,6 +15,8 @@ from typing import Any
 
 import numpy as np
 
+from backend.metrics import observe_tick_lateness
+
 __all__ = ["TickTiming"]
 
 #: behind by more than this, the loop jumps ahead rather than burst to catch up, s
@@ -47,6 +49,7 @@ class TickTiming:
             self._due += periods * self.period_s
         late = max(0.0, self._clock() - self._due)
         self.lateness_s.append(late)
+        observe_tick_lateness(late)
         if late > self.period_s:
             self.missed += 1
 
