@@ -203,6 +203,10 @@ def run_bench(args: argparse.Namespace) -> int:
         from backend.bench_faults import run_faults
 
         return run_faults(args)
+    if args.suite == "population":
+        from backend.bench_population import run_population
+
+        return run_population(args)
     from sim.patient import ArmAnthropometrics
     from sim.protocol import Exo3dFesProtocol
     from sim.stations import make_station

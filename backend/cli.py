@@ -235,11 +235,14 @@ def build_parser() -> argparse.ArgumentParser:
         "suite",
         nargs="?",
         default="platform",
-        choices=["platform", "fidelity", "faults"],
+        choices=["platform", "fidelity", "faults", "population"],
         help="platform: speed and e-stop latency; fidelity: a station vs its paper; "
         "faults: how fast a session stops itself when its server, worker or bus goes",
     )
     b.add_argument("--station", default=None, help="with `fidelity`: the station kind")
+    b.add_argument(
+        "--patients", type=int, default=20, help="with `population`: virtual patients (default 20)"
+    )
     b.add_argument("--json", action="store_true", help="JSON on stdout (the only format)")
     b.add_argument("--estop-samples", type=int, default=100)
     b.add_argument("--skip-scaled", action="store_true")

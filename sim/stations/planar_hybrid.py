@@ -44,6 +44,7 @@ from sim.plants.five_bar import (
     forward_kinematics,
     set_pose,
 )
+from sim.population import RobotTruth, from_record
 from sim.protocol import PlanarHybridProtocol
 from sim.runner import run_batch as run_plan
 from sim.safety import MotionLimits, SafetyLimits, SafetySupervisor, check_motion
@@ -232,16 +233,26 @@ class PlanarHybridStation(BaseStation):
         seed: int = 0,
         *,
         gains: HybridGains | None = None,
-        context: Mapping[str, Any] | None = None,  # nothing stored is used
+        context: Mapping[str, Any] | None = None,
     ) -> None:
         if not seed >= 0:
             raise ValueError(f"seed must be >= 0, got {seed!r}")
+        context = context or {}
         self.protocol = protocol
         self.arm = arm
         self.robot = FiveBarParams()
         self.with_arm = protocol.mode != "robot_alone"
         self.shoulder = shoulder_position(arm)
-        self._subject = SubjectParams()
+        #: the population patient (sim.population) the context names, else None: then the
+        #: subject's arm is the default SubjectParams and the robot the nominal one
+        self.virtual_patient = from_record(context.get("virtual_patient"))
+        draw = self.virtual_patient
+        self.robot_truth = draw.robot if draw is not None else RobotTruth(friction_sd=FRICTION_SD)
+        self._subject = (
+            SubjectParams(stiffness=draw.elbow_tone_nm_per_rad)
+            if draw is not None
+            else SubjectParams()
+        )
         self.model = build_five_bar(
             self.robot, arm if self.with_arm else None, self.shoulder, self._subject
         )
@@ -309,8 +320,10 @@ class PlanarHybridStation(BaseStation):
         self.controller.reset()
         self._rng = np.random.default_rng(np.random.SeedSequence([*self._seeds, int(index)]))
         # the robot's friction drifts from trial to trial (temperature, lubrication)
+        truth = self.robot_truth
         for adr in self._v:
-            scale = max(0.5, 1.0 + FRICTION_SD * float(self._rng.standard_normal()))
+            drift = max(0.5, 1.0 + truth.friction_sd * float(self._rng.standard_normal()))
+            scale = truth.friction_scale * drift
             self.model.dof_damping[adr] = self.robot.b_f * scale
             self.model.dof_frictionloss[adr] = self.robot.tau_c * scale
         self._pref_speed = self.protocol.speed_m_s * (
@@ -350,7 +363,8 @@ class PlanarHybridStation(BaseStation):
         t = i * CONTROL_PERIOD_S
         d = self.data
         rng = self._rng
-        th = (float(d.qpos[self._q[0]]), float(d.qpos[self._q[1]]))
+        enc = self.robot_truth.quantize
+        th = (enc(float(d.qpos[self._q[0]])), enc(float(d.qpos[self._q[1]])))
         dth = (float(d.qvel[self._v[0]]), float(d.qvel[self._v[1]]))
         raw = d.sensordata[self._force_adr : self._force_adr + 3]
         rot = d.site_xmat[self._ft_site]
