@@ -38,6 +38,7 @@ from reportlab.platypus import (
 
 from backend.assessments.instruments import CATALOGS
 from backend.reports.service import AssessmentRow, History, age_band, months_since
+from backend.sites.time_zones import local_day, zone
 
 PAGE_W, PAGE_H = A4
 MARGIN = 1.6 * cm
@@ -185,7 +186,7 @@ def _patient_section(h: History, today: date) -> list[Flowable]:
     right = [
         ["Programme", ""],
         ["Station", ", ".join(kinds) or "-"],
-        ["Period", f"{first} to {last}" if first else "-"],
+        ["Period", f"{first} to {last} ({h.time_zone})" if first else "-"],
         ["Sessions planned", str(h.planned_sessions)],
         ["Sessions completed", str(len(done))],
         [
@@ -459,6 +460,7 @@ def _sessions_table(h: History) -> list[Flowable]:
     if not h.sessions:
         out.append(Paragraph("No session in this period.", BODY))
         return out
+    out.append(Paragraph(f"Dates are the site's days ({h.time_zone}).", SMALL))
     rows: list[list[Any]] = [
         ["#", "Date", "Station", "Status", "Trials", "Trial min", "Robot assistance", "Safety"]
     ]
@@ -537,13 +539,14 @@ def _appendix(h: History) -> list[Flowable]:
 
 def build_pdf(h: History, *, today: date | None = None) -> bytes:
     """Render the report; deterministic for a given history and date."""
-    today = today or h.generated_at.date()
+    today = today or local_day(h.generated_at, h.time_zone)
     buf = io.BytesIO()
     code = h.patient.code
     days = [s.day for s in h.sessions] + [a.assessed_on for a in h.assessments]
     start = h.since or (min(days) if days else None)
     end = h.until or (max(days) if days else today)
-    period = f"{start.isoformat() if start else '-'} to {end.isoformat()}"
+    period = f"{start.isoformat() if start else '-'} to {end.isoformat()} ({h.time_zone})"
+    generated = h.generated_at.astimezone(zone(h.time_zone))
 
     def decorate(canvas: Any, doc: Any) -> None:
         canvas.saveState()
@@ -556,7 +559,7 @@ def build_pdf(h: History, *, today: date | None = None) -> bytes:
         canvas.drawString(
             MARGIN,
             0.9 * cm,
-            f"Generated {h.generated_at:%Y-%m-%d %H:%M} UTC"
+            f"Generated {generated:%Y-%m-%d %H:%M} ({h.time_zone})"
             + (" - pseudonymised export" if h.pseudonymised else ""),
         )
         canvas.drawRightString(PAGE_W - MARGIN, 0.9 * cm, f"page {doc.page}")

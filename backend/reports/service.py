@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 import statistics
 from dataclasses import dataclass, field
-from datetime import UTC, date, datetime, time
+from datetime import UTC, date, datetime
 from typing import Any
 
 from sqlalchemy import select
@@ -20,6 +20,7 @@ from backend.assessments.instruments import CATALOGS
 from backend.assessments.models import Assessment, AssessmentVersion
 from backend.patients.models import Patient
 from backend.sessions.models import RehabSession, SessionEvent, Trial
+from backend.sites.time_zones import DEFAULT_TIME_ZONE, day_end, day_start, local_day
 from sim.kinds import get_kind
 
 #: session events that are part of running a session, not a safety matter
@@ -82,6 +83,7 @@ class SessionSummary:
     error_unit: str
     trials: list[TrialRow]
     safety_events: list[tuple[str, str]]
+    time_zone: str = DEFAULT_TIME_ZONE  # the site's: what ``day`` is in
 
     @property
     def assisted(self) -> list[TrialRow]:
@@ -175,7 +177,8 @@ class SessionSummary:
 
     @property
     def day(self) -> date:
-        return (self.started_at or self.created_at).date()
+        """The session's calendar day in its site's time zone (stored times are UTC)."""
+        return local_day(self.started_at or self.created_at, self.time_zone)
 
 
 @dataclass(frozen=True)
@@ -212,6 +215,7 @@ class History:
     pseudonymised: bool
     planned_sessions: int
     generated_at: datetime = field(default_factory=lambda: datetime.now(UTC))
+    time_zone: str = DEFAULT_TIME_ZONE  # the site's: session days, since/until, dates
 
     @property
     def completed(self) -> list[SessionSummary]:
@@ -233,14 +237,6 @@ class History:
     def baseline(self, instrument: str) -> AssessmentRow | None:
         rows = self.by_instrument(instrument)
         return next((a for a in rows if a.phase == "baseline"), rows[0] if rows else None)
-
-
-def _day_start(d: date) -> datetime:
-    return datetime.combine(d, time.min, tzinfo=UTC)
-
-
-def _day_end(d: date) -> datetime:
-    return datetime.combine(d, time.max, tzinfo=UTC)
 
 
 def trial_rows(*, db: Session, session_ids: list[int]) -> dict[int, list[TrialRow]]:
@@ -291,11 +287,14 @@ def history(
     """
     from backend.sites.models import Site
 
+    site = db.get(Site, patient.site_id)
+    tz = site.time_zone if site is not None else DEFAULT_TIME_ZONE
     stmt = select(RehabSession).where(RehabSession.patient_id == patient.id)
+    # since/until are days in the site's zone
     if since is not None:
-        stmt = stmt.where(RehabSession.created_at >= _day_start(since))
+        stmt = stmt.where(RehabSession.created_at >= day_start(since, tz))
     if until is not None:
-        stmt = stmt.where(RehabSession.created_at <= _day_end(until))
+        stmt = stmt.where(RehabSession.created_at <= day_end(until, tz))
     rows = list(db.scalars(stmt.order_by(RehabSession.created_at, RehabSession.id)))
     numbered = list(enumerate(rows, start=1))
     if session_id is not None:
@@ -324,6 +323,7 @@ def history(
             error_unit=r.error_unit,
             trials=trials[r.id],
             safety_events=safety[r.id],
+            time_zone=tz,
         )
         for n, r in numbered
     ]
@@ -356,7 +356,6 @@ def history(
         )
         for a, v in db.execute(astmt.order_by(AssessmentVersion.assessed_on, Assessment.id))
     ]
-    site = db.get(Site, patient.site_id)
     return History(
         patient=patient,
         site_code=site.code if site is not None else str(patient.site_id),
@@ -366,6 +365,7 @@ def history(
         until=until,
         pseudonymised=pseudonymised,
         planned_sessions=planned_sessions if planned_sessions is not None else len(rows),
+        time_zone=tz,
     )
 
 
