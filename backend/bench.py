@@ -32,6 +32,30 @@ PG_URL = os.environ.get("REHAB_BENCH_PG_URL", "postgresql+psycopg://postgres@127
 REDIS_URL = os.environ.get("REHAB_BENCH_REDIS_URL", "redis://127.0.0.1:6379/14")
 
 
+#: the key that marks a Redis database as the benchmark's own (set in an empty one)
+CLAIM_KEY = "rehab-bench:claimed"
+
+
+def claim_redis_db(client: Any) -> Any:
+    """Use this database for the scaled benchmark only if it is empty, or holds a former
+    benchmark's claim; then it is ours to flush afterwards. Anything else is refused."""
+    if client.dbsize() > 0 and client.get(CLAIM_KEY) is None:
+        db = client.connection_pool.connection_kwargs.get("db", 0)
+        raise SystemExit(
+            f"rehab bench: Redis database {db} of REHAB_BENCH_REDIS_URL ({REDIS_URL}) holds "
+            "data the benchmark did not write; it will not flush it. Point "
+            "REHAB_BENCH_REDIS_URL at an empty database (e.g. redis://127.0.0.1:6379/14)."
+        )
+    client.set(CLAIM_KEY, "1")
+    return client
+
+
+def release_redis_db(client: Any) -> None:
+    """Flush the benchmark's database, if it still carries the benchmark's claim."""
+    if client.get(CLAIM_KEY) is not None:
+        client.flushdb()
+
+
 def machine() -> dict[str, Any]:
     cpu = platform.processor() or platform.machine()
     try:
@@ -229,7 +253,7 @@ def run_bench(args: argparse.Namespace) -> int:
             admin = sa.create_engine(PG_URL, isolation_level="AUTOCOMMIT")
             with admin.connect() as conn:
                 conn.execute(sa.text(f'CREATE DATABASE "{name}"'))
-            redis.Redis.from_url(REDIS_URL).flushdb()
+            bench_redis = claim_redis_db(redis.Redis.from_url(REDIS_URL))
             dep = start(
                 Path(tmp) / "scaled",
                 admin=ADMIN,
@@ -240,7 +264,7 @@ def run_bench(args: argparse.Namespace) -> int:
                 measure(dep, args.estop_samples, "_scaled", metrics)
             finally:
                 dep.stop()
-                redis.Redis.from_url(REDIS_URL).flushdb()
+                release_redis_db(bench_redis)
                 with admin.connect() as conn:
                     conn.execute(sa.text(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)'))
                 admin.dispose()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import gc
 import json
 import os
@@ -14,11 +15,25 @@ from typing import Any
 ROOT = Path(__file__).resolve().parent.parent
 
 
+def _migrations_root() -> Path:
+    """Where ``alembic.ini`` and ``migrations/`` are: the source tree (a checkout or an
+    editable install), else the working directory (the image's /app, next to a
+    non-editable install in its virtual environment)."""
+    for root in (ROOT, Path.cwd()):
+        if (root / "alembic.ini").is_file() and (root / "migrations" / "env.py").is_file():
+            return root
+    raise SystemExit(
+        "rehab: alembic.ini and migrations/ not found next to the package or in the "
+        "working directory; run rehab from the project (or image) directory"
+    )
+
+
 def _alembic_config(url: str | None = None) -> Any:
     from alembic.config import Config
 
-    cfg = Config(str(ROOT / "alembic.ini"))
-    cfg.set_main_option("script_location", str(ROOT / "migrations"))
+    root = _migrations_root()
+    cfg = Config(str(root / "alembic.ini"))
+    cfg.set_main_option("script_location", str(root / "migrations"))
     if url:
         cfg.attributes["url"] = url
     return cfg
@@ -34,20 +49,40 @@ def migrate(revision: str = "head", *, down: bool = False, url: str | None = Non
         command.upgrade(cfg, revision)
 
 
-def _bootstrap_admin() -> None:
+ADMIN_PASSWORD_FILE = "initial-admin-password"
+
+
+def _write_secret(path: Path, text: str) -> None:
+    """``text`` into ``path``, readable by this user only (mode 0600 from the start)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    try:
+        os.fchmod(fd, 0o600)  # an older file of wider mode is narrowed too
+        os.write(fd, text.encode())
+    finally:
+        os.close(fd)
+
+
+def _bootstrap_admin() -> Path | None:
+    """First start: create admin@localhost with a random password, written to a 0600 file
+    under the data directory (never to the log); returns that file's path."""
     from backend.auth.service import count_users, create_user
+    from backend.config import get_settings
     from backend.db import get_sessionmaker
 
     with get_sessionmaker()() as db:
         if count_users(db=db) > 0:
-            return
+            return None
         password = secrets.token_urlsafe(16)
+        path = (get_settings().data_dir / ADMIN_PASSWORD_FILE).resolve()
+        _write_secret(path, f"admin@localhost\n{password}\n")
         create_user(db=db, email="admin@localhost", password=password, role="admin")
     print("=" * 64, flush=True)
-    print("First start: created the admin account (shown once, keep it):", flush=True)
-    print("  email:    admin@localhost", flush=True)
-    print(f"  password: {password}", flush=True)
+    print("First start: created the admin account admin@localhost.", flush=True)
+    print(f"Its password is in {path} (mode 0600, this user only):", flush=True)
+    print("log in, change it or create named admins, then delete that file.", flush=True)
     print("=" * 64, flush=True)
+    return path
 
 
 def cmd_serve(args: argparse.Namespace) -> int:
@@ -55,6 +90,13 @@ def cmd_serve(args: argparse.Namespace) -> int:
     from backend.worker.serving import WorkerChild, serve
 
     settings = get_settings()  # refuses a weak secret in production before anything starts
+    from backend.sites.time_zones import valid_time_zone
+
+    try:
+        valid_time_zone(settings.site_time_zone)
+    except ValueError as exc:
+        print(f"rehab: REHAB_SITE_TIME_ZONE: {exc}", file=sys.stderr)
+        return 2
     # short GIL switch interval: a control request is not held up behind other threads
     sys.setswitchinterval(0.0005)
     migrate()
@@ -126,6 +168,24 @@ def cmd_migrate(args: argparse.Namespace) -> int:
     return 0
 
 
+def read_password(*, from_stdin: bool, prompt: str = "Password: ") -> str:
+    """The new password: one line of standard input with ``--password-stdin``, else typed
+    twice at a prompt that does not echo. Never from the command line (``ps`` shows it)."""
+    if from_stdin:
+        line = sys.stdin.readline()
+        if not line:
+            raise ValueError("--password-stdin: standard input is empty")
+        return line.rstrip("\r\n")
+    if not sys.stdin.isatty():
+        raise ValueError("no terminal to ask for the password on: pipe it in with --password-stdin")
+    import getpass
+
+    first = getpass.getpass(prompt)
+    if getpass.getpass("Repeat: ") != first:
+        raise ValueError("the two passwords differ")
+    return first
+
+
 def cmd_create_user(args: argparse.Namespace) -> int:
     from pydantic import ValidationError
 
@@ -134,25 +194,31 @@ def cmd_create_user(args: argparse.Namespace) -> int:
     from backend.db import get_sessionmaker
     from backend.errors import DomainError
 
-    migrate()
     try:
+        password = read_password(from_stdin=args.password_stdin)
+        if len(password) < 8:
+            raise ValueError("password must be at least 8 characters")
+        migrate()
         with get_sessionmaker()() as db:
             site = site_by_code(db=db, code=args.site) if args.site else default_site(db=db)
             if site is None:
                 raise ValueError(f"no site with code {args.site}")
-            if len(args.password) < 8:
-                raise ValueError("password must be at least 8 characters")
-            body = UserCreate(
-                email=args.email, password=args.password, role=args.role, site_id=site.id
-            )
+            body = UserCreate(email=args.email, password=password, role=args.role, site_id=site.id)
             user = create_user_audited(db=db, body=body, by=None)
+            created = {"id": user.id, "email": user.email, "role": user.role, "site": site.code}
     except (ValueError, ValidationError) as exc:
         print(f"rehab create-user: {exc}", file=sys.stderr)
         return 2
     except DomainError as exc:
         print(f"rehab create-user: {exc.detail}", file=sys.stderr)
         return 2
-    print(f"created {user.role} {user.email} in site {site.code} (id {user.id})")
+    if args.json:
+        print(json.dumps(created))
+    else:
+        print(
+            f"created {created['role']} {created['email']} in site {created['site']} "
+            f"(id {created['id']})"
+        )
     return 0
 
 
@@ -162,6 +228,9 @@ def cmd_audit(args: argparse.Namespace) -> int:
 
     with get_sessionmaker()() as db:
         result = verify(db=db)
+    if args.json:
+        print(json.dumps(dataclasses.asdict(result), default=str))
+        return 0 if result.ok else 1
     if result.ok:
         print(f"audit trail intact: {result.rows} rows")
         return 0
@@ -179,21 +248,95 @@ def cmd_openapi(_args: argparse.Namespace) -> int:
     return 0
 
 
+def _flatten(doc: Any, prefix: str = "") -> list[tuple[str, str]]:
+    """A JSON document as (dotted key, value) lines; a metric's value, unit (and the rest
+    of its keys in brackets) on one line."""
+    if isinstance(doc, dict):
+        if "value" in doc and not isinstance(doc["value"], dict | list):
+            text = f"{doc['value']} {doc.get('unit') or ''}".strip()
+            rest = {k: v for k, v in doc.items() if k not in ("value", "unit")}
+            if rest:
+                text += " (" + ", ".join(f"{k} {_scalar(v)}" for k, v in rest.items()) + ")"
+            return [(prefix, text)]
+        out: list[tuple[str, str]] = []
+        for k, v in doc.items():
+            out += _flatten(v, f"{prefix}.{k}" if prefix else str(k))
+        return out
+    if isinstance(doc, list) and len(doc) > 8:
+        return [(prefix, f"[{len(doc)} values]")]
+    return [(prefix, _scalar(doc))]
+
+
+def _scalar(v: Any) -> str:
+    return v if isinstance(v, str) else json.dumps(v, default=str)
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
+    """JSON with ``--json`` (what scripts read); otherwise the same numbers as aligned lines."""
+    import contextlib
+    import io
+
     from backend.bench import run_bench
 
-    return run_bench(args)
+    if args.json:
+        return run_bench(args)
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        code = run_bench(args)
+    text = buf.getvalue()
+    try:
+        lines = _flatten(json.loads(text))
+    except ValueError:
+        sys.stdout.write(text)
+        return code
+    width = max((len(k) for k, _ in lines), default=0)
+    for k, v in lines:
+        print(f"{k:<{width}}  {v}")
+    return code
 
 
-def cmd_fuzzy_surface(_args: argparse.Namespace) -> int:
+def cmd_fuzzy_surface(args: argparse.Namespace) -> int:
+    """The whole 41 x 41 surface as JSON with ``--json``; otherwise a 9 x 9 table of it."""
     from sim.control.fuzzy import position_surface
 
-    print(json.dumps(position_surface(41)))
+    surface = position_surface(41)
+    if args.json:
+        print(json.dumps(surface))
+        return 0
+    e, ec, u = surface["e"], surface["ec"], surface["u"]
+    assert isinstance(u[0], list)
+    picks = range(0, 41, 5)
+    print("fuzzy position controller output u(e, ec) (rows e, columns ec; --json: 41 x 41)")
+    print("   e \\ ec " + " ".join(f"{ec[j]:>6.2f}" for j in picks))
+    for i in picks:
+        row = u[i]
+        assert isinstance(row, list)
+        print(f"{e[i]:>9.2f} " + " ".join(f"{row[j]:>6.3f}" for j in picks))
     return 0
+
+
+class _NoPasswordInArgv(argparse.Action):
+    """``--password X`` is refused: every user of the machine sees argv (``ps``)."""
+
+    def __call__(self, parser: argparse.ArgumentParser, *_args: Any, **_kw: Any) -> None:
+        parser.error(
+            "--password is not accepted: a password on the command line is visible to "
+            "other users; type it at the prompt, or pipe it in with --password-stdin"
+        )
+
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("rehab-station")
+    except PackageNotFoundError:  # running from a source tree that was never installed
+        return "unknown (not installed)"
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="rehab", description=__doc__)
+    p.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
     sub = p.add_subparsers(dest="command", required=True)
 
     s = sub.add_parser("serve", help="API + dashboard + a worker child (embedded default)")
@@ -216,15 +359,23 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--downgrade", metavar="REV", default=None, help="e.g. base or -1")
     m.set_defaults(func=cmd_migrate)
 
-    u = sub.add_parser("create-user", help="create an account")
+    u = sub.add_parser("create-user", help="create an account", allow_abbrev=False)
+    u.add_argument("--password", action=_NoPasswordInArgv, nargs="?", help=argparse.SUPPRESS)
     u.add_argument("--email", required=True)
-    u.add_argument("--password", required=True)
+    u.add_argument(
+        "--password-stdin",
+        action="store_true",
+        help="read the password from the first line of standard input "
+        "(default: ask for it twice on the terminal; never on the command line)",
+    )
     u.add_argument("--role", required=True, choices=["admin", "therapist", "researcher"])
     u.add_argument("--site", default=None, help="site code (default: the default site)")
+    u.add_argument("--json", action="store_true", help="print the new account as JSON")
     u.set_defaults(func=cmd_create_user)
 
     au = sub.add_parser("audit", help="audit trail tools")
     au.add_argument("action", choices=["verify"], help="verify: check the hash chain")
+    au.add_argument("--json", action="store_true", help="the result as JSON (same exit code)")
     au.set_defaults(func=cmd_audit)
 
     o = sub.add_parser("openapi", help="print the OpenAPI schema")
@@ -243,7 +394,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument(
         "--patients", type=int, default=20, help="with `population`: virtual patients (default 20)"
     )
-    b.add_argument("--json", action="store_true", help="JSON on stdout (the only format)")
+    b.add_argument("--json", action="store_true", help="one JSON document (default: aligned lines)")
     b.add_argument("--estop-samples", type=int, default=100)
     b.add_argument("--skip-scaled", action="store_true")
     b.set_defaults(func=cmd_bench)
@@ -251,7 +402,9 @@ def build_parser() -> argparse.ArgumentParser:
     fs = sub.add_parser(
         "fuzzy-surface", help="paper 001's fuzzy position controller on a 41 x 41 grid, JSON"
     )
-    fs.add_argument("--json", action="store_true", help="JSON on stdout (the only format)")
+    fs.add_argument(
+        "--json", action="store_true", help="the 41 x 41 grid as JSON (default: 9 x 9 table)"
+    )
     fs.set_defaults(func=cmd_fuzzy_surface)
 
     from backend.reports.cli import add_parsers as add_report_parsers

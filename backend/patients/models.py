@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 from datetime import date, datetime
+from typing import Any
 
-from sqlalchemy import CheckConstraint, Date, ForeignKey, String, Text, UniqueConstraint
+from sqlalchemy import JSON, CheckConstraint, Date, ForeignKey, String, Text, UniqueConstraint
 from sqlalchemy.orm import Mapped, mapped_column
 
 from backend.db import Base, UTCDateTime, utcnow
@@ -48,6 +49,11 @@ class Patient(Base):
         default=PULSE_WIDTH_CEILING_US, server_default=str(PULSE_WIDTH_CEILING_US)
     )
     notes: Mapped[str] = mapped_column(Text, default="", server_default="")
+    #: a simulated patient's virtual patient (sim.population.draw): preset, seed, overrides;
+    #: NULL preset for a real patient (migration 20261215_0010)
+    population_preset: Mapped[str | None] = mapped_column(String(30), default=None)
+    population_seed: Mapped[int | None] = mapped_column(default=None)
+    population_overrides: Mapped[dict[str, Any] | None] = mapped_column(JSON, default=None)
     archived_at: Mapped[datetime | None] = mapped_column(UTCDateTime, default=None)
     created_by_id: Mapped[int | None] = mapped_column(
         ForeignKey("user_account.id", ondelete="SET NULL"), default=None

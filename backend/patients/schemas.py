@@ -8,9 +8,9 @@ or from a population mean height when height is unknown, and marked ``*_estimate
 from __future__ import annotations
 
 from datetime import date, datetime
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 Side = Literal["left", "right"]
 Sex = Literal["female", "male", "other", "unknown"]
@@ -29,12 +29,36 @@ PulseWidth = Annotated[
 ]
 Notes = Annotated[str, Field(max_length=5000, description="clinical notes; no names")]
 BirthYear = Annotated[int, Field(ge=1900, le=2100)]
+#: a simulated patient's virtual patient (sim.population): preset, seed and overrides
+PopulationPreset = Literal["unimpaired", "chronic_stroke"]
+PopulationSeed = Annotated[
+    int, Field(ge=0, le=2**31 - 1, description="seed of the simulated patient's draw")
+]
+PopulationOverrides = Annotated[
+    dict[str, Any],
+    Field(description="parameters fixed instead of drawn (sim.population.draw overrides)"),
+]
 
 
 def _not_in_future(v: date | None) -> date | None:
     if v is not None and v > date.today():
         raise ValueError("stroke_date is in the future")
     return v
+
+
+def check_population(
+    preset: str | None, seed: int | None, overrides: dict[str, Any] | None
+) -> None:
+    """A simulated patient needs a preset and a seed; the draw must succeed (ValueError)."""
+    if preset is None:
+        if seed is not None or overrides:
+            raise ValueError("population_seed and population_overrides need a population_preset")
+        return
+    if seed is None:
+        raise ValueError("a population_preset needs a population_seed")
+    from sim.population import draw
+
+    draw(preset, seed, overrides or {})
 
 
 class PatientCreate(BaseModel):
@@ -58,8 +82,16 @@ class PatientCreate(BaseModel):
     hand_length_m: Hand | None = None
     max_pulse_width_us: PulseWidth = 300
     notes: Notes = ""
+    population_preset: PopulationPreset | None = None
+    population_seed: PopulationSeed | None = None
+    population_overrides: PopulationOverrides | None = None
 
     _stroke = field_validator("stroke_date")(_not_in_future)
+
+    @model_validator(mode="after")
+    def _population(self) -> PatientCreate:
+        check_population(self.population_preset, self.population_seed, self.population_overrides)
+        return self
 
 
 class PatientUpdate(BaseModel):
@@ -77,6 +109,9 @@ class PatientUpdate(BaseModel):
     hand_length_m: Hand | None = None
     max_pulse_width_us: PulseWidth | None = None
     notes: Notes | None = None
+    population_preset: PopulationPreset | None = None
+    population_seed: PopulationSeed | None = None
+    population_overrides: PopulationOverrides | None = None
 
     _stroke = field_validator("stroke_date")(_not_in_future)
 
@@ -102,6 +137,11 @@ class PatientRead(BaseModel):
     hand_estimated: bool
     max_pulse_width_us: int
     notes: str | None = Field(description="null for researchers (pseudonymised view)")
+    population_preset: str | None = Field(
+        default=None, description="simulated patient: sim.population preset (null otherwise)"
+    )
+    population_seed: int | None = None
+    population_overrides: dict[str, Any] | None = None
     archived_at: datetime | None
     created_at: datetime
 

@@ -12,7 +12,12 @@ from backend.auth.models import User
 from backend.db import utcnow
 from backend.errors import Conflict, NotFound, unprocessable
 from backend.patients.models import Patient
-from backend.patients.schemas import PatientCreate, PatientRead, PatientUpdate
+from backend.patients.schemas import (
+    PatientCreate,
+    PatientRead,
+    PatientUpdate,
+    check_population,
+)
 from backend.sites.models import Site
 
 #: segment length / standing height (Winter; de Leva; docs/MODELS.md#anthropometrics)
@@ -144,6 +149,12 @@ def update(*, db: Session, patient: Patient, body: PatientUpdate, by: User) -> P
         else:
             setattr(patient, name, value)
     _apply_segments(patient, measured)
+    try:
+        check_population(
+            patient.population_preset, patient.population_seed, patient.population_overrides
+        )
+    except ValueError as exc:
+        raise unprocessable("body", "population_preset", msg=str(exc)) from exc
     old, new = audit.diff(before, values(patient))
     audit.commit_with(
         db=db,
@@ -156,6 +167,17 @@ def update(*, db: Session, patient: Patient, body: PatientUpdate, by: User) -> P
         new=new,
     )
     return patient
+
+
+def virtual_patient(patient: Patient) -> dict[str, Any] | None:
+    """A simulated patient's virtual-patient record for a station's context, else None."""
+    if patient.population_preset is None or patient.population_seed is None:
+        return None
+    return {
+        "preset": patient.population_preset,
+        "seed": patient.population_seed,
+        "overrides": dict(patient.population_overrides or {}),
+    }
 
 
 def archive(*, db: Session, patient: Patient, by: User) -> Patient:

@@ -110,14 +110,16 @@ def totals_for(c: float, seed: int) -> tuple[int, int]:
 
 
 def _progress(out: TextIO, done: int, total: int, what: str, started: float) -> None:
-    width = 30
-    filled = round(width * done / total) if total else width
-    elapsed = time.monotonic() - started
-    eta = elapsed / done * (total - done) if done else 0.0
-    out.write(
-        f"\r[{'#' * filled}{'.' * (width - filled)}] {done}/{total} sessions "
-        f"{elapsed:5.0f} s (eta {eta:4.0f} s) {what:<28}"
+    if not out.isatty():  # a pipe or a file: no bar and no \r, one line at the end
+        if done == total:
+            out.write(f"{done}/{total} sessions in {time.monotonic() - started:.0f} s")
+        return
+    from tqdm import tqdm
+
+    bar = tqdm.format_meter(
+        done, total, time.monotonic() - started, ncols=100, prefix=what, unit="session"
     )
+    out.write(f"\r{bar:<100}")
     out.flush()
 
 

@@ -104,24 +104,34 @@ def test_production_refuses_default_or_short_secret_and_audit_key(
     with pytest.raises(ValidationError, match="REHAB_SECRET_KEY"):
         Settings()
     monkeypatch.setenv("REHAB_SECRET_KEY", "x" * 40)
+    monkeypatch.delenv("REHAB_AUDIT_KEY", raising=False)
+    with pytest.raises(ValidationError, match="REHAB_AUDIT_KEY"):
+        Settings()
+    monkeypatch.setenv("REHAB_AUDIT_KEY", "short")
+    with pytest.raises(ValidationError, match="REHAB_AUDIT_KEY"):
+        Settings()
+    monkeypatch.setenv("REHAB_AUDIT_KEY", "y" * 40)
     assert Settings().env == "production"
 
 
 def test_create_user_cli_rejects_bad_role_and_short_password(
     monkeypatch: pytest.MonkeyPatch, app_client: TestClient, capsys: pytest.CaptureFixture[str]
 ) -> None:
+    import io
+
     from backend.cli import main
 
+    def stdin(text: str) -> None:
+        monkeypatch.setattr("sys.stdin", io.StringIO(text))
+
+    with pytest.raises(SystemExit):  # no --password on the command line any more
+        main(["create-user", "--email", "a@b.c", "--password", "longenough1", "--role", "admin"])
+    stdin("longenough1\n")
     with pytest.raises(SystemExit):
-        main(["create-user", "--email", "a@b.c", "--password", "longenough1", "--role", "god"])
-    assert (
-        main(["create-user", "--email", "a@b.c", "--password", "short", "--role", "therapist"]) == 2
-    )
+        main(["create-user", "--email", "a@b.c", "--password-stdin", "--role", "god"])
+    stdin("short\n")
+    assert main(["create-user", "--email", "a@b.c", "--password-stdin", "--role", "therapist"]) == 2
     assert "at least 8" in capsys.readouterr().err
-    assert (
-        main(
-            ["create-user", "--email", "t@b.c", "--password", "longenough1", "--role", "therapist"]
-        )
-        == 0
-    )
+    stdin("longenough1\n")
+    assert main(["create-user", "--email", "t@b.c", "--password-stdin", "--role", "therapist"]) == 0
     login(app_client, "t@b.c", "longenough1")

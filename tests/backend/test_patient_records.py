@@ -110,13 +110,20 @@ def test_archive_instead_of_delete(app_client: TestClient, clinic: Clinic) -> No
 
 
 def test_create_user_cli_puts_the_user_in_the_named_site(
-    app_client: TestClient, clinic: Clinic, capsys: pytest.CaptureFixture[str]
+    app_client: TestClient,
+    clinic: Clinic,
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
 ) -> None:
+    import io
+
     from backend.cli import main
 
-    args = ["create-user", "--email", "cli@b.org", "--password", "cli-password-1"]
+    args = ["create-user", "--email", "cli@b.org", "--password-stdin"]
+    monkeypatch.setattr("sys.stdin", io.StringIO("cli-password-1\n"))
     assert main([*args, "--role", "therapist", "--site", "nowhere"]) == 2
     assert "no site" in capsys.readouterr().err
+    monkeypatch.setattr("sys.stdin", io.StringIO("cli-password-1\n"))
     assert main([*args, "--role", "therapist", "--site", "B"]) == 0
     h = bearer(app_client, "cli@b.org", "cli-password-1")
     codes = [p["code"] for p in app_client.get("/api/patients", headers=h).json()["data"]]
