@@ -64,6 +64,8 @@ def create_app(*, start_reaper: bool = True) -> FastAPI:
             reaper.stop()
         anchorer.stop()
 
+    from backend.api_docs import operation_id  # stable operation ids (listPatients)
+
     app = FastAPI(
         title="Rehab station API",
         version="0.1.0",
@@ -71,6 +73,7 @@ def create_app(*, start_reaper: bool = True) -> FastAPI:
         docs_url="/api/docs",
         redoc_url=None,
         lifespan=lifespan,
+        generate_unique_id_function=operation_id,
     )
     app.add_middleware(RequestContext)  # request id, access log line, latency histogram
     api = APIRouter(prefix="/api")

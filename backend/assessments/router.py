@@ -6,6 +6,7 @@ from typing import Annotated
 
 from fastapi import APIRouter, Depends, Path, status
 
+from backend.api_docs import CHANGE, LOGGED_IN, ONE_OBJECT
 from backend.assessments import service
 from backend.assessments.models import Assessment
 from backend.assessments.schemas import (
@@ -53,13 +54,15 @@ AssessmentDep = Annotated[Assessment, Depends(valid_assessment)]
 WritableAssessmentDep = Annotated[Assessment, Depends(writable_assessment)]
 
 
-@router.get("/instruments", response_model=InstrumentCatalog)
+@router.get("/instruments", response_model=InstrumentCatalog, responses=LOGGED_IN)
 def list_instruments(_user: CurrentUser) -> InstrumentCatalog:
     """FMA-UE and ARAT: items, allowed values, subtotals, maxima and MCIDs."""
     return service.catalog()
 
 
-@router.get("/patients/{patient_id}/assessments", response_model=AssessmentList)
+@router.get(
+    "/patients/{patient_id}/assessments", response_model=AssessmentList, responses=ONE_OBJECT
+)
 def list_assessments(
     patient: PatientDep,
     db: SessionDep,
@@ -84,6 +87,7 @@ def list_assessments(
     "/patients/{patient_id}/assessments",
     response_model=AssessmentRead,
     status_code=status.HTTP_201_CREATED,
+    responses=CHANGE,
 )
 def create_assessment(
     patient: WritablePatientDep, body: AssessmentCreate, db: SessionDep, user: Clinician
@@ -95,7 +99,7 @@ def create_assessment(
     )
 
 
-@router.get("/assessments/{assessment_id}", response_model=AssessmentRead)
+@router.get("/assessments/{assessment_id}", response_model=AssessmentRead, responses=ONE_OBJECT)
 def get_assessment(row: AssessmentDep, db: SessionDep, access: AccessDep) -> AssessmentRead:
     """The current version of one assessment."""
     return service.read(
@@ -105,7 +109,7 @@ def get_assessment(row: AssessmentDep, db: SessionDep, access: AccessDep) -> Ass
     )
 
 
-@router.put("/assessments/{assessment_id}", response_model=AssessmentRead)
+@router.put("/assessments/{assessment_id}", response_model=AssessmentRead, responses=CHANGE)
 def correct_assessment(
     row: WritableAssessmentDep, body: AssessmentCorrection, db: SessionDep, user: Clinician
 ) -> AssessmentRead:
@@ -114,7 +118,9 @@ def correct_assessment(
     return service.read(assessment=row, version=version, pseudonymised=False)
 
 
-@router.get("/assessments/{assessment_id}/versions", response_model=VersionList)
+@router.get(
+    "/assessments/{assessment_id}/versions", response_model=VersionList, responses=ONE_OBJECT
+)
 def list_versions(row: AssessmentDep, db: SessionDep, access: AccessDep) -> VersionList:
     """Every version, oldest first, each with who changed what and why."""
     data = service.versions(db=db, assessment=row, pseudonymised=access.pseudonymised)

@@ -31,7 +31,27 @@ def _not_in_future(v: date) -> date:
 
 
 class AssessmentCreate(BaseModel):
-    model_config = _STRICT
+    model_config = ConfigDict(
+        **_STRICT,
+        json_schema_extra={
+            "examples": [
+                {
+                    "instrument": "arat",
+                    "assessed_on": "2026-12-01",
+                    "assessor": "AB",
+                    "phase": "baseline",
+                    "arm": "left",
+                    "items": {
+                        "grasp.block_10cm": 3,
+                        "grip.pour_water": 3,
+                        "pinch.ball_bearing_ring_finger": 3,
+                        "gross.hand_behind_head": 3,
+                    },
+                    "notes": "every subtest's hardest item passed: the rest score 3",
+                }
+            ]
+        },
+    )
     instrument: InstrumentName
     assessed_on: LaxDate
     assessor: str = Field(min_length=1, max_length=120, description="who assessed (initials)")

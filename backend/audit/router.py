@@ -7,6 +7,7 @@ from typing import Annotated, Literal
 
 from fastapi import APIRouter, Query
 
+from backend.api_docs import LOGGED_IN
 from backend.audit import service
 from backend.audit.schemas import AuditList, AuditRead
 from backend.deps import Admin, SessionDep
@@ -26,7 +27,7 @@ ActionName = Literal[
 ]
 
 
-@router.get("", response_model=AuditList)
+@router.get("", response_model=AuditList, responses=LOGGED_IN)
 def list_audit(
     db: SessionDep,
     _admin: Admin,

@@ -6,6 +6,7 @@ from typing import Annotated
 
 from fastapi import APIRouter, Path, Query, Request, Response, status
 
+from backend.api_docs import CHANGE, LOGGED_IN, problems
 from backend.audit import service as audit
 from backend.auth import service, throttle
 from backend.auth.models import User
@@ -45,10 +46,13 @@ def _client(request: Request) -> str:
     "/login",
     response_model=LoginResponse,
     responses={
-        429: {
-            "description": "too many failed logins from this address (for this account, "
-            "or for any); see Retry-After"
-        }
+        **{
+            429: {
+                "description": "too many failed logins from this address (for this account, "
+                "or for any); see Retry-After"
+            }
+        },
+        **problems(401, 503),
     },
 )
 def login(
@@ -118,7 +122,7 @@ def login(
     return LoginResponse(access_token=issued.access_token, user=UserRead.model_validate(user))
 
 
-@router.post("/logout", status_code=status.HTTP_204_NO_CONTENT)
+@router.post("/logout", status_code=status.HTTP_204_NO_CONTENT, responses=LOGGED_IN)
 def logout(principal: PrincipalDep, response: Response, db: SessionDep) -> Response:
     """Revoke the token used for this request."""
     service.revoke_token(db=db, row=principal.token)
@@ -131,7 +135,7 @@ def logout(principal: PrincipalDep, response: Response, db: SessionDep) -> Respo
     return response
 
 
-@router.get("/me", response_model=UserRead)
+@router.get("/me", response_model=UserRead, responses=LOGGED_IN)
 def me(user: CurrentUser) -> UserRead:
     """The logged-in user."""
     return UserRead.model_validate(user)
@@ -147,7 +151,7 @@ def _read(db: SessionDep, user: User) -> UserAdminRead:
     )
 
 
-@users_router.get("", response_model=UserList)
+@users_router.get("", response_model=UserList, responses=LOGGED_IN)
 def list_users(
     db: SessionDep,
     _admin: Admin,
@@ -160,14 +164,16 @@ def list_users(
     return UserList(data=[_read(db, u) for u in rows], count=count)
 
 
-@users_router.post("", response_model=UserAdminRead, status_code=status.HTTP_201_CREATED)
+@users_router.post(
+    "", response_model=UserAdminRead, status_code=status.HTTP_201_CREATED, responses=CHANGE
+)
 def create_user(body: UserCreate, db: SessionDep, admin: Admin) -> UserAdminRead:
     """Create an account in a site (admins only)."""
     user = service.create_user_audited(db=db, body=body, by=admin)
     return _read(db, user)
 
 
-@users_router.patch("/{user_id}", response_model=UserAdminRead)
+@users_router.patch("/{user_id}", response_model=UserAdminRead, responses=CHANGE)
 def update_user(user_id: UserId, body: UserUpdate, db: SessionDep, admin: Admin) -> UserAdminRead:
     """Change an account's role, site, grants, password or active flag (admins only)."""
     user = db.get(User, user_id)

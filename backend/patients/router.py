@@ -6,6 +6,7 @@ from typing import Annotated
 
 from fastapi import APIRouter, Query, status
 
+from backend.api_docs import CHANGE, LOGGED_IN, ONE_OBJECT
 from backend.deps import AccessDep, Clinician, SessionDep, authorize
 from backend.patients import service
 from backend.patients.deps import PatientDep, WritablePatientDep
@@ -14,7 +15,7 @@ from backend.patients.schemas import PatientCreate, PatientList, PatientRead, Pa
 router = APIRouter(prefix="/patients", tags=["patients"])
 
 
-@router.get("", response_model=PatientList)
+@router.get("", response_model=PatientList, responses=LOGGED_IN)
 def list_patients(
     db: SessionDep,
     access: AccessDep,
@@ -41,7 +42,7 @@ def list_patients(
     )
 
 
-@router.post("", response_model=PatientRead, status_code=status.HTTP_201_CREATED)
+@router.post("", response_model=PatientRead, status_code=status.HTTP_201_CREATED, responses=CHANGE)
 def create_patient(
     body: PatientCreate,
     db: SessionDep,
@@ -60,13 +61,13 @@ def create_patient(
     return service.read(patient, pseudonymised=False)
 
 
-@router.get("/{patient_id}", response_model=PatientRead)
+@router.get("/{patient_id}", response_model=PatientRead, responses=ONE_OBJECT)
 def get_patient(patient: PatientDep, access: AccessDep) -> PatientRead:
     """One patient."""
     return service.read(patient, pseudonymised=access.pseudonymised)
 
 
-@router.patch("/{patient_id}", response_model=PatientRead)
+@router.patch("/{patient_id}", response_model=PatientRead, responses=CHANGE)
 def update_patient(
     patient: WritablePatientDep, body: PatientUpdate, db: SessionDep, user: Clinician
 ) -> PatientRead:
@@ -76,7 +77,7 @@ def update_patient(
     )
 
 
-@router.post("/{patient_id}/archive", response_model=PatientRead)
+@router.post("/{patient_id}/archive", response_model=PatientRead, responses=CHANGE)
 def archive_patient(patient: WritablePatientDep, db: SessionDep, user: Clinician) -> PatientRead:
     """Archive a patient (records are never deleted)."""
     return service.read(service.archive(db=db, patient=patient, by=user), pseudonymised=False)

@@ -62,7 +62,22 @@ def check_population(
 
 
 class PatientCreate(BaseModel):
-    model_config = _STRICT
+    model_config = ConfigDict(
+        **_STRICT,
+        json_schema_extra={
+            "examples": [
+                {
+                    "code": "P-0042",
+                    "affected_side": "left",
+                    "sex": "female",
+                    "birth_year": 1958,
+                    "stroke_type": "ischemic",
+                    "stroke_date": "2025-11-02",
+                    "height_m": 1.68,
+                }
+            ]
+        },
+    )
     code: str = Field(
         min_length=1,
         max_length=40,

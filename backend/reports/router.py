@@ -14,6 +14,7 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Path, Query
 from fastapi.responses import HTMLResponse, Response
 
+from backend.api_docs import CHANGE, ONE_OBJECT
 from backend.audit import service as audit
 from backend.auth.models import User
 from backend.deps import AccessDep, CurrentUser, SessionDep
@@ -81,7 +82,11 @@ CSV_RESPONSE: dict[int | str, dict[str, Any]] = {
 }
 
 
-@router.get("/patients/{patient_id}/report.pdf", response_class=Response, responses=PDF_RESPONSE)
+@router.get(
+    "/patients/{patient_id}/report.pdf",
+    response_class=Response,
+    responses={**PDF_RESPONSE, **ONE_OBJECT},
+)
 def patient_report(
     patient: PatientDep,
     db: SessionDep,
@@ -118,7 +123,11 @@ def patient_report(
     return _attachment(data, "application/pdf", f"report-{_safe_code(patient.code)}.pdf")
 
 
-@router.get("/patients/{patient_id}/trials.csv", response_class=Response, responses=CSV_RESPONSE)
+@router.get(
+    "/patients/{patient_id}/trials.csv",
+    response_class=Response,
+    responses={**CSV_RESPONSE, **ONE_OBJECT},
+)
 def patient_trials_csv(
     patient: PatientDep,
     db: SessionDep,
@@ -145,7 +154,11 @@ def patient_trials_csv(
     return _attachment(text, "text/csv", f"trials-{_safe_code(patient.code)}.csv")
 
 
-@router.get("/sessions/{session_id}/trials.csv", response_class=Response, responses=CSV_RESPONSE)
+@router.get(
+    "/sessions/{session_id}/trials.csv",
+    response_class=Response,
+    responses={**CSV_RESPONSE, **ONE_OBJECT},
+)
 def session_trials_csv(
     row: SessionRowDep, db: SessionDep, access: AccessDep, user: CurrentUser
 ) -> Response:
@@ -170,7 +183,7 @@ def session_trials_csv(
 @router.get(
     "/sessions/{session_id}/trials/{index}/samples.csv",
     response_class=Response,
-    responses=CSV_RESPONSE,
+    responses={**CSV_RESPONSE, **ONE_OBJECT},
 )
 def trial_samples_csv(
     row: SessionRowDep, index: TrialIndex, db: SessionDep, access: AccessDep, user: CurrentUser
@@ -197,7 +210,13 @@ def trial_samples_csv(
     "/patients/{patient_id}/fhir",
     response_class=Response,
     responses={
-        200: {"content": {"application/fhir+json": {}}, "description": "FHIR R4 transaction Bundle"}
+        **{
+            200: {
+                "content": {"application/fhir+json": {}},
+                "description": "FHIR R4 transaction Bundle",
+            }
+        },
+        **ONE_OBJECT,
     },
 )
 def patient_fhir(
@@ -227,10 +246,13 @@ def patient_fhir(
     "/patients/{patient_id}/research.zip",
     response_class=Response,
     responses={
-        200: {
-            "content": {"application/zip": {}},
-            "description": "tidy CSVs and their data dictionary (REDCap layout)",
-        }
+        **{
+            200: {
+                "content": {"application/zip": {}},
+                "description": "tidy CSVs and their data dictionary (REDCap layout)",
+            }
+        },
+        **ONE_OBJECT,
     },
 )
 def patient_research_zip(
@@ -255,10 +277,13 @@ def patient_research_zip(
     "/patients/{patient_id}/timeseries.mat",
     response_class=Response,
     responses={
-        200: {
-            "content": {"application/x-matlab-data": {}},
-            "description": "every trial's samples, MATLAB v5 (a cell array of structs)",
-        }
+        **{
+            200: {
+                "content": {"application/x-matlab-data": {}},
+                "description": "every trial's samples, MATLAB v5 (a cell array of structs)",
+            }
+        },
+        **ONE_OBJECT,
     },
 )
 def patient_timeseries_mat(
@@ -290,7 +315,11 @@ def _recording(db: SessionDep, row: Any, index: int) -> tuple[bytes, Any]:
         raise Conflict(f"no replay: {exc}") from None
 
 
-@router.get("/sessions/{session_id}/trials/{index}/replay/", response_class=HTMLResponse)
+@router.get(
+    "/sessions/{session_id}/trials/{index}/replay/",
+    response_class=HTMLResponse,
+    responses=ONE_OBJECT,
+)
 def replay_page(row: SessionRowDep, index: TrialIndex, db: SessionDep) -> HTMLResponse:
     """viser's client page; it plays ``recording.viser`` given as ``?playbackPath=``."""
     sessions.get_trial_or_raise(db=db, session_id=row.id, index=index)
@@ -300,7 +329,7 @@ def replay_page(row: SessionRowDep, index: TrialIndex, db: SessionDep) -> HTMLRe
 @router.get(
     "/sessions/{session_id}/trials/{index}/replay/recording.viser",
     response_class=Response,
-    responses={200: {"content": {"application/octet-stream": {}}}},
+    responses={**{200: {"content": {"application/octet-stream": {}}}}, **CHANGE},
 )
 def replay_recording(row: SessionRowDep, index: TrialIndex, db: SessionDep) -> Response:
     """The trial's viser recording, built from its stored samples (cached)."""
@@ -315,7 +344,7 @@ def replay_recording(row: SessionRowDep, index: TrialIndex, db: SessionDep) -> R
 @router.get(
     "/sessions/{session_id}/trials/{index}/replay.html",
     response_class=Response,
-    responses={200: {"content": {"text/html": {}}, "description": "plays offline"}},
+    responses={**{200: {"content": {"text/html": {}}, "description": "plays offline"}}, **CHANGE},
 )
 def replay_download(
     row: SessionRowDep, index: TrialIndex, db: SessionDep, access: AccessDep, user: CurrentUser

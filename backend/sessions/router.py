@@ -6,6 +6,7 @@ from typing import Annotated
 
 from fastapi import APIRouter, Path, Query, Response, WebSocket, status
 
+from backend.api_docs import CHANGE, LOGGED_IN, ONE_OBJECT
 from backend.audit import service as audit
 from backend.deps import (
     AccessDep,
@@ -38,13 +39,15 @@ from sim.kinds import kinds
 router = APIRouter(tags=["sessions"])
 
 
-@router.get("/protocols", response_model=ProtocolCatalog)
+@router.get("/protocols", response_model=ProtocolCatalog, responses=LOGGED_IN)
 def list_protocols(_user: CurrentUser) -> ProtocolCatalog:
     """Station kinds: each one's protocol schema (with defaults) and what it emits."""
     return ProtocolCatalog(data=[service.kind_info(k) for _, k in sorted(kinds().items())])
 
 
-@router.post("/sessions", response_model=SessionRead, status_code=status.HTTP_201_CREATED)
+@router.post(
+    "/sessions", response_model=SessionRead, status_code=status.HTTP_201_CREATED, responses=CHANGE
+)
 def create_session(
     body: SessionCreate, db: SessionDep, access: AccessDep, user: Clinician
 ) -> SessionRead:
@@ -70,34 +73,42 @@ def create_session(
     return service.session_read(row)
 
 
-@router.get("/sessions/{session_id}", response_model=SessionRead)
+@router.get("/sessions/{session_id}", response_model=SessionRead, responses=ONE_OBJECT)
 def get_session(row: SessionRowDep) -> SessionRead:
     """Status, progress and the viewer address of one session."""
     return service.session_read(row)
 
 
-@router.get("/patients/{patient_id}/sessions", response_model=SessionList)
+@router.get("/patients/{patient_id}/sessions", response_model=SessionList, responses=ONE_OBJECT)
 def list_patient_sessions(patient: PatientDep, db: SessionDep) -> SessionList:
     """A patient's sessions, newest first."""
     rows, count = service.list_for_patient(db=db, patient_id=patient.id)
     return SessionList(data=[service.session_read(r) for r in rows], count=count)
 
 
-@router.get("/patients/{patient_id}/unassisted-tracking", response_model=UnassistedList)
+@router.get(
+    "/patients/{patient_id}/unassisted-tracking",
+    response_model=UnassistedList,
+    responses=ONE_OBJECT,
+)
 def list_unassisted_tracking(patient: PatientDep, db: SessionDep) -> UnassistedList:
     """Unassisted tracking errors at the start and end of each of the patient's sessions."""
     rows = service.unassisted_tracking(db=db, patient_id=patient.id)
     return UnassistedList(data=rows, count=len(rows))
 
 
-@router.get("/sessions/{session_id}/trials", response_model=TrialList)
+@router.get("/sessions/{session_id}/trials", response_model=TrialList, responses=ONE_OBJECT)
 def list_trials(row: SessionRowDep, db: SessionDep) -> TrialList:
     """The session's finished trials, in order."""
     rows = service.trials(db=db, session_id=row.id)
     return TrialList(data=[TrialRead.model_validate(t) for t in rows], count=len(rows))
 
 
-@router.get("/sessions/{session_id}/trials/{index}/samples", response_model=TrialSamples)
+@router.get(
+    "/sessions/{session_id}/trials/{index}/samples",
+    response_model=TrialSamples,
+    responses=ONE_OBJECT,
+)
 def get_trial_samples(
     row: SessionRowDep,
     db: SessionDep,
@@ -109,14 +120,14 @@ def get_trial_samples(
     return service.trial_samples(trial=trial, max_points=max_points)
 
 
-@router.get("/sessions/{session_id}/events", response_model=EventList)
+@router.get("/sessions/{session_id}/events", response_model=EventList, responses=ONE_OBJECT)
 def list_events(row: SessionRowDep, db: SessionDep) -> EventList:
     """What happened in the session: starts, control commands, safety trips."""
     rows = service.events(db=db, session_id=row.id)
     return EventList(data=[EventRead.model_validate(e) for e in rows], count=len(rows))
 
 
-@router.post("/sessions/{session_id}/control", response_model=SessionControlRead)
+@router.post("/sessions/{session_id}/control", response_model=SessionControlRead, responses=CHANGE)
 def control_session(
     body: ControlRequest,
     row: SessionRowDep,

@@ -15,7 +15,20 @@ Command = Literal["pause", "resume", "stop", "estop", "reset"]
 
 
 class SessionCreate(BaseModel):
-    model_config = ConfigDict(extra="forbid", strict=True)
+    model_config = ConfigDict(
+        extra="forbid",
+        strict=True,
+        json_schema_extra={
+            "examples": [
+                {
+                    "patient_id": 1,
+                    "kind": "planar_fes",
+                    "pacing": "batch",
+                    "protocol": {"trials": 10},
+                }
+            ]
+        },
+    )
     patient_id: int = Field(ge=1, le=2**31 - 1)
     kind: str = Field(min_length=1, max_length=40, description="station kind, see /api/protocols")
     pacing: Pacing = "live"
@@ -162,7 +175,9 @@ class SessionControlRead(SessionRead):
 
 
 class ControlRequest(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(
+        extra="forbid", json_schema_extra={"examples": [{"command": "pause"}]}
+    )
     command: Command
 
 

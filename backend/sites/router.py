@@ -6,6 +6,7 @@ from typing import Annotated
 
 from fastapi import APIRouter, Path, status
 
+from backend.api_docs import CHANGE, LOGGED_IN
 from backend.deps import AccessDep, Admin, SessionDep
 from backend.errors import NotFound
 from backend.sites import service
@@ -15,20 +16,20 @@ from backend.sites.schemas import SiteCreate, SiteList, SiteRead, SiteUpdate
 router = APIRouter(prefix="/sites", tags=["sites"])
 
 
-@router.get("", response_model=SiteList)
+@router.get("", response_model=SiteList, responses=LOGGED_IN)
 def list_sites(db: SessionDep, access: AccessDep) -> SiteList:
     """The sites whose records you may read."""
     rows = service.list_(db=db, site_ids=access.readable_site_ids)
     return SiteList(data=[SiteRead.model_validate(s) for s in rows], count=len(rows))
 
 
-@router.post("", response_model=SiteRead, status_code=status.HTTP_201_CREATED)
+@router.post("", response_model=SiteRead, status_code=status.HTTP_201_CREATED, responses=CHANGE)
 def create_site(body: SiteCreate, db: SessionDep, admin: Admin) -> Site:
     """Create a site (admins only)."""
     return service.create(db=db, body=body, by=admin)
 
 
-@router.patch("/{site_id}", response_model=SiteRead)
+@router.patch("/{site_id}", response_model=SiteRead, responses=CHANGE)
 def update_site(
     site_id: Annotated[int, Path(ge=1, le=2**31 - 1)],
     body: SiteUpdate,

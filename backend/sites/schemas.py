@@ -24,7 +24,18 @@ TimeZone = Annotated[
 
 
 class SiteCreate(BaseModel):
-    model_config = _STRICT
+    model_config = ConfigDict(
+        **_STRICT,
+        json_schema_extra={
+            "examples": [
+                {
+                    "code": "BERN-1",
+                    "name": "Rehabilitation clinic Bern",
+                    "time_zone": "Europe/Zurich",
+                }
+            ]
+        },
+    )
     code: str = Field(min_length=1, max_length=40, pattern=r"^[A-Za-z0-9._-]+$")
     name: str = Field(min_length=1, max_length=200)
     time_zone: TimeZone | None = Field(

@@ -1,7 +1,10 @@
 """Schemathesis over the whole OpenAPI schema, in-process against the ASGI app on SQLite:
-no server error, and every documented response matches its schema."""
+no server error, every status is one the operation documents, every documented response
+matches its schema, and every 4xx body is an RFC 9457 problem document."""
 
 from __future__ import annotations
+
+from typing import Any
 
 import pytest
 from fastapi.testclient import TestClient
@@ -25,6 +28,26 @@ def database_url(tmp_path) -> str:  # type: ignore[no-untyped-def]
     return f"sqlite:///{tmp_path / 'rehab.db'}"
 
 
+def problem_document(ctx: object, response: Any, case: object) -> bool | None:
+    """A 4xx answer is an RFC 9457 problem document (422: with ``errors``), whatever the
+    operation documents."""
+    import jsonschema_rs  # schemathesis's own validator
+
+    from backend.errors import PROBLEM_MEDIA_TYPE, document_problems
+
+    if not 400 <= response.status_code < 500:
+        return None
+    media = response.headers.get("content-type", [""])
+    media = media[0] if isinstance(media, list) else media
+    assert media.startswith(PROBLEM_MEDIA_TYPE), f"{response.status_code} answered as {media}"
+    components = document_problems({"paths": {}})["components"]["schemas"]
+    name = "ValidationProblem" if response.status_code == 422 else "Problem"
+    body = response.json()
+    jsonschema_rs.validate({**components[name], "components": {"schemas": components}}, body)
+    assert body["status"] == response.status_code, body
+    return True
+
+
 def test_schemathesis_finds_no_server_error_and_no_schema_mismatch(
     app_client: TestClient,
 ) -> None:
@@ -33,11 +56,18 @@ def test_schemathesis_finds_no_server_error_and_no_schema_mismatch(
     from schemathesis.specs.openapi.checks import (
         content_type_conformance,
         response_schema_conformance,
+        status_code_conformance,
     )
 
     clinic = make_clinic(app_client)
     schema = schemathesis.openapi.from_asgi("/api/openapi.json", app_client.app)
-    checks = [not_a_server_error, response_schema_conformance, content_type_conformance]
+    checks = [
+        not_a_server_error,
+        status_code_conformance,
+        response_schema_conformance,
+        content_type_conformance,
+        problem_document,
+    ]
     operations = 0
     cases = 0
     failures: list[str] = []

@@ -15,7 +15,7 @@ export interface paths {
          * Health
          * @description Liveness: answers without a login.
          */
-        get: operations["health_api_health_get"];
+        get: operations["health"];
         put?: never;
         post?: never;
         delete?: never;
@@ -35,7 +35,7 @@ export interface paths {
          * Ready
          * @description Readiness: the database, the queue, Redis (scaled) and a worker heard from.
          */
-        get: operations["ready_api_ready_get"];
+        get: operations["ready"];
         put?: never;
         post?: never;
         delete?: never;
@@ -57,10 +57,12 @@ export interface paths {
          * Login
          * @description Exchange email and password for a bearer token and a browser cookie.
          *
-         *     After 5 failed logins for one account within 15 minutes the account answers 429
-         *     (with ``Retry-After``) until the oldest of those failures is 15 minutes old.
+         *     Failed logins slow down the client address they come from, never the account
+         *     elsewhere: past a few failures for one account from one address, and past more for
+         *     any accounts from one address, each failure doubles the wait (429 with
+         *     ``Retry-After``). Existing and unknown accounts answer alike (README, "Login limits").
          */
-        post: operations["login_api_auth_login_post"];
+        post: operations["login"];
         delete?: never;
         options?: never;
         head?: never;
@@ -80,7 +82,7 @@ export interface paths {
          * Logout
          * @description Revoke the token used for this request.
          */
-        post: operations["logout_api_auth_logout_post"];
+        post: operations["logout"];
         delete?: never;
         options?: never;
         head?: never;
@@ -98,7 +100,7 @@ export interface paths {
          * Me
          * @description The logged-in user.
          */
-        get: operations["me_api_auth_me_get"];
+        get: operations["me"];
         put?: never;
         post?: never;
         delete?: never;
@@ -118,13 +120,13 @@ export interface paths {
          * List Patients
          * @description Patients of the sites you may read, searched by code, filtered, paginated.
          */
-        get: operations["list_patients_api_patients_get"];
+        get: operations["listPatients"];
         put?: never;
         /**
          * Create Patient
          * @description Create a patient in your site.
          */
-        post: operations["create_patient_api_patients_post"];
+        post: operations["createPatient"];
         delete?: never;
         options?: never;
         head?: never;
@@ -142,7 +144,7 @@ export interface paths {
          * Get Patient
          * @description One patient.
          */
-        get: operations["get_patient_api_patients__patient_id__get"];
+        get: operations["getPatient"];
         put?: never;
         post?: never;
         delete?: never;
@@ -152,7 +154,7 @@ export interface paths {
          * Update Patient
          * @description Change a patient's record (null segment lengths are derived again).
          */
-        patch: operations["update_patient_api_patients__patient_id__patch"];
+        patch: operations["updatePatient"];
         trace?: never;
     };
     "/api/patients/{patient_id}/archive": {
@@ -168,7 +170,7 @@ export interface paths {
          * Archive Patient
          * @description Archive a patient (records are never deleted).
          */
-        post: operations["archive_patient_api_patients__patient_id__archive_post"];
+        post: operations["archivePatient"];
         delete?: never;
         options?: never;
         head?: never;
@@ -186,7 +188,7 @@ export interface paths {
          * List Protocols
          * @description Station kinds: each one's protocol schema (with defaults) and what it emits.
          */
-        get: operations["list_protocols_api_protocols_get"];
+        get: operations["listProtocols"];
         put?: never;
         post?: never;
         delete?: never;
@@ -211,7 +213,7 @@ export interface paths {
          *     A protocol ``max_pulse_width_us`` above the patient's limit is clipped to that
          *     limit (recorded as a session event), never refused.
          */
-        post: operations["create_session_api_sessions_post"];
+        post: operations["createSession"];
         delete?: never;
         options?: never;
         head?: never;
@@ -229,7 +231,7 @@ export interface paths {
          * Get Session
          * @description Status, progress and the viewer address of one session.
          */
-        get: operations["get_session_api_sessions__session_id__get"];
+        get: operations["getSession"];
         put?: never;
         post?: never;
         delete?: never;
@@ -249,7 +251,7 @@ export interface paths {
          * List Patient Sessions
          * @description A patient's sessions, newest first.
          */
-        get: operations["list_patient_sessions_api_patients__patient_id__sessions_get"];
+        get: operations["listPatientSessions"];
         put?: never;
         post?: never;
         delete?: never;
@@ -269,7 +271,7 @@ export interface paths {
          * List Unassisted Tracking
          * @description Unassisted tracking errors at the start and end of each of the patient's sessions.
          */
-        get: operations["list_unassisted_tracking_api_patients__patient_id__unassisted_tracking_get"];
+        get: operations["listUnassistedTracking"];
         put?: never;
         post?: never;
         delete?: never;
@@ -289,7 +291,7 @@ export interface paths {
          * List Trials
          * @description The session's finished trials, in order.
          */
-        get: operations["list_trials_api_sessions__session_id__trials_get"];
+        get: operations["listTrials"];
         put?: never;
         post?: never;
         delete?: never;
@@ -309,7 +311,7 @@ export interface paths {
          * Get Trial Samples
          * @description One trial's per-sample time series (columns and units in ``schema``).
          */
-        get: operations["get_trial_samples_api_sessions__session_id__trials__index__samples_get"];
+        get: operations["getTrialSamples"];
         put?: never;
         post?: never;
         delete?: never;
@@ -329,7 +331,7 @@ export interface paths {
          * List Events
          * @description What happened in the session: starts, control commands, safety trips.
          */
-        get: operations["list_events_api_sessions__session_id__events_get"];
+        get: operations["listEvents"];
         put?: never;
         post?: never;
         delete?: never;
@@ -355,8 +357,13 @@ export interface paths {
          *     zeroing, and ``ack.zeroed_at`` (and header ``X-Commands-Zeroed-At``) the Unix time at
          *     which they were all zero; it is absent when they were not. An e-stop of a session that
          *     is queued or starting is latched (``ack.latched``), never refused.
+         *
+         *     The e-stop of a live session takes a path of its own (``backend.sessions.estop``):
+         *     on the event loop, with a cached token and permission check, delivered before any
+         *     other database work, audited after (``ack.audit``). Other commands and other states
+         *     take the ordinary path.
          */
-        post: operations["control_session_api_sessions__session_id__control_post"];
+        post: operations["controlSession"];
         delete?: never;
         options?: never;
         head?: never;
@@ -374,7 +381,7 @@ export interface paths {
          * List Muscle Models
          * @description The patient's identified muscle models, newest first.
          */
-        get: operations["list_muscle_models_api_patients__patient_id__muscle_models_get"];
+        get: operations["listMuscleModels"];
         put?: never;
         post?: never;
         delete?: never;
@@ -394,7 +401,7 @@ export interface paths {
          * List Instruments
          * @description FMA-UE and ARAT: items, allowed values, subtotals, maxima and MCIDs.
          */
-        get: operations["list_instruments_api_instruments_get"];
+        get: operations["listInstruments"];
         put?: never;
         post?: never;
         delete?: never;
@@ -414,13 +421,13 @@ export interface paths {
          * List Assessments
          * @description A patient's assessments (current versions), oldest first.
          */
-        get: operations["list_assessments_api_patients__patient_id__assessments_get"];
+        get: operations["listAssessments"];
         put?: never;
         /**
          * Create Assessment
          * @description Record an FMA-UE or ARAT; totals are computed here. A bad item is a 422 naming it.
          */
-        post: operations["create_assessment_api_patients__patient_id__assessments_post"];
+        post: operations["createAssessment"];
         delete?: never;
         options?: never;
         head?: never;
@@ -438,12 +445,12 @@ export interface paths {
          * Get Assessment
          * @description The current version of one assessment.
          */
-        get: operations["get_assessment_api_assessments__assessment_id__get"];
+        get: operations["getAssessment"];
         /**
          * Correct Assessment
          * @description Correct an assessment: a new version; the old one stays readable.
          */
-        put: operations["correct_assessment_api_assessments__assessment_id__put"];
+        put: operations["correctAssessment"];
         post?: never;
         delete?: never;
         options?: never;
@@ -462,7 +469,7 @@ export interface paths {
          * List Versions
          * @description Every version, oldest first, each with who changed what and why.
          */
-        get: operations["list_versions_api_assessments__assessment_id__versions_get"];
+        get: operations["listVersions"];
         put?: never;
         post?: never;
         delete?: never;
@@ -482,13 +489,13 @@ export interface paths {
          * List Sites
          * @description The sites whose records you may read.
          */
-        get: operations["list_sites_api_sites_get"];
+        get: operations["listSites"];
         put?: never;
         /**
          * Create Site
          * @description Create a site (admins only).
          */
-        post: operations["create_site_api_sites_post"];
+        post: operations["createSite"];
         delete?: never;
         options?: never;
         head?: never;
@@ -512,7 +519,7 @@ export interface paths {
          * Update Site
          * @description Rename a site (admins only).
          */
-        patch: operations["update_site_api_sites__site_id__patch"];
+        patch: operations["updateSite"];
         trace?: never;
     };
     "/api/users": {
@@ -526,13 +533,13 @@ export interface paths {
          * List Users
          * @description Every account (admins only), optionally of one site.
          */
-        get: operations["list_users_api_users_get"];
+        get: operations["listUsers"];
         put?: never;
         /**
          * Create User
          * @description Create an account in a site (admins only).
          */
-        post: operations["create_user_api_users_post"];
+        post: operations["createUser"];
         delete?: never;
         options?: never;
         head?: never;
@@ -556,7 +563,7 @@ export interface paths {
          * Update User
          * @description Change an account's role, site, grants, password or active flag (admins only).
          */
-        patch: operations["update_user_api_users__user_id__patch"];
+        patch: operations["updateUser"];
         trace?: never;
     };
     "/api/audit": {
@@ -570,7 +577,7 @@ export interface paths {
          * List Audit
          * @description Audit rows, newest first (admins only).
          */
-        get: operations["list_audit_api_audit_get"];
+        get: operations["listAudit"];
         put?: never;
         post?: never;
         delete?: never;
@@ -590,7 +597,7 @@ export interface paths {
          * Patient Report
          * @description The patient's progress report (PDF), optionally for a date range.
          */
-        get: operations["patient_report_api_patients__patient_id__report_pdf_get"];
+        get: operations["patientReport"];
         put?: never;
         post?: never;
         delete?: never;
@@ -610,7 +617,7 @@ export interface paths {
          * Patient Trials Csv
          * @description Every trial of the patient, one row each, every metric (units in the header).
          */
-        get: operations["patient_trials_csv_api_patients__patient_id__trials_csv_get"];
+        get: operations["patientTrialsCsv"];
         put?: never;
         post?: never;
         delete?: never;
@@ -630,7 +637,7 @@ export interface paths {
          * Session Trials Csv
          * @description The session's trials, one row each, every metric (units in the header).
          */
-        get: operations["session_trials_csv_api_sessions__session_id__trials_csv_get"];
+        get: operations["sessionTrialsCsv"];
         put?: never;
         post?: never;
         delete?: never;
@@ -650,7 +657,7 @@ export interface paths {
          * Trial Samples Csv
          * @description Every stored sample of one trial, the station's documented columns.
          */
-        get: operations["trial_samples_csv_api_sessions__session_id__trials__index__samples_csv_get"];
+        get: operations["trialSamplesCsv"];
         put?: never;
         post?: never;
         delete?: never;
@@ -668,9 +675,49 @@ export interface paths {
         };
         /**
          * Patient Fhir
-         * @description The patient's record as a FHIR R4 Bundle (type collection).
+         * @description The patient's record as a FHIR R4 transaction Bundle (conditional creates).
          */
-        get: operations["patient_fhir_api_patients__patient_id__fhir_get"];
+        get: operations["patientFhir"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/patients/{patient_id}/research.zip": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Patient Research Zip
+         * @description The research archive of the patient (dates shifted per patient for a researcher).
+         */
+        get: operations["patientResearchZip"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/patients/{patient_id}/timeseries.mat": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Patient Timeseries Mat
+         * @description Every stored trial time series of the patient as a MATLAB .mat file.
+         */
+        get: operations["patientTimeseriesMat"];
         put?: never;
         post?: never;
         delete?: never;
@@ -690,7 +737,7 @@ export interface paths {
          * Replay Page
          * @description viser's client page; it plays ``recording.viser`` given as ``?playbackPath=``.
          */
-        get: operations["replay_page_api_sessions__session_id__trials__index__replay__get"];
+        get: operations["replayPage"];
         put?: never;
         post?: never;
         delete?: never;
@@ -710,7 +757,7 @@ export interface paths {
          * Replay Recording
          * @description The trial's viser recording, built from its stored samples (cached).
          */
-        get: operations["replay_recording_api_sessions__session_id__trials__index__replay_recording_viser_get"];
+        get: operations["replayRecording"];
         put?: never;
         post?: never;
         delete?: never;
@@ -730,7 +777,7 @@ export interface paths {
          * Replay Download
          * @description A standalone HTML file that plays the trial offline.
          */
-        get: operations["replay_download_api_sessions__session_id__trials__index__replay_html_get"];
+        get: operations["replayDownload"];
         put?: never;
         post?: never;
         delete?: never;
@@ -783,7 +830,23 @@ export interface components {
              */
             reason: string;
         };
-        /** AssessmentCreate */
+        /**
+         * AssessmentCreate
+         * @example {
+         *       "arm": "left",
+         *       "assessed_on": "2026-12-01",
+         *       "assessor": "AB",
+         *       "instrument": "arat",
+         *       "items": {
+         *         "grasp.block_10cm": 3,
+         *         "grip.pour_water": 3,
+         *         "gross.hand_behind_head": 3,
+         *         "pinch.ball_bearing_ring_finger": 3
+         *       },
+         *       "notes": "every subtest's hardest item passed: the rest score 3",
+         *       "phase": "baseline"
+         *     }
+         */
         AssessmentCreate: {
             /**
              * Instrument
@@ -972,8 +1035,23 @@ export interface components {
              * @description Unix time at which the session process received the command
              */
             received_at?: number | null;
+            /**
+             * Via
+             * @description how the command reached the session process: Redis (scaled), or its authenticated endpoint (embedded, or scaled with Redis down)
+             */
+            via?: ("redis" | "endpoint") | null;
+            /**
+             * Audit
+             * @description e-stop: its audit row was written after delivery, or (database down) is held in memory and written when the database returns
+             */
+            audit?: ("written" | "queued") | null;
         };
-        /** ControlRequest */
+        /**
+         * ControlRequest
+         * @example {
+         *       "command": "pause"
+         *     }
+         */
         ControlRequest: {
             /**
              * Command
@@ -1056,7 +1134,13 @@ export interface components {
             /** Group */
             group: string;
         };
-        /** LoginRequest */
+        /**
+         * LoginRequest
+         * @example {
+         *       "email": "therapist@example.org",
+         *       "password": "correct-horse-battery-staple"
+         *     }
+         */
         LoginRequest: {
             /** Email */
             email: string;
@@ -1106,7 +1190,18 @@ export interface components {
             /** Session Id */
             session_id: number | null;
         };
-        /** PatientCreate */
+        /**
+         * PatientCreate
+         * @example {
+         *       "affected_side": "left",
+         *       "birth_year": 1958,
+         *       "code": "P-0042",
+         *       "height_m": 1.68,
+         *       "sex": "female",
+         *       "stroke_date": "2025-11-02",
+         *       "stroke_type": "ischemic"
+         *     }
+         */
         PatientCreate: {
             /**
              * Code
@@ -1150,6 +1245,14 @@ export interface components {
              * @default
              */
             notes: string;
+            /** Population Preset */
+            population_preset?: ("unimpaired" | "chronic_stroke") | null;
+            /** Population Seed */
+            population_seed?: number | null;
+            /** Population Overrides */
+            population_overrides?: {
+                [key: string]: unknown;
+            } | null;
         };
         /** PatientList */
         PatientList: {
@@ -1204,6 +1307,17 @@ export interface components {
              * @description null for researchers (pseudonymised view)
              */
             notes: string | null;
+            /**
+             * Population Preset
+             * @description simulated patient: sim.population preset (null otherwise)
+             */
+            population_preset?: string | null;
+            /** Population Seed */
+            population_seed?: number | null;
+            /** Population Overrides */
+            population_overrides?: {
+                [key: string]: unknown;
+            } | null;
             /** Archived At */
             archived_at: string | null;
             /**
@@ -1240,6 +1354,14 @@ export interface components {
             max_pulse_width_us?: number | null;
             /** Notes */
             notes?: string | null;
+            /** Population Preset */
+            population_preset?: ("unimpaired" | "chronic_stroke") | null;
+            /** Population Seed */
+            population_seed?: number | null;
+            /** Population Overrides */
+            population_overrides?: {
+                [key: string]: unknown;
+            } | null;
         };
         /**
          * Problem
@@ -1377,7 +1499,17 @@ export interface components {
             active: boolean;
             ack: components["schemas"]["ControlAck"];
         };
-        /** SessionCreate */
+        /**
+         * SessionCreate
+         * @example {
+         *       "kind": "planar_fes",
+         *       "pacing": "batch",
+         *       "patient_id": 1,
+         *       "protocol": {
+         *         "trials": 10
+         *       }
+         *     }
+         */
         SessionCreate: {
             /** Patient Id */
             patient_id: number;
@@ -1460,12 +1592,24 @@ export interface components {
              */
             active: boolean;
         };
-        /** SiteCreate */
+        /**
+         * SiteCreate
+         * @example {
+         *       "code": "BERN-1",
+         *       "name": "Rehabilitation clinic Bern",
+         *       "time_zone": "Europe/Zurich"
+         *     }
+         */
         SiteCreate: {
             /** Code */
             code: string;
             /** Name */
             name: string;
+            /**
+             * Time Zone
+             * @description IANA time zone; default REHAB_SITE_TIME_ZONE, else UTC
+             */
+            time_zone?: string | null;
         };
         /** SiteList */
         SiteList: {
@@ -1483,6 +1627,11 @@ export interface components {
             /** Name */
             name: string;
             /**
+             * Time Zone
+             * @description IANA time zone of the site's days and dates
+             */
+            time_zone: string;
+            /**
              * Created At
              * Format: date-time
              */
@@ -1491,7 +1640,9 @@ export interface components {
         /** SiteUpdate */
         SiteUpdate: {
             /** Name */
-            name: string;
+            name?: string | null;
+            /** Time Zone */
+            time_zone?: string | null;
         };
         /** TrialList */
         TrialList: {
@@ -1676,7 +1827,15 @@ export interface components {
              */
             granted_site_ids: number[];
         };
-        /** UserCreate */
+        /**
+         * UserCreate
+         * @example {
+         *       "email": "therapist.b@example.org",
+         *       "password": "a-long-password-1",
+         *       "role": "therapist",
+         *       "site_id": 1
+         *     }
+         */
         UserCreate: {
             /** Email */
             email: string;
@@ -1813,7 +1972,7 @@ export interface components {
 }
 export type $defs = Record<string, never>;
 export interface operations {
-    health_api_health_get: {
+    health: {
         parameters: {
             query?: never;
             header?: never;
@@ -1853,7 +2012,7 @@ export interface operations {
             };
         };
     };
-    ready_api_ready_get: {
+    ready: {
         parameters: {
             query?: never;
             header?: never;
@@ -1900,7 +2059,7 @@ export interface operations {
             };
         };
     };
-    login_api_auth_login_post: {
+    login: {
         parameters: {
             query?: never;
             header?: never;
@@ -1922,6 +2081,15 @@ export interface operations {
                     "application/json": components["schemas"]["LoginResponse"];
                 };
             };
+            /** @description not logged in, or the token is invalid, expired or revoked */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
             /** @description Validation Error */
             422: {
                 headers: {
@@ -1931,8 +2099,17 @@ export interface operations {
                     "application/problem+json": components["schemas"]["ValidationProblem"];
                 };
             };
-            /** @description too many failed logins; see Retry-After */
+            /** @description too many failed logins from this address (for this account, or for any); see Retry-After */
             429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description a needed part (the database, the queue, a worker) does not answer now; maybe Retry-After */
+            503: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -1960,7 +2137,7 @@ export interface operations {
             };
         };
     };
-    logout_api_auth_logout_post: {
+    logout: {
         parameters: {
             query?: never;
             header?: never;
@@ -1976,6 +2153,33 @@ export interface operations {
                 };
                 content?: never;
             };
+            /** @description not logged in, or the token is invalid, expired or revoked */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description logged in, but the role, the grants or the CSRF header do not allow this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description a needed part (the database, the queue, a worker) does not answer now; maybe Retry-After */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
             /** @description A client error: an RFC 9457 problem document */
             "4XX": {
                 headers: {
@@ -1996,7 +2200,7 @@ export interface operations {
             };
         };
     };
-    me_api_auth_me_get: {
+    me: {
         parameters: {
             query?: never;
             header?: never;
@@ -2014,6 +2218,33 @@ export interface operations {
                     "application/json": components["schemas"]["UserRead"];
                 };
             };
+            /** @description not logged in, or the token is invalid, expired or revoked */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description logged in, but the role, the grants or the CSRF header do not allow this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description a needed part (the database, the queue, a worker) does not answer now; maybe Retry-After */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
             /** @description A client error: an RFC 9457 problem document */
             "4XX": {
                 headers: {
@@ -2034,7 +2265,7 @@ export interface operations {
             };
         };
     };
-    list_patients_api_patients_get: {
+    listPatients: {
         parameters: {
             query?: {
                 /** @description part of the code */
@@ -2061,6 +2292,24 @@ export interface operations {
                     "application/json": components["schemas"]["PatientList"];
                 };
             };
+            /** @description not logged in, or the token is invalid, expired or revoked */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description logged in, but the role, the grants or the CSRF header do not allow this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
             /** @description Validation Error */
             422: {
                 headers: {
@@ -2068,6 +2317,15 @@ export interface operations {
                 };
                 content: {
                     "application/problem+json": components["schemas"]["ValidationProblem"];
+                };
+            };
+            /** @description a needed part (the database, the queue, a worker) does not answer now; maybe Retry-After */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
                 };
             };
             /** @description A client error: an RFC 9457 problem document */
@@ -2090,7 +2348,7 @@ export interface operations {
             };
         };
     };
-    create_patient_api_patients_post: {
+    createPatient: {
         parameters: {
             query?: {
                 /** @description admins: the site; default your own */
@@ -2115,6 +2373,42 @@ export interface operations {
                     "application/json": components["schemas"]["PatientRead"];
                 };
             };
+            /** @description not logged in, or the token is invalid, expired or revoked */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description logged in, but the role, the grants or the CSRF header do not allow this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description no such object, or one out of the user's reach (answered alike) */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description the request does not fit the object's current state (archived, a duplicate code, a session not in a state that takes this) */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
             /** @description Validation Error */
             422: {
                 headers: {
@@ -2122,6 +2416,15 @@ export interface operations {
                 };
                 content: {
                     "application/problem+json": components["schemas"]["ValidationProblem"];
+                };
+            };
+            /** @description a needed part (the database, the queue, a worker) does not answer now; maybe Retry-After */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
                 };
             };
             /** @description A client error: an RFC 9457 problem document */
@@ -2144,7 +2447,7 @@ export interface operations {
             };
         };
     };
-    get_patient_api_patients__patient_id__get: {
+    getPatient: {
         parameters: {
             query?: never;
             header?: never;
@@ -2164,6 +2467,33 @@ export interface operations {
                     "application/json": components["schemas"]["PatientRead"];
                 };
             };
+            /** @description not logged in, or the token is invalid, expired or revoked */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description logged in, but the role, the grants or the CSRF header do not allow this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description no such object, or one out of the user's reach (answered alike) */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
             /** @description Validation Error */
             422: {
                 headers: {
@@ -2171,6 +2501,15 @@ export interface operations {
                 };
                 content: {
                     "application/problem+json": components["schemas"]["ValidationProblem"];
+                };
+            };
+            /** @description a needed part (the database, the queue, a worker) does not answer now; maybe Retry-After */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
                 };
             };
             /** @description A client error: an RFC 9457 problem document */
@@ -2193,7 +2532,7 @@ export interface operations {
             };
         };
     };
-    update_patient_api_patients__patient_id__patch: {
+    updatePatient: {
         parameters: {
             query?: never;
             header?: never;
@@ -2217,6 +2556,42 @@ export interface operations {
                     "application/json": components["schemas"]["PatientRead"];
                 };
             };
+            /** @description not logged in, or the token is invalid, expired or revoked */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description logged in, but the role, the grants or the CSRF header do not allow this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description no such object, or one out of the user's reach (answered alike) */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description the request does not fit the object's current state (archived, a duplicate code, a session not in a state that takes this) */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
             /** @description Validation Error */
             422: {
                 headers: {
@@ -2224,6 +2599,15 @@ export interface operations {
                 };
                 content: {
                     "application/problem+json": components["schemas"]["ValidationProblem"];
+                };
+            };
+            /** @description a needed part (the database, the queue, a worker) does not answer now; maybe Retry-After */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
                 };
             };
             /** @description A client error: an RFC 9457 problem document */
@@ -2246,7 +2630,7 @@ export interface operations {
             };
         };
     };
-    archive_patient_api_patients__patient_id__archive_post: {
+    archivePatient: {
         parameters: {
             query?: never;
             header?: never;
@@ -2266,6 +2650,42 @@ export interface operations {
                     "application/json": components["schemas"]["PatientRead"];
                 };
             };
+            /** @description not logged in, or the token is invalid, expired or revoked */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description logged in, but the role, the grants or the CSRF header do not allow this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description no such object, or one out of the user's reach (answered alike) */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description the request does not fit the object's current state (archived, a duplicate code, a session not in a state that takes this) */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
             /** @description Validation Error */
             422: {
                 headers: {
@@ -2273,6 +2693,15 @@ export interface operations {
                 };
                 content: {
                     "application/problem+json": components["schemas"]["ValidationProblem"];
+                };
+            };
+            /** @description a needed part (the database, the queue, a worker) does not answer now; maybe Retry-After */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
                 };
             };
             /** @description A client error: an RFC 9457 problem document */
@@ -2295,7 +2724,7 @@ export interface operations {
             };
         };
     };
-    list_protocols_api_protocols_get: {
+    listProtocols: {
         parameters: {
             query?: never;
             header?: never;
@@ -2313,6 +2742,33 @@ export interface operations {
                     "application/json": components["schemas"]["ProtocolCatalog"];
                 };
             };
+            /** @description not logged in, or the token is invalid, expired or revoked */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description logged in, but the role, the grants or the CSRF header do not allow this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description a needed part (the database, the queue, a worker) does not answer now; maybe Retry-After */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
             /** @description A client error: an RFC 9457 problem document */
             "4XX": {
                 headers: {
@@ -2333,7 +2789,7 @@ export interface operations {
             };
         };
     };
-    create_session_api_sessions_post: {
+    createSession: {
         parameters: {
             query?: never;
             header?: never;
@@ -2355,6 +2811,42 @@ export interface operations {
                     "application/json": components["schemas"]["SessionRead"];
                 };
             };
+            /** @description not logged in, or the token is invalid, expired or revoked */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description logged in, but the role, the grants or the CSRF header do not allow this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description no such object, or one out of the user's reach (answered alike) */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description the request does not fit the object's current state (archived, a duplicate code, a session not in a state that takes this) */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
             /** @description Validation Error */
             422: {
                 headers: {
@@ -2362,6 +2854,15 @@ export interface operations {
                 };
                 content: {
                     "application/problem+json": components["schemas"]["ValidationProblem"];
+                };
+            };
+            /** @description a needed part (the database, the queue, a worker) does not answer now; maybe Retry-After */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
                 };
             };
             /** @description A client error: an RFC 9457 problem document */
@@ -2384,7 +2885,7 @@ export interface operations {
             };
         };
     };
-    get_session_api_sessions__session_id__get: {
+    getSession: {
         parameters: {
             query?: never;
             header?: never;
@@ -2404,6 +2905,33 @@ export interface operations {
                     "application/json": components["schemas"]["SessionRead"];
                 };
             };
+            /** @description not logged in, or the token is invalid, expired or revoked */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description logged in, but the role, the grants or the CSRF header do not allow this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description no such object, or one out of the user's reach (answered alike) */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
             /** @description Validation Error */
             422: {
                 headers: {
@@ -2411,6 +2939,15 @@ export interface operations {
                 };
                 content: {
                     "application/problem+json": components["schemas"]["ValidationProblem"];
+                };
+            };
+            /** @description a needed part (the database, the queue, a worker) does not answer now; maybe Retry-After */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
                 };
             };
             /** @description A client error: an RFC 9457 problem document */
@@ -2433,7 +2970,7 @@ export interface operations {
             };
         };
     };
-    list_patient_sessions_api_patients__patient_id__sessions_get: {
+    listPatientSessions: {
         parameters: {
             query?: never;
             header?: never;
@@ -2453,6 +2990,33 @@ export interface operations {
                     "application/json": components["schemas"]["SessionList"];
                 };
             };
+            /** @description not logged in, or the token is invalid, expired or revoked */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description logged in, but the role, the grants or the CSRF header do not allow this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description no such object, or one out of the user's reach (answered alike) */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
             /** @description Validation Error */
             422: {
                 headers: {
@@ -2460,6 +3024,15 @@ export interface operations {
                 };
                 content: {
                     "application/problem+json": components["schemas"]["ValidationProblem"];
+                };
+            };
+            /** @description a needed part (the database, the queue, a worker) does not answer now; maybe Retry-After */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
                 };
             };
             /** @description A client error: an RFC 9457 problem document */
@@ -2482,7 +3055,7 @@ export interface operations {
             };
         };
     };
-    list_unassisted_tracking_api_patients__patient_id__unassisted_tracking_get: {
+    listUnassistedTracking: {
         parameters: {
             query?: never;
             header?: never;
@@ -2502,6 +3075,33 @@ export interface operations {
                     "application/json": components["schemas"]["UnassistedList"];
                 };
             };
+            /** @description not logged in, or the token is invalid, expired or revoked */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description logged in, but the role, the grants or the CSRF header do not allow this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description no such object, or one out of the user's reach (answered alike) */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
             /** @description Validation Error */
             422: {
                 headers: {
@@ -2509,6 +3109,15 @@ export interface operations {
                 };
                 content: {
                     "application/problem+json": components["schemas"]["ValidationProblem"];
+                };
+            };
+            /** @description a needed part (the database, the queue, a worker) does not answer now; maybe Retry-After */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
                 };
             };
             /** @description A client error: an RFC 9457 problem document */
@@ -2531,7 +3140,7 @@ export interface operations {
             };
         };
     };
-    list_trials_api_sessions__session_id__trials_get: {
+    listTrials: {
         parameters: {
             query?: never;
             header?: never;
@@ -2551,6 +3160,33 @@ export interface operations {
                     "application/json": components["schemas"]["TrialList"];
                 };
             };
+            /** @description not logged in, or the token is invalid, expired or revoked */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description logged in, but the role, the grants or the CSRF header do not allow this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description no such object, or one out of the user's reach (answered alike) */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
             /** @description Validation Error */
             422: {
                 headers: {
@@ -2558,6 +3194,15 @@ export interface operations {
                 };
                 content: {
                     "application/problem+json": components["schemas"]["ValidationProblem"];
+                };
+            };
+            /** @description a needed part (the database, the queue, a worker) does not answer now; maybe Retry-After */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
                 };
             };
             /** @description A client error: an RFC 9457 problem document */
@@ -2580,7 +3225,7 @@ export interface operations {
             };
         };
     };
-    get_trial_samples_api_sessions__session_id__trials__index__samples_get: {
+    getTrialSamples: {
         parameters: {
             query?: {
                 max_points?: number;
@@ -2603,6 +3248,33 @@ export interface operations {
                     "application/json": components["schemas"]["TrialSamples"];
                 };
             };
+            /** @description not logged in, or the token is invalid, expired or revoked */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description logged in, but the role, the grants or the CSRF header do not allow this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description no such object, or one out of the user's reach (answered alike) */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
             /** @description Validation Error */
             422: {
                 headers: {
@@ -2610,6 +3282,15 @@ export interface operations {
                 };
                 content: {
                     "application/problem+json": components["schemas"]["ValidationProblem"];
+                };
+            };
+            /** @description a needed part (the database, the queue, a worker) does not answer now; maybe Retry-After */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
                 };
             };
             /** @description A client error: an RFC 9457 problem document */
@@ -2632,7 +3313,7 @@ export interface operations {
             };
         };
     };
-    list_events_api_sessions__session_id__events_get: {
+    listEvents: {
         parameters: {
             query?: never;
             header?: never;
@@ -2652,6 +3333,33 @@ export interface operations {
                     "application/json": components["schemas"]["EventList"];
                 };
             };
+            /** @description not logged in, or the token is invalid, expired or revoked */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description logged in, but the role, the grants or the CSRF header do not allow this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description no such object, or one out of the user's reach (answered alike) */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
             /** @description Validation Error */
             422: {
                 headers: {
@@ -2659,6 +3367,15 @@ export interface operations {
                 };
                 content: {
                     "application/problem+json": components["schemas"]["ValidationProblem"];
+                };
+            };
+            /** @description a needed part (the database, the queue, a worker) does not answer now; maybe Retry-After */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
                 };
             };
             /** @description A client error: an RFC 9457 problem document */
@@ -2681,7 +3398,7 @@ export interface operations {
             };
         };
     };
-    control_session_api_sessions__session_id__control_post: {
+    controlSession: {
         parameters: {
             query?: never;
             header?: never;
@@ -2705,6 +3422,42 @@ export interface operations {
                     "application/json": components["schemas"]["SessionControlRead"];
                 };
             };
+            /** @description not logged in, or the token is invalid, expired or revoked */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description logged in, but the role, the grants or the CSRF header do not allow this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description no such object, or one out of the user's reach (answered alike) */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description the request does not fit the object's current state (archived, a duplicate code, a session not in a state that takes this) */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
             /** @description Validation Error */
             422: {
                 headers: {
@@ -2712,6 +3465,15 @@ export interface operations {
                 };
                 content: {
                     "application/problem+json": components["schemas"]["ValidationProblem"];
+                };
+            };
+            /** @description a needed part (the database, the queue, a worker) does not answer now; maybe Retry-After */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
                 };
             };
             /** @description A client error: an RFC 9457 problem document */
@@ -2734,7 +3496,7 @@ export interface operations {
             };
         };
     };
-    list_muscle_models_api_patients__patient_id__muscle_models_get: {
+    listMuscleModels: {
         parameters: {
             query?: never;
             header?: never;
@@ -2754,6 +3516,33 @@ export interface operations {
                     "application/json": components["schemas"]["MuscleModelList"];
                 };
             };
+            /** @description not logged in, or the token is invalid, expired or revoked */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description logged in, but the role, the grants or the CSRF header do not allow this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description no such object, or one out of the user's reach (answered alike) */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
             /** @description Validation Error */
             422: {
                 headers: {
@@ -2761,6 +3550,15 @@ export interface operations {
                 };
                 content: {
                     "application/problem+json": components["schemas"]["ValidationProblem"];
+                };
+            };
+            /** @description a needed part (the database, the queue, a worker) does not answer now; maybe Retry-After */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
                 };
             };
             /** @description A client error: an RFC 9457 problem document */
@@ -2783,7 +3581,7 @@ export interface operations {
             };
         };
     };
-    list_instruments_api_instruments_get: {
+    listInstruments: {
         parameters: {
             query?: never;
             header?: never;
@@ -2801,6 +3599,33 @@ export interface operations {
                     "application/json": components["schemas"]["InstrumentCatalog"];
                 };
             };
+            /** @description not logged in, or the token is invalid, expired or revoked */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description logged in, but the role, the grants or the CSRF header do not allow this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description a needed part (the database, the queue, a worker) does not answer now; maybe Retry-After */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
             /** @description A client error: an RFC 9457 problem document */
             "4XX": {
                 headers: {
@@ -2821,7 +3646,7 @@ export interface operations {
             };
         };
     };
-    list_assessments_api_patients__patient_id__assessments_get: {
+    listAssessments: {
         parameters: {
             query?: {
                 instrument?: ("fmaue" | "arat") | null;
@@ -2844,6 +3669,33 @@ export interface operations {
                     "application/json": components["schemas"]["AssessmentList"];
                 };
             };
+            /** @description not logged in, or the token is invalid, expired or revoked */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description logged in, but the role, the grants or the CSRF header do not allow this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description no such object, or one out of the user's reach (answered alike) */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
             /** @description Validation Error */
             422: {
                 headers: {
@@ -2851,6 +3703,15 @@ export interface operations {
                 };
                 content: {
                     "application/problem+json": components["schemas"]["ValidationProblem"];
+                };
+            };
+            /** @description a needed part (the database, the queue, a worker) does not answer now; maybe Retry-After */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
                 };
             };
             /** @description A client error: an RFC 9457 problem document */
@@ -2873,7 +3734,7 @@ export interface operations {
             };
         };
     };
-    create_assessment_api_patients__patient_id__assessments_post: {
+    createAssessment: {
         parameters: {
             query?: never;
             header?: never;
@@ -2897,6 +3758,42 @@ export interface operations {
                     "application/json": components["schemas"]["AssessmentRead"];
                 };
             };
+            /** @description not logged in, or the token is invalid, expired or revoked */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description logged in, but the role, the grants or the CSRF header do not allow this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description no such object, or one out of the user's reach (answered alike) */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description the request does not fit the object's current state (archived, a duplicate code, a session not in a state that takes this) */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
             /** @description Validation Error */
             422: {
                 headers: {
@@ -2904,6 +3801,15 @@ export interface operations {
                 };
                 content: {
                     "application/problem+json": components["schemas"]["ValidationProblem"];
+                };
+            };
+            /** @description a needed part (the database, the queue, a worker) does not answer now; maybe Retry-After */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
                 };
             };
             /** @description A client error: an RFC 9457 problem document */
@@ -2926,7 +3832,7 @@ export interface operations {
             };
         };
     };
-    get_assessment_api_assessments__assessment_id__get: {
+    getAssessment: {
         parameters: {
             query?: never;
             header?: never;
@@ -2946,6 +3852,33 @@ export interface operations {
                     "application/json": components["schemas"]["AssessmentRead"];
                 };
             };
+            /** @description not logged in, or the token is invalid, expired or revoked */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description logged in, but the role, the grants or the CSRF header do not allow this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description no such object, or one out of the user's reach (answered alike) */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
             /** @description Validation Error */
             422: {
                 headers: {
@@ -2953,6 +3886,15 @@ export interface operations {
                 };
                 content: {
                     "application/problem+json": components["schemas"]["ValidationProblem"];
+                };
+            };
+            /** @description a needed part (the database, the queue, a worker) does not answer now; maybe Retry-After */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
                 };
             };
             /** @description A client error: an RFC 9457 problem document */
@@ -2975,7 +3917,7 @@ export interface operations {
             };
         };
     };
-    correct_assessment_api_assessments__assessment_id__put: {
+    correctAssessment: {
         parameters: {
             query?: never;
             header?: never;
@@ -2999,6 +3941,42 @@ export interface operations {
                     "application/json": components["schemas"]["AssessmentRead"];
                 };
             };
+            /** @description not logged in, or the token is invalid, expired or revoked */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description logged in, but the role, the grants or the CSRF header do not allow this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description no such object, or one out of the user's reach (answered alike) */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description the request does not fit the object's current state (archived, a duplicate code, a session not in a state that takes this) */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
             /** @description Validation Error */
             422: {
                 headers: {
@@ -3006,6 +3984,15 @@ export interface operations {
                 };
                 content: {
                     "application/problem+json": components["schemas"]["ValidationProblem"];
+                };
+            };
+            /** @description a needed part (the database, the queue, a worker) does not answer now; maybe Retry-After */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
                 };
             };
             /** @description A client error: an RFC 9457 problem document */
@@ -3028,7 +4015,7 @@ export interface operations {
             };
         };
     };
-    list_versions_api_assessments__assessment_id__versions_get: {
+    listVersions: {
         parameters: {
             query?: never;
             header?: never;
@@ -3048,6 +4035,33 @@ export interface operations {
                     "application/json": components["schemas"]["VersionList"];
                 };
             };
+            /** @description not logged in, or the token is invalid, expired or revoked */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description logged in, but the role, the grants or the CSRF header do not allow this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description no such object, or one out of the user's reach (answered alike) */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
             /** @description Validation Error */
             422: {
                 headers: {
@@ -3055,6 +4069,15 @@ export interface operations {
                 };
                 content: {
                     "application/problem+json": components["schemas"]["ValidationProblem"];
+                };
+            };
+            /** @description a needed part (the database, the queue, a worker) does not answer now; maybe Retry-After */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
                 };
             };
             /** @description A client error: an RFC 9457 problem document */
@@ -3077,7 +4100,7 @@ export interface operations {
             };
         };
     };
-    list_sites_api_sites_get: {
+    listSites: {
         parameters: {
             query?: never;
             header?: never;
@@ -3095,6 +4118,33 @@ export interface operations {
                     "application/json": components["schemas"]["SiteList"];
                 };
             };
+            /** @description not logged in, or the token is invalid, expired or revoked */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description logged in, but the role, the grants or the CSRF header do not allow this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description a needed part (the database, the queue, a worker) does not answer now; maybe Retry-After */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
             /** @description A client error: an RFC 9457 problem document */
             "4XX": {
                 headers: {
@@ -3115,7 +4165,7 @@ export interface operations {
             };
         };
     };
-    create_site_api_sites_post: {
+    createSite: {
         parameters: {
             query?: never;
             header?: never;
@@ -3137,6 +4187,42 @@ export interface operations {
                     "application/json": components["schemas"]["SiteRead"];
                 };
             };
+            /** @description not logged in, or the token is invalid, expired or revoked */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description logged in, but the role, the grants or the CSRF header do not allow this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description no such object, or one out of the user's reach (answered alike) */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description the request does not fit the object's current state (archived, a duplicate code, a session not in a state that takes this) */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
             /** @description Validation Error */
             422: {
                 headers: {
@@ -3144,6 +4230,15 @@ export interface operations {
                 };
                 content: {
                     "application/problem+json": components["schemas"]["ValidationProblem"];
+                };
+            };
+            /** @description a needed part (the database, the queue, a worker) does not answer now; maybe Retry-After */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
                 };
             };
             /** @description A client error: an RFC 9457 problem document */
@@ -3166,7 +4261,7 @@ export interface operations {
             };
         };
     };
-    update_site_api_sites__site_id__patch: {
+    updateSite: {
         parameters: {
             query?: never;
             header?: never;
@@ -3190,6 +4285,42 @@ export interface operations {
                     "application/json": components["schemas"]["SiteRead"];
                 };
             };
+            /** @description not logged in, or the token is invalid, expired or revoked */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description logged in, but the role, the grants or the CSRF header do not allow this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description no such object, or one out of the user's reach (answered alike) */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description the request does not fit the object's current state (archived, a duplicate code, a session not in a state that takes this) */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
             /** @description Validation Error */
             422: {
                 headers: {
@@ -3197,6 +4328,15 @@ export interface operations {
                 };
                 content: {
                     "application/problem+json": components["schemas"]["ValidationProblem"];
+                };
+            };
+            /** @description a needed part (the database, the queue, a worker) does not answer now; maybe Retry-After */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
                 };
             };
             /** @description A client error: an RFC 9457 problem document */
@@ -3219,7 +4359,7 @@ export interface operations {
             };
         };
     };
-    list_users_api_users_get: {
+    listUsers: {
         parameters: {
             query?: {
                 site_id?: number | null;
@@ -3241,6 +4381,24 @@ export interface operations {
                     "application/json": components["schemas"]["UserList"];
                 };
             };
+            /** @description not logged in, or the token is invalid, expired or revoked */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description logged in, but the role, the grants or the CSRF header do not allow this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
             /** @description Validation Error */
             422: {
                 headers: {
@@ -3248,6 +4406,15 @@ export interface operations {
                 };
                 content: {
                     "application/problem+json": components["schemas"]["ValidationProblem"];
+                };
+            };
+            /** @description a needed part (the database, the queue, a worker) does not answer now; maybe Retry-After */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
                 };
             };
             /** @description A client error: an RFC 9457 problem document */
@@ -3270,7 +4437,7 @@ export interface operations {
             };
         };
     };
-    create_user_api_users_post: {
+    createUser: {
         parameters: {
             query?: never;
             header?: never;
@@ -3292,6 +4459,42 @@ export interface operations {
                     "application/json": components["schemas"]["UserAdminRead"];
                 };
             };
+            /** @description not logged in, or the token is invalid, expired or revoked */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description logged in, but the role, the grants or the CSRF header do not allow this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description no such object, or one out of the user's reach (answered alike) */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description the request does not fit the object's current state (archived, a duplicate code, a session not in a state that takes this) */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
             /** @description Validation Error */
             422: {
                 headers: {
@@ -3299,6 +4502,15 @@ export interface operations {
                 };
                 content: {
                     "application/problem+json": components["schemas"]["ValidationProblem"];
+                };
+            };
+            /** @description a needed part (the database, the queue, a worker) does not answer now; maybe Retry-After */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
                 };
             };
             /** @description A client error: an RFC 9457 problem document */
@@ -3321,7 +4533,7 @@ export interface operations {
             };
         };
     };
-    update_user_api_users__user_id__patch: {
+    updateUser: {
         parameters: {
             query?: never;
             header?: never;
@@ -3345,6 +4557,42 @@ export interface operations {
                     "application/json": components["schemas"]["UserAdminRead"];
                 };
             };
+            /** @description not logged in, or the token is invalid, expired or revoked */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description logged in, but the role, the grants or the CSRF header do not allow this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description no such object, or one out of the user's reach (answered alike) */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description the request does not fit the object's current state (archived, a duplicate code, a session not in a state that takes this) */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
             /** @description Validation Error */
             422: {
                 headers: {
@@ -3352,6 +4600,15 @@ export interface operations {
                 };
                 content: {
                     "application/problem+json": components["schemas"]["ValidationProblem"];
+                };
+            };
+            /** @description a needed part (the database, the queue, a worker) does not answer now; maybe Retry-After */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
                 };
             };
             /** @description A client error: an RFC 9457 problem document */
@@ -3374,7 +4631,7 @@ export interface operations {
             };
         };
     };
-    list_audit_api_audit_get: {
+    listAudit: {
         parameters: {
             query?: {
                 user_id?: number | null;
@@ -3403,6 +4660,24 @@ export interface operations {
                     "application/json": components["schemas"]["AuditList"];
                 };
             };
+            /** @description not logged in, or the token is invalid, expired or revoked */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description logged in, but the role, the grants or the CSRF header do not allow this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
             /** @description Validation Error */
             422: {
                 headers: {
@@ -3410,6 +4685,15 @@ export interface operations {
                 };
                 content: {
                     "application/problem+json": components["schemas"]["ValidationProblem"];
+                };
+            };
+            /** @description a needed part (the database, the queue, a worker) does not answer now; maybe Retry-After */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
                 };
             };
             /** @description A client error: an RFC 9457 problem document */
@@ -3432,7 +4716,7 @@ export interface operations {
             };
         };
     };
-    patient_report_api_patients__patient_id__report_pdf_get: {
+    patientReport: {
         parameters: {
             query?: {
                 /** @description first day included (YYYY-MM-DD) */
@@ -3459,6 +4743,33 @@ export interface operations {
                     "application/pdf": unknown;
                 };
             };
+            /** @description not logged in, or the token is invalid, expired or revoked */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description logged in, but the role, the grants or the CSRF header do not allow this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description no such object, or one out of the user's reach (answered alike) */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
             /** @description Validation Error */
             422: {
                 headers: {
@@ -3466,6 +4777,15 @@ export interface operations {
                 };
                 content: {
                     "application/problem+json": components["schemas"]["ValidationProblem"];
+                };
+            };
+            /** @description a needed part (the database, the queue, a worker) does not answer now; maybe Retry-After */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
                 };
             };
             /** @description A client error: an RFC 9457 problem document */
@@ -3488,7 +4808,7 @@ export interface operations {
             };
         };
     };
-    patient_trials_csv_api_patients__patient_id__trials_csv_get: {
+    patientTrialsCsv: {
         parameters: {
             query?: {
                 /** @description first day included (YYYY-MM-DD) */
@@ -3513,6 +4833,33 @@ export interface operations {
                     "text/csv": unknown;
                 };
             };
+            /** @description not logged in, or the token is invalid, expired or revoked */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description logged in, but the role, the grants or the CSRF header do not allow this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description no such object, or one out of the user's reach (answered alike) */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
             /** @description Validation Error */
             422: {
                 headers: {
@@ -3520,6 +4867,15 @@ export interface operations {
                 };
                 content: {
                     "application/problem+json": components["schemas"]["ValidationProblem"];
+                };
+            };
+            /** @description a needed part (the database, the queue, a worker) does not answer now; maybe Retry-After */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
                 };
             };
             /** @description A client error: an RFC 9457 problem document */
@@ -3542,7 +4898,7 @@ export interface operations {
             };
         };
     };
-    session_trials_csv_api_sessions__session_id__trials_csv_get: {
+    sessionTrialsCsv: {
         parameters: {
             query?: never;
             header?: never;
@@ -3562,6 +4918,33 @@ export interface operations {
                     "text/csv": unknown;
                 };
             };
+            /** @description not logged in, or the token is invalid, expired or revoked */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description logged in, but the role, the grants or the CSRF header do not allow this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description no such object, or one out of the user's reach (answered alike) */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
             /** @description Validation Error */
             422: {
                 headers: {
@@ -3569,6 +4952,15 @@ export interface operations {
                 };
                 content: {
                     "application/problem+json": components["schemas"]["ValidationProblem"];
+                };
+            };
+            /** @description a needed part (the database, the queue, a worker) does not answer now; maybe Retry-After */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
                 };
             };
             /** @description A client error: an RFC 9457 problem document */
@@ -3591,7 +4983,7 @@ export interface operations {
             };
         };
     };
-    trial_samples_csv_api_sessions__session_id__trials__index__samples_csv_get: {
+    trialSamplesCsv: {
         parameters: {
             query?: never;
             header?: never;
@@ -3613,6 +5005,33 @@ export interface operations {
                     "text/csv": unknown;
                 };
             };
+            /** @description not logged in, or the token is invalid, expired or revoked */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description logged in, but the role, the grants or the CSRF header do not allow this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description no such object, or one out of the user's reach (answered alike) */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
             /** @description Validation Error */
             422: {
                 headers: {
@@ -3620,6 +5039,15 @@ export interface operations {
                 };
                 content: {
                     "application/problem+json": components["schemas"]["ValidationProblem"];
+                };
+            };
+            /** @description a needed part (the database, the queue, a worker) does not answer now; maybe Retry-After */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
                 };
             };
             /** @description A client error: an RFC 9457 problem document */
@@ -3642,7 +5070,7 @@ export interface operations {
             };
         };
     };
-    patient_fhir_api_patients__patient_id__fhir_get: {
+    patientFhir: {
         parameters: {
             query?: never;
             header?: never;
@@ -3653,13 +5081,40 @@ export interface operations {
         };
         requestBody?: never;
         responses: {
-            /** @description FHIR R4 Bundle */
+            /** @description FHIR R4 transaction Bundle */
             200: {
                 headers: {
                     [name: string]: unknown;
                 };
                 content: {
                     "application/fhir+json": unknown;
+                };
+            };
+            /** @description not logged in, or the token is invalid, expired or revoked */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description logged in, but the role, the grants or the CSRF header do not allow this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description no such object, or one out of the user's reach (answered alike) */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
                 };
             };
             /** @description Validation Error */
@@ -3669,6 +5124,15 @@ export interface operations {
                 };
                 content: {
                     "application/problem+json": components["schemas"]["ValidationProblem"];
+                };
+            };
+            /** @description a needed part (the database, the queue, a worker) does not answer now; maybe Retry-After */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
                 };
             };
             /** @description A client error: an RFC 9457 problem document */
@@ -3691,7 +5155,177 @@ export interface operations {
             };
         };
     };
-    replay_page_api_sessions__session_id__trials__index__replay__get: {
+    patientResearchZip: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                patient_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description tidy CSVs and their data dictionary (REDCap layout) */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/zip": unknown;
+                };
+            };
+            /** @description not logged in, or the token is invalid, expired or revoked */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description logged in, but the role, the grants or the CSRF header do not allow this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description no such object, or one out of the user's reach (answered alike) */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["ValidationProblem"];
+                };
+            };
+            /** @description a needed part (the database, the queue, a worker) does not answer now; maybe Retry-After */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description A client error: an RFC 9457 problem document */
+            "4XX": {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description A server error: an RFC 9457 problem document */
+            "5XX": {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+        };
+    };
+    patientTimeseriesMat: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                patient_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description every trial's samples, MATLAB v5 (a cell array of structs) */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/x-matlab-data": unknown;
+                };
+            };
+            /** @description not logged in, or the token is invalid, expired or revoked */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description logged in, but the role, the grants or the CSRF header do not allow this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description no such object, or one out of the user's reach (answered alike) */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["ValidationProblem"];
+                };
+            };
+            /** @description a needed part (the database, the queue, a worker) does not answer now; maybe Retry-After */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description A client error: an RFC 9457 problem document */
+            "4XX": {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description A server error: an RFC 9457 problem document */
+            "5XX": {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+        };
+    };
+    replayPage: {
         parameters: {
             query?: never;
             header?: never;
@@ -3713,6 +5347,33 @@ export interface operations {
                     "text/html": string;
                 };
             };
+            /** @description not logged in, or the token is invalid, expired or revoked */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description logged in, but the role, the grants or the CSRF header do not allow this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description no such object, or one out of the user's reach (answered alike) */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
             /** @description Validation Error */
             422: {
                 headers: {
@@ -3720,6 +5381,15 @@ export interface operations {
                 };
                 content: {
                     "application/problem+json": components["schemas"]["ValidationProblem"];
+                };
+            };
+            /** @description a needed part (the database, the queue, a worker) does not answer now; maybe Retry-After */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
                 };
             };
             /** @description A client error: an RFC 9457 problem document */
@@ -3742,7 +5412,7 @@ export interface operations {
             };
         };
     };
-    replay_recording_api_sessions__session_id__trials__index__replay_recording_viser_get: {
+    replayRecording: {
         parameters: {
             query?: never;
             header?: never;
@@ -3764,6 +5434,42 @@ export interface operations {
                     "application/octet-stream": unknown;
                 };
             };
+            /** @description not logged in, or the token is invalid, expired or revoked */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description logged in, but the role, the grants or the CSRF header do not allow this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description no such object, or one out of the user's reach (answered alike) */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description the request does not fit the object's current state (archived, a duplicate code, a session not in a state that takes this) */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
             /** @description Validation Error */
             422: {
                 headers: {
@@ -3771,6 +5477,15 @@ export interface operations {
                 };
                 content: {
                     "application/problem+json": components["schemas"]["ValidationProblem"];
+                };
+            };
+            /** @description a needed part (the database, the queue, a worker) does not answer now; maybe Retry-After */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
                 };
             };
             /** @description A client error: an RFC 9457 problem document */
@@ -3793,7 +5508,7 @@ export interface operations {
             };
         };
     };
-    replay_download_api_sessions__session_id__trials__index__replay_html_get: {
+    replayDownload: {
         parameters: {
             query?: never;
             header?: never;
@@ -3815,6 +5530,42 @@ export interface operations {
                     "text/html": unknown;
                 };
             };
+            /** @description not logged in, or the token is invalid, expired or revoked */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description logged in, but the role, the grants or the CSRF header do not allow this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description no such object, or one out of the user's reach (answered alike) */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description the request does not fit the object's current state (archived, a duplicate code, a session not in a state that takes this) */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
             /** @description Validation Error */
             422: {
                 headers: {
@@ -3822,6 +5573,15 @@ export interface operations {
                 };
                 content: {
                     "application/problem+json": components["schemas"]["ValidationProblem"];
+                };
+            };
+            /** @description a needed part (the database, the queue, a worker) does not answer now; maybe Retry-After */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
                 };
             };
             /** @description A client error: an RFC 9457 problem document */
