@@ -4,7 +4,10 @@ What it builds (printed as it goes, with a progress bar):
 
 - site ``DEMO`` with a therapist and a researcher account (passwords printed once);
 - five virtual chronic stroke patients of varied impairment (FMA-UE at baseline from
-  about 12 to 45 of 66, like the seed's clinical trial of chronic patients);
+  about 12 to 45 of 66, like the seed's clinical trial of chronic patients), each drawn
+  from the ``chronic_stroke`` population of :mod:`sim.population` (preset, seed and the
+  overrides below stored on the patient record): DEMO-01 and DEMO-04 with a good
+  prognosis (they recover well), DEMO-02 slow, DEMO-03 and DEMO-05 poor (they do not);
 - baseline FMA-UE and ARAT, a programme of 18 sessions each run in batch pacing
   through the real station code in this process (``make_station``, then
   ``begin_trial`` / ``tick`` / ``end_trial`` as ``backend.worker.session_process``
@@ -14,15 +17,16 @@ What it builds (printed as it goes, with a progress bar):
   ``simulated (rehab demo)``, ``[simulated]`` in its notes), and the reports and
   FHIR export say so.
 
-Recovery: a station that models recovery itself (``Station.recovery_state``, e.g.
-``planar_fes`` with ``sim.patient.RecoveryState``) gets its stored state and muscle
-model back through ``backend.identification.service.station_context`` each session,
-and they are stored after each trial, as the worker does; its reported
-``voluntary_capacity`` drives the assessments. For the others the demo's own model
-(stated here so nobody mistakes it for data): the voluntary capacity of patient p
-after session k is
-``c_k = c_0 + r_p (1 - c_0) (1 - exp(-k / 8))`` with ``c_0 = 1 - impairment`` and a
-responsiveness ``r_p`` between 0.1 and 0.45; the station of session k runs with
+Recovery: a station that models recovery itself (``Station.recovery_state``:
+``planar_fes`` and ``exo3d_fes``, with ``sim.patient.RecoveryState`` whose recoverable
+share and slacking come from the patient's draw) gets its stored state and muscle model
+back through ``backend.identification.service.station_context`` each session, with the
+patient's virtual-patient record, and they are stored after each trial, as the worker
+does; its reported ``voluntary_capacity`` drives the assessments. For the others
+(``planar_hybrid``) the demo's own model (stated here so nobody mistakes it for data):
+the voluntary capacity of patient p after session k is
+``c_k = c_0 + r_p (1 - c_0) (1 - exp(-k / 8))`` with ``c_0 = 1 - impairment`` and
+``r_p`` the draw's recoverable share; the station of session k runs with
 ``impairment = 1 - c_k`` where its protocol has that field. Assessment totals:
 ``FMA-UE = 4 + 60 c^1.2`` and ``ARAT = 57 c^2`` (rounded, +-1 seeded noise).
 
@@ -55,6 +59,7 @@ from backend.sessions.models import RehabSession, SessionEvent
 from backend.worker.session_process import store_patient_outputs, trial_row
 from sim.kinds import get_kind, kinds
 from sim.patient import ArmAnthropometrics
+from sim.population import PatientDraw, draw
 from sim.runner import SessionSink
 from sim.runner import run_session as run_session_loop
 from sim.safety import SafetyEvent
@@ -77,7 +82,7 @@ DEMO_PROTOCOL: dict[str, Any] = {
 class VirtualPatient:
     code: str
     impairment: float
-    responsiveness: float
+    prognosis: str  # sim.population prognosis: good, slow, poor
     affected_side: str
     sex: str
     birth_year: int
@@ -85,14 +90,44 @@ class VirtualPatient:
     stroke_type: str
     height_m: float
     max_pulse_width_us: int
+    seed: int
 
+    @property
+    def population(self) -> dict[str, Any]:
+        """The record of the patient's draw (sim.population): preset, seed, overrides."""
+        return {
+            "preset": "chronic_stroke",
+            "seed": self.seed,
+            "overrides": {
+                "impairment": self.impairment,
+                "height_m": self.height_m,
+                "prognosis": self.prognosis,
+                "recoverable": PROGNOSIS_RECOVERABLE[self.prognosis],
+                # everyone in the demo tries: their effort is what recovery needs
+                "participation_mode": "full",
+                "participation": 0.9,
+            },
+        }
+
+    def draw(self) -> PatientDraw:
+        return draw(**self.population)
+
+    @property
+    def responsiveness(self) -> float:
+        return self.draw().recoverable
+
+
+#: recoverable share of the lost capacity per prognosis, within sim.population's ranges
+PROGNOSIS_RECOVERABLE = {"good": 0.85, "slow": 0.3, "poor": 0.0}
 
 PATIENTS = (
-    VirtualPatient("DEMO-01", 0.35, 0.40, "right", "male", 1958, 14, "ischemic", 1.78, 300),
-    VirtualPatient("DEMO-02", 0.50, 0.30, "left", "female", 1963, 22, "ischemic", 1.64, 250),
-    VirtualPatient("DEMO-03", 0.60, 0.45, "right", "female", 1971, 9, "hemorrhagic", 1.69, 300),
-    VirtualPatient("DEMO-04", 0.70, 0.20, "left", "male", 1949, 38, "ischemic", 1.73, 220),
-    VirtualPatient("DEMO-05", 0.82, 0.10, "right", "male", 1955, 60, "ischemic", 1.81, 280),
+    VirtualPatient("DEMO-01", 0.35, "good", "right", "male", 1958, 14, "ischemic", 1.78, 300, 1),
+    VirtualPatient("DEMO-02", 0.50, "slow", "left", "female", 1963, 22, "ischemic", 1.64, 250, 2),
+    VirtualPatient(
+        "DEMO-03", 0.60, "poor", "right", "female", 1971, 9, "hemorrhagic", 1.69, 300, 3
+    ),
+    VirtualPatient("DEMO-04", 0.70, "good", "left", "male", 1949, 38, "ischemic", 1.73, 220, 4),
+    VirtualPatient("DEMO-05", 0.82, "poor", "right", "male", 1955, 60, "ischemic", 1.81, 280, 5),
 )
 
 
@@ -183,13 +218,20 @@ def run_session(
 ) -> tuple[bool, float | None]:
     """Run every trial of a queued session here, committing each one as the worker does.
 
+    The station's context is what the worker gives it (stored muscle models, recovery)
+    plus the patient's virtual-patient record when the patient is simulated.
     Returns whether the station models recovery itself and the voluntary capacity it
     reported last (None when it reports none).
     """
     from backend.identification import service as identification
+    from backend.patients import service as patients_service
 
     kind = get_kind(row.kind)
     context = identification.station_context(db=db, patient_id=row.patient_id, kind=row.kind)
+    patient = patients_service.get(db=db, patient_id=row.patient_id)
+    record = patients_service.virtual_patient(patient) if patient is not None else None
+    if record is not None:
+        context["virtual_patient"] = record
     station = kind.build(row.protocol, arm, context=context)
     offset = utcnow() - day  # shift wall-clock times onto the simulated schedule
     lifecycle.transition(
@@ -319,8 +361,15 @@ def run_demo(*, db: Session, out: TextIO = sys.stdout, patients: int = 5) -> dic
                 stroke_type=p.stroke_type,  # type: ignore[arg-type]
                 stroke_date=(first_day - timedelta(days=30 * p.months_since_stroke)).date(),
                 height_m=p.height_m,
+                mass_kg=round(p.draw().mass_kg, 1),
                 max_pulse_width_us=p.max_pulse_width_us,
-                notes=f"Virtual patient of rehab demo (impairment {p.impairment}).",
+                notes=(
+                    f"Virtual patient of rehab demo (impairment {p.impairment}, "
+                    f"{p.prognosis} prognosis)."
+                ),
+                population_preset=p.population["preset"],
+                population_seed=p.population["seed"],
+                population_overrides=p.population["overrides"],
             ),
             site_id=site.id,
             by=therapist,
@@ -328,6 +377,8 @@ def run_demo(*, db: Session, out: TextIO = sys.stdout, patients: int = 5) -> dic
         arm = ArmAnthropometrics(
             upper_arm_length_m=patient.upper_arm_length_m,
             forearm_length_m=patient.forearm_length_m,
+            hand_length_m=patient.hand_length_m,
+            mass_kg=patient.mass_kg or 75.0,
         )
         _assess(
             db=db,
