@@ -209,6 +209,7 @@ class RequestContext:
                 log.info(
                     "request",
                     extra={
+                        "request_id": rid,
                         "method": method,
                         "route": route,
                         "path": scope.get("path", ""),
