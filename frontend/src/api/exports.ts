@@ -34,6 +34,12 @@ export const exportUrls = {
   patientTrialsCsv: (patientId: number, range: DateRange = {}) =>
     fill("/api/patients/{patient_id}/trials.csv", { patient_id: patientId }, rangeQuery(range)),
   fhirBundle: (patientId: number) => fill("/api/patients/{patient_id}/fhir", { patient_id: patientId }),
+  /** Tidy CSVs with a REDCap data dictionary (dates shifted for a researcher). */
+  researchZip: (patientId: number) =>
+    fill("/api/patients/{patient_id}/research.zip", { patient_id: patientId }),
+  /** Every trial's samples as a MATLAB .mat file. */
+  timeseriesMat: (patientId: number) =>
+    fill("/api/patients/{patient_id}/timeseries.mat", { patient_id: patientId }),
   sessionTrialsCsv: (sessionId: number) =>
     fill("/api/sessions/{session_id}/trials.csv", { session_id: sessionId }),
   trialSamplesCsv: (sessionId: number, index: number) =>
