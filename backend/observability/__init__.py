@@ -158,10 +158,15 @@ def configure_logging(process: str = "api", *, level: str | None = None) -> None
 
 
 def _route_template(scope: Scope) -> str:
-    route = scope.get("route")
-    path = getattr(route, "path", None)
-    if isinstance(path, str):
-        return path
+    """The matched route's path template with every router prefix (``/api/x/{id}``)."""
+    # FastAPI (>= 0.16x) keeps included routers nested: the full template of the
+    # route that answered is on its effective route context; the route itself has
+    # only its own router's part
+    effective = (scope.get("fastapi") or {}).get("effective_route_context")
+    for candidate in (effective, scope.get("route")):
+        path = getattr(candidate, "path_format", None) or getattr(candidate, "path", None)
+        if isinstance(path, str):
+            return path
     if str(scope.get("path", "")).startswith("/assets/"):
         return "/assets"  # the dashboard's static files (a mount, no route)
     return "<unmatched>"
