@@ -130,7 +130,14 @@ def test_a_missing_csrf_token_is_a_403_problem(app_client: TestClient, clinic: C
     app_client.cookies.clear()
 
 
-def test_a_locked_out_login_is_a_429_problem_with_retry_after(app_client: TestClient) -> None:
+def test_a_throttled_login_is_a_429_problem_with_retry_after(
+    app_client: TestClient, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from backend.config import get_settings
+
+    # a back-off longer than the test (the default, 1 s, could pass on a slow machine)
+    monkeypatch.setenv("REHAB_LOGIN_BACKOFF_BASE_S", "60")
+    get_settings.cache_clear()
     body = {"email": "admin@example.org", "password": "wrong-password"}
     for _ in range(5):
         assert_problem(app_client.post("/api/auth/login", json=body), slug="not-authenticated")
