@@ -224,3 +224,53 @@ def test_pseudonymised_bundle_shifts_dates_and_drops_the_birth_year(records: Rec
     assert [date.fromisoformat(d) - timedelta(days=40) for d in days(plain)] == [
         date.fromisoformat(d) for d in days(shifted)
     ]
+
+
+def test_a_demo_patients_bundle_validates(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    """`rehab demo` runs the real station code: the Bundle of its patient validates and
+    every trial metric carries the unit its kind declares, UCUM-coded."""
+    import io
+
+    from sqlalchemy import select
+
+    from backend import config, db
+    from backend.cli import migrate
+    from backend.patients.models import Patient
+    from backend.reports import demo, fhir, service
+    from backend.reports.fhir import UCUM
+    from sim.kinds import get_kind
+    from tests.conftest import configure
+
+    configure(monkeypatch, tmp_path, f"sqlite:///{tmp_path / 'rehab.db'}")
+    monkeypatch.setitem(demo.DEMO_PROTOCOL, "trials", 2)  # keep the test short
+    migrate()
+    try:
+        with db.get_sessionmaker()() as s:
+            demo.run_demo(db=s, out=io.StringIO(), patients=1)
+            patient = s.scalar(select(Patient).where(Patient.code == "DEMO-01"))
+            h = service.history(db=s, patient=patient, pseudonymised=False)
+            raw = fhir.bundle(h)
+    finally:
+        db.get_engine().dispose()
+        for fn in (config.get_settings, db.get_engine, db.get_sessionmaker):
+            fn.cache_clear()
+    assert raw["type"] == "transaction" and all(
+        e["request"]["method"] == "POST" for e in raw["entry"]
+    )
+    (kind,) = {x.kind for x in h.sessions}
+    declared = {q.name: q.unit for q in get_kind(kind).metrics}
+    trials = [e["resource"] for e in raw["entry"] if "partOf" in e["resource"]]
+    assert len(trials) == sum(len(x.trials) for x in h.sessions) >= 18 * 2
+    for obs in trials:
+        assert obs["component"]
+        for c in obs["component"]:
+            q = c["valueQuantity"]
+            assert q["unit"] == declared[c["code"]["coding"][0]["code"]] and q["system"] == UCUM
+    simulated = [
+        e["resource"]
+        for e in raw["entry"]
+        if e["resource"]["resourceType"] == "QuestionnaireResponse"
+    ]
+    assert len(simulated) == 6 and all(
+        r["meta"]["tag"][0]["code"] == "simulated" for r in simulated
+    )
