@@ -248,6 +248,7 @@ def test_a_demo_patients_bundle_validates(monkeypatch: pytest.MonkeyPatch, tmp_p
         with db.get_sessionmaker()() as s:
             demo.run_demo(db=s, out=io.StringIO(), patients=1)
             patient = s.scalar(select(Patient).where(Patient.code == "DEMO-01"))
+            assert patient is not None
             h = service.history(db=s, patient=patient, pseudonymised=False)
             raw = fhir.bundle(h)
     finally:
