@@ -25,8 +25,7 @@ DESCRIPTIONS: dict[int, str] = {
     "a session not in a state that takes this)",
     422: "invalid input; `errors` names every invalid field",
     429: "too many requests; see Retry-After",
-    503: "a needed part (the database, the queue, a worker) does not answer now; "
-    "maybe Retry-After",
+    503: "a needed part (the database, the queue, a worker) does not answer now; maybe Retry-After",
 }
 
 
