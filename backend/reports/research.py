@@ -11,8 +11,9 @@ The archive of a selection of patients (one patient, or every patient of a site)
   REDCap project read the files with the right types and no manual fix;
 - ``README.txt``: what the files are, and whether the dates are shifted.
 
-Column names match ``^[a-z][a-z0-9_]*$`` (:func:`safe_name`). Units come from the
-station kinds' declarations (``sim.kinds.Quantity``), never from the metric names.
+Column names match ``^[a-z][a-z0-9_]*$`` and have at most 32 characters
+(:func:`safe_name`). Units come from the station kinds' declarations
+(``sim.kinds.Quantity``), never from the metric names.
 Datetimes are UTC, written ``YYYY-MM-DD HH:MM:SS`` (REDCap's ``datetime_seconds_ymd``).
 
 Time series (:func:`timeseries_mat`): a MATLAB v5 file (``scipy.io.savemat``) with one
@@ -30,6 +31,7 @@ left out. The offset itself is never exported.
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
 import math
 import re
@@ -55,6 +57,8 @@ from sim.kinds import Quantity, get_kind
 #: largest shift of a pseudonymised export, days (either way)
 MAX_SHIFT_DAYS = 365
 SAFE_NAME = re.compile(r"^[a-z][a-z0-9_]*$")
+#: longest variable name (Stata's limit; SPSS takes 64, R and MATLAB more)
+MAX_NAME = 32
 DATETIME_FORMAT = "%Y-%m-%d %H:%M:%S"
 
 #: the REDCap data dictionary's columns, in REDCap's order
@@ -80,12 +84,20 @@ REDCAP_COLUMNS = (
 )
 
 
-def safe_name(name: str) -> str:
-    """A variable name R, Stata, SPSS, MATLAB and REDCap accept: ``^[a-z][a-z0-9_]*$``."""
+def safe_name(name: str, max_len: int = MAX_NAME) -> str:
+    """A variable name R, Stata, SPSS, MATLAB and REDCap accept: ``^[a-z][a-z0-9_]*$``,
+    at most ``max_len`` characters (Stata's 32).
+
+    A longer name keeps its start and ends in 4 hex digits of a hash of the whole name,
+    so it stays unique and the same in every export (the label says what it is).
+    """
     out = re.sub(r"[^a-z0-9]+", "_", name.lower()).strip("_")
     out = re.sub(r"_+", "_", out)
     if not out or not out[0].isalpha():
         out = "v_" + out
+    if len(out) > max_len:
+        digest = hashlib.sha1(out.encode()).hexdigest()[:4]
+        out = out[: max_len - 5].rstrip("_") + "_" + digest
     return out
 
 
@@ -532,7 +544,7 @@ def archive(db: Session, sel: Selection) -> bytes:
 
 def _mat_name(name: str) -> str:
     """A MATLAB struct field name (an identifier of at most 63 characters)."""
-    return safe_name(name)[:63]
+    return safe_name(name, 63)
 
 
 def timeseries_mat(db: Session, sel: Selection) -> bytes:

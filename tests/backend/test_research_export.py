@@ -98,6 +98,7 @@ def test_csvs_load_with_the_dictionary_types_and_match_the_records(records: Reco
     f = _load(archive)
     names = [row["Variable / Field Name"] for row in f["dictionary"]]
     assert len(names) == len(set(names)) and all(SAFE.match(n) for n in names)
+    assert max(len(n) for n in names) <= 32  # Stata's limit
     for key in ("patients", "sessions", "trials", "assessments", "events"):
         assert all(SAFE.match(c) for c in f[key].columns), key
     trials, sessions, assessments = f["trials"], f["sessions"], f["assessments"]
@@ -198,6 +199,10 @@ def test_safe_names() -> None:
     assert safe_name("A.II.shoulder_retraction") == "a_ii_shoulder_retraction"
     assert safe_name("2nd") == "v_2nd" and safe_name("") == "v_"
     assert all(SAFE.match(safe_name(n)) for n in ("x-y", "__a", "Ω", "fit_natural_frequency_rad_s"))
+    long = "fmaue_A.II.shoulder_adduction_internal_rotation"
+    assert safe_name(long) == safe_name(long) and len(safe_name(long)) == 32
+    assert safe_name(long).startswith("fmaue_a_ii_shoulder_add")
+    assert safe_name(long) != safe_name(long.replace("internal", "external"))
 
 
 def test_rehab_export_cli(
