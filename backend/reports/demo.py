@@ -69,12 +69,14 @@ SITE_CODE = "DEMO"
 SESSIONS = 18
 INTERIM_AFTER = 9
 SIMULATED = "simulated (rehab demo)"
-#: protocol values for every kind that has the field: 10 trials of ~8 s each per session
+#: protocol values for every kind that has the field: 10 trials of ~8 s each per session,
+#: with the unassisted tracking tests at its start and end (the recovery the reports show)
 DEMO_PROTOCOL: dict[str, Any] = {
     "trials": 10,
     "movement_s": 6.0,
     "padding_s": 1.0,
     "rest_s": 0.0,
+    "unassisted_tracking": True,
 }
 
 

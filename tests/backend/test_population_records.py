@@ -96,3 +96,19 @@ def test_the_record_names_the_same_virtual_patient() -> None:
     a, b = from_record(record), from_record(record)
     assert a is not None and b is not None and a.as_dict() == b.as_dict()
     assert virtual_patient(Patient()) is None
+
+
+def test_the_demo_draws_patients_who_recover_well_slowly_and_not_at_all() -> None:
+    from backend.patients.schemas import check_population
+    from backend.reports import demo
+
+    prognoses = {p.prognosis for p in demo.PATIENTS}
+    assert {"good", "slow", "poor"} <= prognoses
+    for p in demo.PATIENTS:
+        record = p.population
+        check_population(record["preset"], record["seed"], record["overrides"])
+        drawn = p.draw()
+        assert drawn.preset == "chronic_stroke" and drawn.impairment == p.impairment
+        assert drawn.prognosis == p.prognosis
+    by_prognosis = {p.prognosis: p.draw().recoverable for p in demo.PATIENTS}
+    assert by_prognosis["good"] > by_prognosis["slow"] > by_prognosis["poor"] == 0.0
