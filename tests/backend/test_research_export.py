@@ -7,7 +7,7 @@ import csv
 import io
 import re
 import zipfile
-from datetime import UTC, timedelta
+from datetime import UTC, date, timedelta
 from pathlib import Path
 from typing import Any
 
@@ -245,3 +245,54 @@ def test_rehab_export_cli(
     with pytest.raises(SystemExit) as bad:
         main(["export", "--site", "B", "--format", "xlsx", "--out", str(out)])
     assert bad.value.code == 2
+
+
+@pytest.fixture
+def database_url(tmp_path: Path) -> str:
+    """SQLite only for the API test here (the export reads the same rows on both)."""
+    return f"sqlite:///{tmp_path / 'rehab.db'}"
+
+
+def test_api_research_exports_follow_access_and_pseudonymise_for_researchers(
+    app_client: Any,
+) -> None:
+    from scipy.io import loadmat
+
+    from backend import db as dbmod
+    from backend.patients.models import Patient
+    from tests.backend.clinic import make_clinic
+
+    clinic = make_clinic(app_client)
+    pid = clinic.a.patient["id"]
+    url = f"/api/patients/{pid}/research.zip"
+    mine = app_client.get(url, headers=clinic.a.therapist)
+    assert mine.status_code == 200 and mine.headers["content-type"] == "application/zip"
+    z = zipfile.ZipFile(io.BytesIO(mine.content))
+    assert "exact" in z.read("README.txt").decode()
+    assert "SECRET-A" in z.read("patients.csv").decode()
+    assert "private note" not in "".join(z.read(n).decode() for n in z.namelist())
+    other = app_client.get(url, headers=clinic.b.therapist)
+    assert other.status_code == 404
+    assert other.headers["content-type"] == "application/problem+json"
+    first = _load(app_client.get(url, headers=clinic.a.researcher).content)
+    again = _load(app_client.get(url, headers=clinic.researcher_ab).content)
+    with dbmod.get_sessionmaker()() as s:
+        row = s.get(Patient, pid)
+        assert row is not None
+        offset = row.export_date_shift_days
+    assert offset is not None and offset != 0
+    assert "birth_year" not in first["patients"] and "age_band" in first["patients"]
+    assert first["assessments"]["assessed_on"].iloc[0].date().isoformat() == str(
+        date(2026, 1, 5) + timedelta(days=offset)
+    )
+    assert first["assessments"]["assessed_on"].equals(again["assessments"]["assessed_on"])
+    mat = app_client.get(f"/api/patients/{pid}/timeseries.mat", headers=clinic.a.researcher)
+    assert mat.status_code == 200
+    assert loadmat(io.BytesIO(mat.content))["date_shifted"][0, 0] == 1
+    audit = app_client.get(
+        "/api/audit", params={"action": "export", "limit": 50}, headers=clinic.admin
+    ).json()["data"]
+    formats = {(a["user_email"], a["new"]["format"], a["new"]["pseudonymised"]) for a in audit}
+    assert ("researcher.a@example.org", "research.zip", True) in formats
+    assert ("therapist.a@example.org", "research.zip", False) in formats
+    assert ("researcher.a@example.org", "timeseries.mat", True) in formats
