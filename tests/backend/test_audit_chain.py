@@ -90,9 +90,10 @@ def test_an_edit_of_any_hashed_column_is_found_and_named(
     assert _row(4)["hash_version"] == 2  # written through the API: keyed
     assert main(["audit", "verify"]) == 0
     assert "intact" in capsys.readouterr().out
-    table = AuditEvent.__table__
     with _engine().begin() as conn:
-        _tamper(conn, sa.update(table).where(table.c.seq == 4).values({column: HASHED[column]}))
+        _tamper(
+            conn, sa.update(AuditEvent).where(AuditEvent.seq == 4).values({column: HASHED[column]})
+        )
     assert main(["audit", "verify"]) == 1
     err = capsys.readouterr().err
     # a changed seq leaves a gap at 4: the row after it is named
@@ -112,7 +113,6 @@ def _recompute_from(conn: sa.Connection, seq: int, hasher: Any) -> None:
     from backend.audit.models import AuditEvent
     from backend.db import get_sessionmaker
 
-    table = AuditEvent.__table__
     with get_sessionmaker()(bind=conn) as db:
         rows = db.scalars(sa.select(AuditEvent).order_by(AuditEvent.seq)).all()
         prev = next(r.hash for r in rows if r.seq == seq - 1)
@@ -121,8 +121,8 @@ def _recompute_from(conn: sa.Connection, seq: int, hasher: Any) -> None:
             r.prev_hash = prev
             r.hash = hasher(r)
             conn.execute(
-                sa.update(table)
-                .where(table.c.seq == r.seq)
+                sa.update(AuditEvent)
+                .where(AuditEvent.seq == r.seq)
                 .values(prev_hash=r.prev_hash, hash=r.hash)
             )
             prev = r.hash
@@ -140,9 +140,8 @@ def test_a_chain_recomputed_without_the_server_key_fails(
             return hashlib.sha256(_canonical(row)).hexdigest()
         return compute_hash(row, chain_key("a guessed key of thirty-two characters"))
 
-    table = AuditEvent.__table__
     with _engine().begin() as conn:
-        _tamper(conn, sa.update(table).where(table.c.seq == 4).values(detail="rewritten"))
+        _tamper(conn, sa.update(AuditEvent).where(AuditEvent.seq == 4).values(detail="rewritten"))
         if conn.dialect.name == "postgresql":
             conn.execute(sa.text("ALTER TABLE audit_event DISABLE TRIGGER USER"))
         _recompute_from(conn, 4, hasher)
@@ -243,7 +242,7 @@ def test_rows_from_before_the_migration_still_verify_and_stay_protected(
 
     configure(monkeypatch, tmp_path, database_url)
     migrate("20261215_0007", url=database_url)
-    typed = {"at": db.UTCDateTime(), "old": sa.JSON(), "new": sa.JSON()}
+    typed: dict[str, Any] = {"at": db.UTCDateTime(), "old": sa.JSON(), "new": sa.JSON()}
     old = sa.table(  # audit_event as revision 0007 has it (no hash_version)
         "audit_event",
         *(
@@ -298,15 +297,16 @@ def test_rows_from_before_the_migration_still_verify_and_stay_protected(
     result = _verify()
     assert result.ok and result.rows == 4, result
     # an old row edited and its unkeyed hash recomputed: the keyed row 4 covers it
-    table = AuditEvent.__table__
     with db.get_engine().begin() as conn:
-        _tamper(conn, sa.update(table).where(table.c.seq == 3).values(detail="edited"))
+        _tamper(conn, sa.update(AuditEvent).where(AuditEvent.seq == 3).values(detail="edited"))
         if conn.dialect.name == "postgresql":
             conn.execute(sa.text("ALTER TABLE audit_event DISABLE TRIGGER USER"))
         with db.get_sessionmaker()(bind=conn) as s:
             row3 = s.scalars(sa.select(AuditEvent).where(AuditEvent.seq == 3)).one()
             s.expunge(row3)
-        conn.execute(sa.update(table).where(table.c.seq == 3).values(hash=compute_hash(row3)))
+        conn.execute(
+            sa.update(AuditEvent).where(AuditEvent.seq == 3).values(hash=compute_hash(row3))
+        )
         if conn.dialect.name == "postgresql":
             conn.execute(sa.text("ALTER TABLE audit_event ENABLE TRIGGER USER"))
     result = _verify()
