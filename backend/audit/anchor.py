@@ -128,12 +128,22 @@ def head(db: Session) -> tuple[int, str] | None:
 
 
 def last_anchored(path: Path, *, key: bytes) -> int | None:
-    """Seq of the newest anchor in the file (None when none)."""
+    """Seq of the file's last anchor (None when none or unreadable); reads only its tail,
+    so a file that grew for years costs no more than a new one."""
     try:
-        marks = read(path, key=key)
+        with path.open("rb") as f:
+            f.seek(0, os.SEEK_END)
+            f.seek(max(0, f.tell() - 4096))
+            tail = f.read().decode("utf-8", errors="replace")
+    except FileNotFoundError:
+        return None
+    lines = [line for line in tail.splitlines() if line.strip()]
+    if not lines:
+        return None
+    try:
+        return parse(lines[-1], key=key).seq
     except BadAnchor:
         return None
-    return max(marks) if marks else None
 
 
 def write_anchor(path: Path | None = None, *, by: str | None = None) -> Anchor | None:
@@ -145,7 +155,12 @@ def write_anchor(path: Path | None = None, *, by: str | None = None) -> Anchor |
         current = head(db)
     if current is None:
         return None
-    if last_anchored(path, key=key) == current[0]:
+    last = last_anchored(path, key=key)
+    if last == current[0]:
+        return None
+    if last is not None and current[0] < last:
+        # rows were deleted from the end: say so now; `rehab audit verify` names it
+        log.error("audit chain ends at seq %s, before its anchor at seq %s", current[0], last)
         return None
     anchor = Anchor(
         seq=current[0],
