@@ -43,6 +43,8 @@ class LoginThrottle(Base):
     clear). ``failures`` counts failures since the last success (pair) or since
     ``REHAB_LOGIN_FORGET_S`` without one (both); past the free allowance each failure
     doubles the back-off, and ``blocked_until`` is when the next attempt is heard.
+    Rows forgotten (no failure for ``REHAB_LOGIN_FORGET_S``, no block) are deleted
+    whenever a new key is counted, so spraying cannot grow the table without bound.
     """
 
     __tablename__ = "login_throttle"
@@ -52,5 +54,5 @@ class LoginThrottle(Base):
     scope: Mapped[str] = mapped_column(String(20))
     key: Mapped[str] = mapped_column(String(64))
     failures: Mapped[int] = mapped_column(default=0)
-    last_failure_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
+    last_failure_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow, index=True)
     blocked_until: Mapped[datetime | None] = mapped_column(UTCDateTime, default=None)

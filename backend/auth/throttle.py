@@ -30,7 +30,7 @@ from dataclasses import dataclass
 from datetime import datetime, timedelta
 from functools import lru_cache
 
-from sqlalchemy import select, update
+from sqlalchemy import delete, or_, select, update
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
@@ -138,6 +138,19 @@ def _row(db: Session, scope: str, key: str) -> LoginThrottle:
     return row
 
 
+def prune(*, db: Session, limits: Limits, keep: tuple[int, ...] = ()) -> int:
+    """Delete the keys nobody needs any more (forgotten and not blocked), but ``keep``."""
+    now = utcnow()
+    result = db.execute(
+        delete(LoginThrottle).where(
+            LoginThrottle.last_failure_at < now - timedelta(seconds=limits.forget_s),
+            or_(LoginThrottle.blocked_until.is_(None), LoginThrottle.blocked_until < now),
+            LoginThrottle.id.not_in(keep),
+        )
+    )
+    return int(getattr(result, "rowcount", 0) or 0)
+
+
 def begin(*, db: Session, email: str, address: str, limits: Limits) -> Attempt:
     """Refuse (``Throttled``) or let the attempt through, counted as a failure for now."""
     pair_key, address_key = _key(PAIR, email, address), _key(ADDRESS, address)
@@ -160,6 +173,8 @@ def _begin(db: Session, pair_key: str, address_key: str, limits: Limits) -> Atte
         PAIR: _row(db, PAIR, pair_key),
         ADDRESS: _row(db, ADDRESS, address_key),
     }
+    if any(r.failures == 0 for r in rows.values()):  # a new key: drop the forgotten ones
+        prune(db=db, limits=limits, keep=tuple(r.id for r in rows.values()))
     blocked = [r.blocked_until for r in rows.values() if r.blocked_until and r.blocked_until > now]
     if blocked:
         db.commit()

@@ -42,9 +42,13 @@ def upgrade() -> None:
         sa.PrimaryKeyConstraint("id", name=op.f("pk_login_throttle")),
         sa.UniqueConstraint("scope", "key", name=op.f("uq_login_throttle_scope")),
     )
+    op.create_index(
+        op.f("ix_login_throttle_last_failure_at"), "login_throttle", ["last_failure_at"]
+    )
 
 
 def downgrade() -> None:
+    op.drop_index(op.f("ix_login_throttle_last_failure_at"), table_name="login_throttle")
     op.drop_table("login_throttle")
     # a plain ALTER TABLE (SQLite >= 3.35 and PostgreSQL): the table keeps its triggers.
     # Rows written since are keyed (version 2): the revision before cannot verify them.

@@ -16,6 +16,7 @@ from typing import Any
 
 import httpx
 import pytest
+from fastapi.testclient import TestClient
 
 from backend.auth.throttle import client_address
 from tests.conftest import ADMIN_EMAIL, ADMIN_PASSWORD, Server, start_server
@@ -175,3 +176,42 @@ def test_a_bad_trusted_proxies_setting_is_refused(
     monkeypatch.setenv("REHAB_TRUSTED_PROXIES", "10.0.0.1, not-a-network")
     with pytest.raises(ValidationError, match="REHAB_TRUSTED_PROXIES"):
         Settings()
+
+
+def test_the_back_off_doubles_after_the_free_failures_up_to_its_cap() -> None:
+    from backend.auth.throttle import Limits
+
+    limits = Limits(free_pair=2, free_address=100, base_s=1.0, max_s=8.0, forget_s=60.0)
+    assert [limits.backoff_s(n, free=2) for n in range(1, 8)] == [0, 1, 2, 4, 8, 8, 8]
+    assert limits.backoff_s(10**6, free=2) == 8  # no overflow however long it goes
+
+
+def test_forgotten_keys_are_deleted_when_a_new_one_is_counted(app_client: TestClient) -> None:
+    from datetime import timedelta
+
+    import sqlalchemy as sa
+
+    from backend.auth.models import LoginThrottle
+    from backend.auth.throttle import Limits, begin
+    from backend.db import get_sessionmaker, utcnow
+
+    limits = Limits(free_pair=5, free_address=20, base_s=1.0, max_s=900.0, forget_s=3600.0)
+    with get_sessionmaker()() as db:
+        old = utcnow() - timedelta(hours=2)
+        db.add(LoginThrottle(scope="address", key="0" * 64, failures=3, last_failure_at=old))
+        blocked = utcnow() + timedelta(hours=1)
+        db.add(
+            LoginThrottle(
+                scope="address",
+                key="1" * 64,
+                failures=9,
+                last_failure_at=old,
+                blocked_until=blocked,
+            )
+        )
+        db.commit()
+        begin(db=db, email="new@example.org", address="192.0.2.1", limits=limits)
+        keys = set(db.scalars(sa.select(LoginThrottle.key)))
+    assert "0" * 64 not in keys  # forgotten: gone
+    assert "1" * 64 in keys  # still blocked: kept
+    assert len(keys) == 3  # and the pair and address keys just counted
