@@ -21,10 +21,12 @@ from typing import Annotated, Literal, TypeVar
 
 from fastapi import Depends, Request, WebSocket
 from fastapi.concurrency import run_in_threadpool
+from fastapi.security import APIKeyCookie, HTTPAuthorizationCredentials, HTTPBearer
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from backend.audit import service as audit
+from backend.auth import cache as token_cache
 from backend.auth.models import AuthToken, User
 from backend.auth.service import hash_token, resolve_token
 from backend.db import get_db, get_sessionmaker
@@ -50,6 +52,25 @@ class Principal:
     via_cookie: bool
 
 
+# Declared security schemes (OpenAPI): a bearer token, or the session cookie set at login
+# (with the CSRF header on unsafe methods). Neither raises by itself; ``get_principal``
+# answers 401 as a problem document when both are absent.
+bearer_scheme = HTTPBearer(
+    auto_error=False,
+    scheme_name="bearer",
+    description="`Authorization: Bearer <access_token>` from `POST /api/auth/login`",
+)
+cookie_scheme = APIKeyCookie(
+    name=SESSION_COOKIE,
+    auto_error=False,
+    scheme_name="sessionCookie",
+    description=f"the `{SESSION_COOKIE}` cookie set at login; unsafe methods also need the "
+    f"`{CSRF_HEADER}` header (the `{CSRF_COOKIE}` cookie's value)",
+)
+BearerDep = Annotated[HTTPAuthorizationCredentials | None, Depends(bearer_scheme)]
+CookieDep = Annotated[str | None, Depends(cookie_scheme)]
+
+
 def _bearer(header: str | None) -> str | None:
     if not header:
         return None
@@ -57,22 +78,47 @@ def _bearer(header: str | None) -> str | None:
     return value.strip() if scheme.lower() == "bearer" and value.strip() else None
 
 
-def get_principal(request: Request, db: SessionDep) -> Principal:
-    token = _bearer(request.headers.get("authorization"))
-    via_cookie = False
-    if token is None:
-        token = request.cookies.get(SESSION_COOKIE)
-        via_cookie = token is not None
-    if not token:
-        raise NotAuthenticated("not logged in")
+def lookup_login(db: Session, token: str) -> token_cache.CachedLogin | None:
+    """The token's login, from the in-process cache or (on a miss) the database."""
+    key = hash_token(token)
+    hit = token_cache.cache.get(key)
+    if hit is not None:
+        return hit
     resolved = resolve_token(db=db, token=token)
     if resolved is None:
-        raise NotAuthenticated("token invalid, expired or revoked")
-    user, row = resolved
+        return None
+    return token_cache.cache.put(key, *resolved)
+
+
+def check_csrf(request: Request, login: token_cache.CachedLogin, via_cookie: bool) -> None:
     if via_cookie and request.method not in SAFE_METHODS:
         sent = request.headers.get(CSRF_HEADER, "")
-        if not sent or not hmac.compare_digest(hash_token(sent), row.csrf_hash):
+        if not sent or not hmac.compare_digest(hash_token(sent), login.token.csrf_hash):
             raise NotPermitted(f"missing or wrong {CSRF_HEADER}")
+
+
+def request_token(
+    request: Request, bearer: HTTPAuthorizationCredentials | None, cookie: str | None
+) -> tuple[str, bool]:
+    """The token a request carries and whether it came in the cookie; 401 when none."""
+    if bearer is not None and bearer.credentials.strip():
+        return bearer.credentials.strip(), False
+    if cookie:
+        return cookie, True
+    raise NotAuthenticated("not logged in")
+
+
+def get_principal(
+    request: Request, db: SessionDep, bearer: BearerDep, cookie: CookieDep
+) -> Principal:
+    token, via_cookie = request_token(request, bearer, cookie)
+    login = lookup_login(db, token)
+    if login is None:
+        raise NotAuthenticated("token invalid, expired or revoked")
+    check_csrf(request, login, via_cookie)
+    # attach the cached copies to this request's session without a query
+    user = db.merge(login.user, load=False)
+    row = db.merge(login.token, load=False)
     return Principal(user=user, token=row, via_cookie=via_cookie)
 
 

@@ -92,6 +92,11 @@ def configure(monkeypatch: pytest.MonkeyPatch, data_dir: Path, database_url: str
     monkeypatch.setenv("REHAB_ENV", "test")
     for fn in (config.get_settings, db.get_engine, db.get_sessionmaker):
         fn.cache_clear()
+    from backend.auth import cache as token_cache
+    from backend.sessions import estop
+
+    token_cache.cache.clear()
+    estop.reset()
 
 
 @pytest.fixture

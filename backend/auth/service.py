@@ -125,8 +125,11 @@ def resolve_token(*, db: Session, token: str) -> tuple[User, AuthToken] | None:
 
 
 def revoke_token(*, db: Session, row: AuthToken) -> None:
+    from backend.auth import cache
+
     row.revoked_at = utcnow()
     db.commit()
+    cache.revoke(row.token_hash)  # every API process forgets it (README: token cache)
 
 
 def granted_site_ids(*, db: Session, user_id: int) -> list[int]:
@@ -239,4 +242,7 @@ def update_user_audited(*, db: Session, user: User, body: UserUpdate, by: User) 
         old=old,
         new=new,
     )
+    from backend.auth import cache
+
+    cache.revoke_user(user.id)  # role, site or activity may have changed: look it up again
     return user

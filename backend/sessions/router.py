@@ -2,22 +2,37 @@
 
 from __future__ import annotations
 
-from typing import Annotated
+import time
+from typing import Annotated, Any
 
-from fastapi import APIRouter, Path, Query, Response, WebSocket, status
+from fastapi import APIRouter, Path, Query, Request, Response, WebSocket, status
+from fastapi.concurrency import run_in_threadpool
+from sqlalchemy.orm import Session, sessionmaker
 
+from backend import metrics
 from backend.api_docs import CHANGE, LOGGED_IN, ONE_OBJECT
 from backend.audit import service as audit
+from backend.auth import cache as token_cache
+from backend.auth.service import hash_token
+from backend.db import get_sessionmaker
 from backend.deps import (
     AccessDep,
+    BearerDep,
     Clinician,
+    CookieDep,
     CurrentUser,
     SessionDep,
     authorize,
+    check_csrf,
+    deny,
+    get_access,
+    lookup_login,
+    request_token,
     session_site_id,
 )
+from backend.errors import NotAuthenticated, NotPermitted
 from backend.patients.deps import PatientDep, patient_for
-from backend.sessions import live, service
+from backend.sessions import estop, live, service
 from backend.sessions.deps import SessionRowDep
 from backend.sessions.schemas import (
     ControlAck,
@@ -127,14 +142,17 @@ def list_events(row: SessionRowDep, db: SessionDep) -> EventList:
     return EventList(data=[EventRead.model_validate(e) for e in rows], count=len(rows))
 
 
+SessionIdPath = Annotated[int, Path(ge=1, le=2**31 - 1)]
+
+
 @router.post("/sessions/{session_id}/control", response_model=SessionControlRead, responses=CHANGE)
-def control_session(
+async def control_session(
+    session_id: SessionIdPath,
     body: ControlRequest,
-    row: SessionRowDep,
-    db: SessionDep,
-    access: AccessDep,
-    user: Clinician,
+    request: Request,
     response: Response,
+    bearer: BearerDep,
+    cookie: CookieDep,
 ) -> SessionControlRead:
     """Pause, resume, stop, e-stop or reset a session.
 
@@ -142,42 +160,147 @@ def control_session(
     zeroing, and ``ack.zeroed_at`` (and header ``X-Commands-Zeroed-At``) the Unix time at
     which they were all zero; it is absent when they were not. An e-stop of a session that
     is queued or starting is latched (``ack.latched``), never refused.
+
+    The e-stop of a live session takes a path of its own (``backend.sessions.estop``):
+    on the event loop, with a cached token and permission check, delivered before any
+    other database work, audited after (``ack.audit``). Other commands and other states
+    take the ordinary path.
     """
-    site_id = session_site_id(db=db, session_id=row.id)
-    authorize(
-        db=db,
-        access=access,
-        action="write",
-        site_id=site_id,
-        object_type="session",
-        object_id=row.id,
-    )
-    before = row.status
-    row, ack = service.control(db=db, row=row, command=body.command, user_id=user.id)
-    audit.commit_with(
-        db=db,
-        action="session_control",
-        object_type="session",
-        object_id=row.id,
-        user=user,
-        site_id=site_id,
-        old={"status": before},
-        new={"status": row.status, "command": body.command},
-    )
-    if "zeroed_at" in ack:
-        response.headers["X-Commands-Zeroed-At"] = repr(float(ack["zeroed_at"]))
-    if "received_at" in ack:
-        response.headers["X-Command-Received-At"] = repr(float(ack["received_at"]))
-    read = service.session_read(row)
-    return SessionControlRead(
-        **read.model_dump(),
-        ack=ControlAck(
-            latched=bool(ack.get("latched", False)),
-            commands=ack.get("commands"),
-            zeroed_at=ack.get("zeroed_at"),
-            received_at=ack.get("received_at"),
+    token, via_cookie = request_token(request, bearer, cookie)
+    if body.command == "estop":
+        started = time.perf_counter()
+        outcome = "failed"
+        try:
+            fast = await _fast_estop(session_id, token, via_cookie, request)
+            if fast is None:
+                # the ordinary path, on the e-stop's own threads and connections
+                fast = await estop.off_loop(
+                    _control, estop.private_sessions(), session_id, token, via_cookie, request, body
+                )
+            ack = fast[1]
+            outcome = (
+                "latched"
+                if ack.latched
+                else "zeroed"
+                if ack.zeroed_at is not None
+                else "not_zeroed"
+            )
+            return _answer(response, *fast)
+        finally:
+            metrics.observe_estop(time.perf_counter() - started, outcome)
+    return _answer(
+        response,
+        *await run_in_threadpool(
+            _control, get_sessionmaker(), session_id, token, via_cookie, request, body
         ),
     )
+
+
+async def _fast_estop(
+    session_id: int, token: str, via_cookie: bool, request: Request
+) -> tuple[SessionRead, ControlAck] | None:
+    """The e-stop of a live session the user may control; None for the ordinary path."""
+    login = token_cache.cache.get(hash_token(token))
+    if login is None:
+        login = await estop.off_loop(_login_on_private_pool, token)
+        if login is None:
+            raise NotAuthenticated("token invalid, expired or revoked")
+    check_csrf(request, login, via_cookie)
+    route = estop.cached_route(session_id)
+    if route is None or not route.deliverable:
+        route = await estop.off_loop(estop.load_route, session_id)
+    if route is None or not route.deliverable or not estop.may_control(login, route.site_id):
+        return None  # not found, not live, or refused: the ordinary path answers and audits
+    ack = await estop.off_loop(estop.deliver, route, login)
+    read, outcome = await estop.off_loop(estop.delivered, route, login, ack)
+    return read, _ack(ack, audit=outcome)
+
+
+def _login_on_private_pool(token: str) -> token_cache.CachedLogin | None:
+    with estop.private_sessions()() as db:
+        return lookup_login(db, token)
+
+
+def _control(
+    sessions: sessionmaker[Session],
+    session_id: int,
+    token: str,
+    via_cookie: bool,
+    request: Request,
+    body: ControlRequest,
+) -> tuple[SessionRead, ControlAck]:
+    """The ordinary control path: one database session, every check, then the command."""
+    with sessions() as db:
+        login = lookup_login(db, token)
+        if login is None:
+            raise NotAuthenticated("token invalid, expired or revoked")
+        check_csrf(request, login, via_cookie)
+        user = db.merge(login.user, load=False)
+        access = get_access(user, db)
+        row = service.get_or_raise(db=db, session_id=session_id)
+        site_id = session_site_id(db=db, session_id=row.id)
+        authorize(
+            db=db,
+            access=access,
+            action="read",
+            site_id=site_id,
+            object_type="session",
+            object_id=session_id,
+        )
+        if user.role not in ("admin", "therapist"):
+            raise deny(
+                db=db,
+                access=access,
+                refusal=NotPermitted,
+                object_type="route",
+                object_id=f"POST {request.url.path}",
+                why=f"needs role admin or therapist, you are {user.role}",
+            )
+        authorize(
+            db=db,
+            access=access,
+            action="write",
+            site_id=site_id,
+            object_type="session",
+            object_id=row.id,
+        )
+        before = row.status
+        row, ack = service.control(db=db, row=row, command=body.command, user_id=user.id)
+        audit.commit_with(
+            db=db,
+            action="session_control",
+            object_type="session",
+            object_id=row.id,
+            user=user,
+            site_id=site_id,
+            old={"status": before},
+            new={"status": row.status, "command": body.command},
+        )
+        read = service.session_read(row)
+        estop.remember(row, site_id, read)
+        if body.command == "estop" and ack.get("ok") and ack.get("status"):
+            # delivered to a live process: its row write follows its ack
+            read = read.model_copy(update={"status": str(ack["status"]), "active": True})
+        return read, _ack(ack, audit="written" if body.command == "estop" else None)
+
+
+def _ack(ack: dict[str, Any], *, audit: str | None) -> ControlAck:
+    return ControlAck(
+        latched=bool(ack.get("latched", False)),
+        commands=ack.get("commands"),
+        zeroed_at=ack.get("zeroed_at"),
+        received_at=ack.get("received_at"),
+        via=ack.get("via"),
+        audit=audit,  # type: ignore[arg-type]
+    )
+
+
+def _answer(response: Response, read: SessionRead, ack: ControlAck) -> SessionControlRead:
+    if ack.zeroed_at is not None:
+        response.headers["X-Commands-Zeroed-At"] = repr(float(ack.zeroed_at))
+    if ack.received_at is not None:
+        response.headers["X-Command-Received-At"] = repr(float(ack.received_at))
+    return SessionControlRead(**read.model_dump(), ack=ack)
 
 
 @router.websocket("/sessions/{session_id}/live")

@@ -166,6 +166,16 @@ class ControlAck(BaseModel):
     received_at: float | None = Field(
         None, description="Unix time at which the session process received the command"
     )
+    via: Literal["redis", "endpoint"] | None = Field(
+        None,
+        description="how the command reached the session process: Redis (scaled), or its "
+        "authenticated endpoint (embedded, or scaled with Redis down)",
+    )
+    audit: Literal["written", "queued"] | None = Field(
+        None,
+        description="e-stop: its audit row was written after delivery, or (database down) "
+        "is held in memory and written when the database returns",
+    )
 
 
 class SessionControlRead(SessionRead):

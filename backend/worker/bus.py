@@ -6,7 +6,9 @@ Two transports with one interface:
   address (``rehab_session.control_address``) speaking line-delimited JSON;
 - scaled: Redis Streams. Control commands go to ``rehab:session:{id}:control`` and are
   acknowledged on a per-request reply list; telemetry frames are ``XADD``-ed to
-  ``rehab:session:{id}:telemetry`` with ``MAXLEN ~ 200``.
+  ``rehab:session:{id}:telemetry`` with ``MAXLEN ~ 200``. The session's TCP endpoint
+  listens here too: a command that Redis refuses (Redis down) goes to it directly, so an
+  e-stop still arrives; the ack's ``via`` says which way it went.
 
 Telemetry is latest-frame-wins: a reader that falls behind skips to the newest
 frame, so a slow browser never slows the simulation.
@@ -26,6 +28,7 @@ import contextlib
 import hashlib
 import hmac
 import json
+import logging
 import secrets
 import socket
 import socketserver
@@ -37,6 +40,8 @@ from typing import Any, cast
 
 import redis
 import redis.asyncio as aioredis
+
+log = logging.getLogger("rehab.bus")
 
 Ack = dict[str, Any]
 #: (command, the user who sent it) -> ack
@@ -134,14 +139,23 @@ class SessionEndpoint:
         self._inflight = 0  # control commands being handled; close() waits for their acks
 
     def start(self, on_control: ControlHandler) -> str | None:
-        """Start listening; returns the TCP address in embedded mode, else None."""
+        """Start listening; returns the TCP address.
+
+        The authenticated TCP endpoint listens in both modes: in scaled mode commands
+        normally come through Redis, and the endpoint is the e-stop's way in when Redis
+        is down.
+        """
+        address = self._start_tcp(on_control)
         if self._redis_url:
             self._redis = redis.Redis.from_url(self._redis_url)
-            self._redis.delete(_control_key(self.session_id))
+            with contextlib.suppress(redis.RedisError):
+                self._redis.delete(_control_key(self.session_id))
             t = threading.Thread(target=self._redis_control_loop, args=(on_control,), daemon=True)
             t.start()
             self._threads.append(t)
-            return None
+        return address
+
+    def _start_tcp(self, on_control: ControlHandler) -> str:
         endpoint = self
 
         class Handler(socketserver.StreamRequestHandler):
@@ -309,25 +323,55 @@ def send_control(
         raise BusError("the session process has not published its control secret yet")
     auth = sign(secret, op="control", session_id=session_id, command=command, user_id=user_id)
     if redis_url:
-        client = redis.Redis.from_url(redis_url)
         try:
-            reply_to = f"rehab:reply:{secrets.token_hex(8)}"
+            return _send_redis(redis_url, session_id, command, auth, timeout_s)
+        except _NotDelivered as exc:
+            if not control_address:
+                raise BusError(f"redis: {exc}; and the session has no endpoint address") from exc
+            log.warning(
+                "session %s: redis down (%s); %s through its endpoint", session_id, exc, command
+            )
+            ack = _send_tcp(control_address, command, auth, timeout_s)
+            ack["via"] = "endpoint"
+            return ack
+    if not control_address:
+        raise BusError("the session process has no control address yet")
+    return _send_tcp(control_address, command, auth, timeout_s)
+
+
+class _NotDelivered(BusError):
+    """Redis refused the command: it never reached the session (safe to send otherwise)."""
+
+
+def _send_redis(
+    redis_url: str, session_id: int, command: str, auth: dict[str, str], timeout_s: float
+) -> Ack:
+    client = redis.Redis.from_url(redis_url, socket_connect_timeout=0.5)
+    try:
+        reply_to = f"rehab:reply:{secrets.token_hex(8)}"
+        try:
             client.xadd(
                 _control_key(session_id),
                 cast(Any, {"command": command, "reply_to": reply_to, **auth}),
                 maxlen=1000,
                 approximate=True,
             )
+        except (redis.RedisError, OSError) as exc:
+            raise _NotDelivered(str(exc)) from exc
+        try:
             got = client.blpop([reply_to], timeout=timeout_s)
         except redis.RedisError as exc:
             raise BusError(f"redis: {exc}") from exc
-        finally:
-            client.close()
-        if got is None:
-            raise BusError("the session process did not acknowledge in time")
-        return dict(json.loads(got[1]))
-    if not control_address:
-        raise BusError("the session process has no control address yet")
+    finally:
+        client.close()
+    if got is None:
+        raise BusError("the session process did not acknowledge in time")
+    ack = dict(json.loads(got[1]))
+    ack["via"] = "redis"
+    return ack
+
+
+def _send_tcp(control_address: str, command: str, auth: dict[str, str], timeout_s: float) -> Ack:
     host, _, port = control_address.rpartition(":")
     try:
         with socket.create_connection((host, int(port)), timeout=timeout_s) as sock:
@@ -339,7 +383,9 @@ def send_control(
         raise BusError(f"session process unreachable: {exc}") from exc
     if not data:
         raise BusError("the session process closed the connection")
-    return dict(json.loads(data))
+    ack = dict(json.loads(data))
+    ack.setdefault("via", "endpoint")
+    return ack
 
 
 async def telemetry(

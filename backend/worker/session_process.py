@@ -23,6 +23,7 @@ import time
 import traceback
 from collections import Counter
 from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
 from multiprocessing.connection import Connection
 from multiprocessing.connection import wait as wait_for_connections
 from typing import Any, cast, get_args
@@ -121,6 +122,9 @@ class SessionRun(SessionSink):
         self.endpoint = SessionEndpoint(
             session_id, settings.redis_url, settings.viser_bind_host, self.secret
         )
+        # status changes reach the database in the order they happened, on one thread,
+        # retried while the database is down; an e-stop is acknowledged before its row
+        self._recorder = ThreadPoolExecutor(max_workers=1, thread_name_prefix="recorder")
 
     # ------------------------------------------------------------------ setup / teardown
 
@@ -232,6 +236,7 @@ class SessionRun(SessionSink):
 
     def teardown(self) -> None:
         self.endpoint.close()
+        self._recorder.shutdown(wait=False, cancel_futures=False)
         if self.viewer is not None:
             try:
                 self.viewer.stop()
@@ -272,7 +277,9 @@ class SessionRun(SessionSink):
             self.state = "stopping" if command == "stop" else lifecycle.target(event)
         self.wake.set()
         if command == "estop":
-            self._record(event, f"e-stop pressed{by}: stimulation and motors zeroed")
+            # acknowledged at once with the read-back; the row follows (retried if the
+            # database is down), in order before any later command's row
+            self._record(event, f"e-stop pressed{by}: stimulation and motors zeroed", wait=False)
         elif command == "stop":
             self._event("stop", f"stop{by}")
             self.done.wait(10.0)
@@ -289,21 +296,43 @@ class SessionRun(SessionSink):
     def _public_state(self) -> str:
         return "stopped" if self.state == "stopping" else self.state
 
-    def _record(self, event: lifecycle.Event, detail: str) -> None:
-        """A status change of a held session (fenced by this worker), and its event."""
-        with self.db() as db:
-            lifecycle.transition(
-                db=db,
-                session_id=self.session_id,
-                event=event,
-                worker_id=self.worker_id,
-                commit=False,
+    def _record(self, event: lifecycle.Event, detail: str, *, wait: bool = True) -> Future[None]:
+        """A status change of a held session (fenced by this worker), and its event.
+
+        Written by the one recorder thread, in order, retried while the database is down
+        (and given up when the lease is lost). ``wait`` blocks until it is written.
+        """
+
+        def write() -> None:
+            with self.db() as db:
+                lifecycle.transition(
+                    db=db,
+                    session_id=self.session_id,
+                    event=event,
+                    worker_id=self.worker_id,
+                    commit=False,
+                )
+                db.add(SessionEvent(session_id=self.session_id, kind=event, detail=detail))
+                db.commit()
+
+        def record() -> None:
+            self._retry(f"status {lifecycle.target(event)}", write)
+            self.endpoint.publish(
+                {
+                    "type": "status",
+                    "status": lifecycle.target(event),
+                    "trials_done": self.trials_done,
+                }
             )
-            db.add(SessionEvent(session_id=self.session_id, kind=event, detail=detail))
-            db.commit()
-        self.endpoint.publish(
-            {"type": "status", "status": lifecycle.target(event), "trials_done": self.trials_done}
-        )
+
+        future = self._recorder.submit(record)
+        if wait:
+            future.result()
+        return future
+
+    def _records_written(self) -> None:
+        """Wait until every status change submitted so far is in the database."""
+        self._recorder.submit(lambda: None).result()
 
     # ------------------------------------------------------------------ lease
 
@@ -674,24 +703,32 @@ class SessionRun(SessionSink):
             return
         event: lifecycle.Event = "complete" if outcome == "completed" else "stop"
         status = lifecycle.target(event)
-        with self.db() as db:
-            lifecycle.transition(
-                db=db,
-                session_id=self.session_id,
-                event=event,
-                worker_id=self.worker_id,
-                values={
-                    "finished_at": utcnow(),
-                    "lease_until": None,
-                    "current_trial": None,
-                    "viewer_address": None,
-                    "control_address": None,
-                },
-                note=f"{self.trials_done} of {self.trials_total} trials",
-                event_kind=status,
-            )
+        self._records_written()
+
+        def write() -> None:
+            with self.db() as db:
+                self._end_transition(db, event, status)
+
+        self._retry(f"status {status}", write)
         self.endpoint.publish({"type": "status", "status": status, "trials_done": self.trials_done})
         self.done.set()
+
+    def _end_transition(self, db: Any, event: lifecycle.Event, status: str) -> None:
+        lifecycle.transition(
+            db=db,
+            session_id=self.session_id,
+            event=event,
+            worker_id=self.worker_id,
+            values={
+                "finished_at": utcnow(),
+                "lease_until": None,
+                "current_trial": None,
+                "viewer_address": None,
+                "control_address": None,
+            },
+            note=f"{self.trials_done} of {self.trials_total} trials",
+            event_kind=status,
+        )
 
     def _interrupt(self, cause: str) -> None:
         """End the session ``interrupted`` with ``cause``; ``resume`` continues it later."""

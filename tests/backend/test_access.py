@@ -257,10 +257,51 @@ def test_expired_and_revoked_tokens_are_401(app_client: TestClient, clinic: Clin
     with get_sessionmaker()() as db:
         db.execute(update(AuthToken).values(expires_at=utcnow() - timedelta(seconds=1)))
         db.commit()
+    # a row edited behind the API's back is seen once the token cache's entry ages out
+    # (at most its TTL); the API's own revocations below are seen at once
+    from backend.auth.cache import cache
+
+    cache.clear()
     assert app_client.get(url, headers=expired).status_code == 401
     revoked = bearer(app_client, "therapist.a@example.org")
+    assert app_client.get(url, headers=revoked).status_code == 200  # now cached
     assert app_client.post("/api/auth/logout", headers=revoked).status_code == 204
     assert app_client.get(url, headers=revoked).status_code == 401
+
+
+def test_a_cached_token_expires_at_its_own_expiry(app_client: TestClient, clinic: Clinic) -> None:
+    from sqlalchemy import select, update
+
+    from backend.auth.cache import cache
+    from backend.auth.models import AuthToken
+    from backend.db import get_sessionmaker, utcnow
+
+    url = f"/api/patients/{clinic.a.patient['id']}"
+    headers = bearer(app_client, "therapist.a@example.org")
+    assert app_client.get(url, headers=headers).status_code == 200
+    with get_sessionmaker()() as db:
+        row = db.scalars(select(AuthToken).order_by(AuthToken.id.desc())).first()
+        assert row is not None
+        entry = cache.get(row.token_hash)
+    assert entry is not None  # served from the cache
+    # time passes beyond the token's expiry, within the cache's TTL
+    past = utcnow() - timedelta(seconds=1)
+    with get_sessionmaker()() as db:
+        db.execute(update(AuthToken).where(AuthToken.id == row.id).values(expires_at=past))
+        db.commit()
+    entry.token.expires_at = past
+    assert app_client.get(url, headers=headers).status_code == 401
+
+
+def test_a_changed_user_is_looked_up_again(app_client: TestClient, clinic: Clinic) -> None:
+    """Deactivating an account through the API drops its cached tokens at once."""
+    url = f"/api/patients/{clinic.a.patient['id']}"
+    headers = bearer(app_client, "therapist.a@example.org")
+    assert app_client.get(url, headers=headers).status_code == 200
+    me = app_client.get("/api/auth/me", headers=headers).json()
+    r = app_client.patch(f"/api/users/{me['id']}", json={"is_active": False}, headers=clinic.admin)
+    assert r.status_code == 200, r.text
+    assert app_client.get(url, headers=headers).status_code == 401
 
 
 def test_another_users_token_opens_only_that_users_site(

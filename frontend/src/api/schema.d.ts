@@ -357,6 +357,11 @@ export interface paths {
          *     zeroing, and ``ack.zeroed_at`` (and header ``X-Commands-Zeroed-At``) the Unix time at
          *     which they were all zero; it is absent when they were not. An e-stop of a session that
          *     is queued or starting is latched (``ack.latched``), never refused.
+         *
+         *     The e-stop of a live session takes a path of its own (``backend.sessions.estop``):
+         *     on the event loop, with a cached token and permission check, delivered before any
+         *     other database work, audited after (``ack.audit``). Other commands and other states
+         *     take the ordinary path.
          */
         post: operations["controlSession"];
         delete?: never;
@@ -1030,6 +1035,16 @@ export interface components {
              * @description Unix time at which the session process received the command
              */
             received_at?: number | null;
+            /**
+             * Via
+             * @description how the command reached the session process: Redis (scaled), or its authenticated endpoint (embedded, or scaled with Redis down)
+             */
+            via?: ("redis" | "endpoint") | null;
+            /**
+             * Audit
+             * @description e-stop: its audit row was written after delivery, or (database down) is held in memory and written when the database returns
+             */
+            audit?: ("written" | "queued") | null;
         };
         /**
          * ControlRequest

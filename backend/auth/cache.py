@@ -1,0 +1,189 @@
+"""A bounded, short-lived in-process cache of token lookups.
+
+Every request used to pay a database lookup of its token (and of its user). The cache
+keeps, per token hash, detached copies of the user and token rows for ``ttl_s`` seconds
+(default 10 s, at most ``size`` entries, least recently used first out).
+
+Revocation: ``revoke`` (logout) and ``revoke_user`` (account changed or deactivated)
+drop entries in this process at once and, in scaled mode, publish the hash on the Redis
+channel ``rehab:auth:revoked`` that every API process listens to. If that message is
+lost (Redis down), an entry lives at most ``ttl_s`` more seconds: that is the bound on
+a revoked token's use, stated in the README.
+
+A hit costs no query: the copies are attached to the request's database session with
+``Session.merge(load=False)``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import threading
+import time
+from collections import OrderedDict
+from dataclasses import dataclass
+from typing import Any
+
+import redis
+from sqlalchemy import inspect
+from sqlalchemy.orm import Mapper, make_transient_to_detached
+
+from backend.auth.models import AuthToken, User
+from backend.db import utcnow
+
+log = logging.getLogger("rehab.auth")
+
+CHANNEL = "rehab:auth:revoked"
+
+
+def _snapshot(row: User | AuthToken) -> User | AuthToken:
+    """A detached copy holding the row's column values (no session, no lazy loads)."""
+    mapper: Mapper[Any] = inspect(type(row))
+    copy = type(row)(**{attr.key: getattr(row, attr.key) for attr in mapper.column_attrs})
+    make_transient_to_detached(copy)
+    return copy
+
+
+@dataclass(frozen=True)
+class CachedLogin:
+    """A token that resolved: copies of its user and token rows, and when."""
+
+    user: User
+    token: AuthToken
+    at: float
+
+    @property
+    def user_id(self) -> int:
+        return int(self.user.id)
+
+
+class TokenCache:
+    def __init__(self, ttl_s: float = 10.0, size: int = 4096) -> None:
+        self.ttl_s = ttl_s
+        self.size = size
+        self._entries: OrderedDict[str, CachedLogin] = OrderedDict()
+        self._lock = threading.Lock()
+        self.hits = 0
+        self.misses = 0
+
+    def get(self, token_hash: str) -> CachedLogin | None:
+        now = time.monotonic()
+        with self._lock:
+            entry = self._entries.get(token_hash)
+            if entry is None or now - entry.at > self.ttl_s or entry.token.expires_at <= utcnow():
+                if entry is not None:
+                    del self._entries[token_hash]
+                self.misses += 1
+                return None
+            self._entries.move_to_end(token_hash)
+            self.hits += 1
+            return entry
+
+    def put(self, token_hash: str, user: User, token: AuthToken) -> CachedLogin:
+        entry = CachedLogin(
+            user=_snapshot(user),  # type: ignore[arg-type]
+            token=_snapshot(token),  # type: ignore[arg-type]
+            at=time.monotonic(),
+        )
+        with self._lock:
+            self._entries[token_hash] = entry
+            self._entries.move_to_end(token_hash)
+            while len(self._entries) > self.size:
+                self._entries.popitem(last=False)
+        return entry
+
+    def drop(self, token_hash: str) -> None:
+        with self._lock:
+            self._entries.pop(token_hash, None)
+
+    def drop_user(self, user_id: int) -> None:
+        with self._lock:
+            for key in [k for k, e in self._entries.items() if e.user_id == user_id]:
+                del self._entries[key]
+
+    def clear(self) -> None:
+        with self._lock:
+            self._entries.clear()
+
+    def __len__(self) -> int:
+        return len(self._entries)
+
+
+cache = TokenCache()
+
+
+def _redis_url() -> str | None:
+    from backend.config import get_settings
+
+    return get_settings().redis_url
+
+
+def _publish(message: str) -> None:
+    url = _redis_url()
+    if not url:
+        return
+    client = redis.Redis.from_url(url, socket_timeout=0.5, socket_connect_timeout=0.5)
+    try:
+        client.publish(CHANNEL, message)
+    except (redis.RedisError, OSError) as exc:
+        log.warning("revocation not published (entries expire within %.0f s): %s", cache.ttl_s, exc)
+    finally:
+        client.close()
+
+
+def revoke(token_hash: str) -> None:
+    """A token was revoked: forget it here and on every other API process."""
+    cache.drop(token_hash)
+    _publish(f"token:{token_hash}")
+
+
+def revoke_user(user_id: int) -> None:
+    """A user changed (role, site, deactivated): forget their tokens everywhere."""
+    cache.drop_user(user_id)
+    _publish(f"user:{user_id}")
+
+
+def apply(message: str) -> None:
+    kind, _, value = message.partition(":")
+    if kind == "token":
+        cache.drop(value)
+    elif kind == "user" and value.isdigit():
+        cache.drop_user(int(value))
+    elif kind == "all":
+        cache.clear()
+
+
+class RevocationListener:
+    """Scaled mode: applies revocations published by the other API processes."""
+
+    def __init__(self, redis_url: str) -> None:
+        self._url = redis_url
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="token-revocations", daemon=True)
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            client = redis.Redis.from_url(self._url, socket_timeout=1.0)
+            try:
+                pubsub = client.pubsub(ignore_subscribe_messages=True)
+                pubsub.subscribe(CHANNEL)
+                # messages may have been missed while unsubscribed: start from nothing
+                cache.clear()
+                while not self._stop.is_set():
+                    msg = pubsub.get_message(timeout=0.5)
+                    if msg and msg.get("type") == "message":
+                        data = msg["data"]
+                        apply(data.decode() if isinstance(data, bytes) else str(data))
+            except (redis.RedisError, OSError):
+                cache.clear()
+                self._stop.wait(1.0)
+            finally:
+                with contextlib.suppress(redis.RedisError, OSError):
+                    client.close()
