@@ -46,6 +46,17 @@ def value(found: dict[str, list[Sample]], family: str, name: str, **labels: str)
 def test_metrics_parse_and_show_latency_by_route_template_and_sessions_by_status(
     app_client: TestClient,
 ) -> None:
+    http = "rehab_http_request_duration_seconds"
+
+    def counts() -> dict[tuple[str, str], float]:
+        found = samples(app_client.get("/metrics").text)
+        return {
+            (s.labels["route"], s.labels["status"]): s.value
+            for s in found.get(http, [])
+            if s.name == f"{http}_count"
+        }
+
+    before = counts()  # the registry is the process's: earlier tests counted too
     for _ in range(3):
         assert app_client.get("/api/health").status_code == 200
     assert app_client.get("/api/patients/12345").status_code == 401
@@ -53,15 +64,19 @@ def test_metrics_parse_and_show_latency_by_route_template_and_sessions_by_status
     r = app_client.get("/metrics")
     assert r.status_code == 200 and r.headers["content-type"].startswith("text/plain")
     found = samples(r.text)
-    http = "rehab_http_request_duration_seconds"
-    assert value(found, http, f"{http}_count", route="/api/health", status="200") == 3
+    after = counts()
+
+    def added(route: str, status: str) -> float:
+        return after.get((route, status), 0) - before.get((route, status), 0)
+
+    assert added("/api/health", "200") == 3
     # the template, never the id: ids would make one series per object
-    assert value(found, http, f"{http}_count", route="/api/patients/{patient_id}") == 1
+    assert added("/api/patients/{patient_id}", "401") == 1
     assert not any("12345" in s.labels.get("route", "") for s in found[http])
-    assert value(found, http, f"{http}_count", route="<unmatched>", status="404") == 1
+    assert added("<unmatched>", "404") == 1
     statuses = {s.labels["status"] for s in found["rehab_sessions"]}
     assert {"queued", "running", "completed", "estopped"} <= statuses
-    assert all(s.value == 0 for s in found["rehab_sessions"])
+    assert all(s.value == 0 for s in found["rehab_sessions"])  # a fresh database
     assert [s.value for s in found["rehab_queue_depth"]] == [0]
 
 
