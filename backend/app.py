@@ -59,10 +59,21 @@ def create_app(*, start_reaper: bool = True) -> FastAPI:
         # the chain's head goes to the anchor file periodically and once more at the end
         anchorer = Anchorer(period_s=settings.audit_anchor_period_s)
         anchorer.start()
+        # scaled: logouts on the other API processes reach this one's token cache
+        from backend.auth.cache import RevocationListener
+
+        revocations = RevocationListener(settings.redis_url) if settings.redis_url else None
+        if revocations is not None:
+            revocations.start()
         yield
         if reaper is not None:
             reaper.stop()
         anchorer.stop()
+        if revocations is not None:
+            revocations.stop()
+        from backend.sessions.estop import flush_pending
+
+        flush_pending(retries=3)  # e-stop audit rows held while the database was down
 
     from backend.api_docs import operation_id  # stable operation ids (listPatients)
 
