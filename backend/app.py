@@ -53,6 +53,8 @@ def create_app(*, start_reaper: bool = True) -> FastAPI:
 
     @asynccontextmanager
     async def lifespan(_app: FastAPI) -> AsyncIterator[None]:
+        # again: uvicorn set up its own loggers (text, access log) after create_app
+        configure_logging("api")
         reaper = Reaper(period_s=min(2.0, settings.lease_s / 2)) if start_reaper else None
         if reaper is not None:
             reaper.start()

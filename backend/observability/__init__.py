@@ -52,7 +52,7 @@ _request_id: contextvars.ContextVar[str | None] = contextvars.ContextVar(
 # attributes every LogRecord has: anything else on a record came from ``extra=``
 _RECORD_FIELDS = frozenset(
     vars(logging.LogRecord("x", logging.INFO, "x", 0, "x", None, None)).keys()
-) | {"message", "asctime", "taskName"}
+) | {"message", "asctime", "taskName", "color_message"}  # uvicorn's ANSI copy of msg
 
 log = logging.getLogger("backend.request")
 

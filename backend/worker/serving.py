@@ -139,6 +139,7 @@ def serve(app: Any, *, host: str, port: int, worker: WorkerChild | None) -> None
         ws="websockets-sansio",
         ws_per_message_deflate=False,
         log_level="info",
+        log_config=None,  # keep the JSON logging of backend.observability
         # live sockets of held sessions must not keep a stopping server up
         timeout_graceful_shutdown=3,
     )
