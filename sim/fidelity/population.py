@@ -183,3 +183,27 @@ def planar(participants: int = 30, trials: int = 10) -> dict[str, dict[str, Any]
                 "unit": "%",
             }
     return metrics
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m sim.fidelity.population {phase_lead,newton,planar} [N] [TRIALS]``: JSON."""
+    import argparse
+    import json
+
+    parser = argparse.ArgumentParser(prog="python -m sim.fidelity.population")
+    parser.add_argument("run", choices=["phase_lead", "newton", "planar"])
+    parser.add_argument("patients", nargs="?", type=int, default=30)
+    parser.add_argument("trials", nargs="?", type=int, default=10)
+    args = parser.parse_args(argv)
+    if args.patients < 2 or args.trials < 6:
+        parser.error("need at least 2 patients (for a confidence interval) and 6 trials")
+    if args.run == "planar":
+        metrics = planar(args.patients, args.trials)
+    else:
+        metrics = exo3d(args.patients, args.run, args.trials)
+    print(json.dumps({"benchmark": f"population.{args.run}", "metrics": metrics}, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
