@@ -8,6 +8,7 @@ those servers answer. Figures are ratios or latencies measured in one run.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import platform
@@ -113,26 +114,79 @@ def realtime_factor(c: httpx.Client, pid: int, trials: int = 5) -> tuple[float, 
     return statistics.fmean(ratios), statistics.stdev(ratios) if len(ratios) > 1 else 0.0
 
 
-def estop_latencies(c: httpx.Client, pid: int, n: int) -> tuple[list[float], list[float]]:
+class Readers:
+    """``n`` clients reading ``GET /api/patients`` and ``GET /api/sessions/{id}`` flat out,
+    each on its own connection: the ordinary traffic of a busy clinic's dashboards."""
+
+    def __init__(self, dep: Deployment, sid: int, n: int) -> None:
+        import threading
+
+        self._stop = threading.Event()
+        self.reads = 0
+        self._lock = threading.Lock()
+        self._threads = [
+            threading.Thread(target=self._run, args=(dep, sid), daemon=True) for _ in range(n)
+        ]
+
+    def _run(self, dep: Deployment, sid: int) -> None:
+        c = dep.client()
+        try:
+            while not self._stop.is_set():
+                for url in ("/api/patients", f"/api/sessions/{sid}"):
+                    c.get(url).raise_for_status()
+                with self._lock:
+                    self.reads += 2
+        finally:
+            c.close()
+
+    def __enter__(self) -> Readers:
+        for t in self._threads:
+            t.start()
+        time.sleep(1.0)  # under way before the first e-stop
+        self.started = time.monotonic()
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        self.elapsed = time.monotonic() - self.started
+        self._stop.set()
+        for t in self._threads:
+            t.join(timeout=10)
+
+
+def estop_latencies(
+    c: httpx.Client, pid: int, n: int, dep: Deployment | None = None, readers: int = 0
+) -> tuple[list[float], list[float], float]:
     """ms from sending the e-stop request to the session process zeroing the commands,
-    and (second list) from the session process receiving it to the commands zeroed."""
+    and (second list) from the session process receiving it to the commands zeroed;
+    with ``readers`` concurrent clients reading meanwhile (their reads per second last)."""
+    from contextlib import nullcontext
+
     sid = _session(c, pid, "live", trials=1, movement_s=30.0, padding_s=5.0)
     _wait(c, sid, lambda s: s["current_trial"] is not None and s["status"] == "running", 120)
     out: list[float] = []
     inside: list[float] = []
     rng = random.Random(1)
-    for _ in range(n):
-        time.sleep(0.05 + rng.random() * 0.05)  # land anywhere within a control period
-        sent = time.time()
-        r = c.post(f"/api/sessions/{sid}/control", json={"command": "estop"})
-        r.raise_for_status()
-        zeroed = float(r.headers["X-Commands-Zeroed-At"])
-        out.append((zeroed - sent) * 1000.0)
-        inside.append((zeroed - float(r.headers["X-Command-Received-At"])) * 1000.0)
-        c.post(f"/api/sessions/{sid}/control", json={"command": "reset"}).raise_for_status()
-        c.post(f"/api/sessions/{sid}/control", json={"command": "resume"}).raise_for_status()
+    load = Readers(dep, sid, readers) if dep is not None and readers else None
+    with load if load is not None else nullcontext():
+        for _ in range(n):
+            time.sleep(0.05 + rng.random() * 0.05)  # land anywhere within a control period
+            sent = time.time()
+            r = c.post(f"/api/sessions/{sid}/control", json={"command": "estop"})
+            r.raise_for_status()
+            zeroed = float(r.headers["X-Commands-Zeroed-At"])
+            out.append((zeroed - sent) * 1000.0)
+            inside.append((zeroed - float(r.headers["X-Command-Received-At"])) * 1000.0)
+            c.post(f"/api/sessions/{sid}/control", json={"command": "reset"}).raise_for_status()
+            c.post(f"/api/sessions/{sid}/control", json={"command": "resume"}).raise_for_status()
     c.post(f"/api/sessions/{sid}/control", json={"command": "stop"})
-    return out, inside
+    reads_per_s = load.reads / load.elapsed if load is not None else 0.0
+    return out, inside, reads_per_s
+
+
+#: the e-stop's latency target, and the bound it must stay within (one control period)
+ESTOP_TARGET_MS = 5.0
+ESTOP_BOUND_MS = 25.0
+LOAD_READERS = 20
 
 
 def measure(dep: Deployment, n_estop: int, suffix: str, metrics: dict[str, Any]) -> None:
@@ -147,7 +201,7 @@ def measure(dep: Deployment, n_estop: int, suffix: str, metrics: dict[str, Any])
             "unit": "x",
             "sd": round(sd, 1),
         }
-    sent_to_zero, received_to_zero = estop_latencies(c, pid, n_estop)
+    sent_to_zero, received_to_zero, _ = estop_latencies(c, pid, n_estop)
     lat = np.array(sent_to_zero)
     metrics[f"estop_latency_p50_ms{suffix}"] = {
         "value": round(float(np.percentile(lat, 50)), 2),
@@ -156,11 +210,98 @@ def measure(dep: Deployment, n_estop: int, suffix: str, metrics: dict[str, Any])
     metrics[f"estop_latency_p99_ms{suffix}"] = {
         "value": round(float(np.percentile(lat, 99)), 2),
         "unit": "ms",
+        "target": ESTOP_TARGET_MS,
+        "bound": ESTOP_BOUND_MS,
     }
     # the session process's own part: command received -> every command zeroed
     metrics[f"estop_in_process_p99_ms{suffix}"] = {
         "value": round(float(np.percentile(received_to_zero, 99)), 3),
         "unit": "ms",
+    }
+    loaded, _, reads_per_s = estop_latencies(c, pid, n_estop, dep=dep, readers=LOAD_READERS)
+    metrics[f"estop_latency_p99_ms{suffix}_loaded"] = {
+        "value": round(float(np.percentile(loaded, 99)), 2),
+        "unit": "ms",
+        "p50": round(float(np.percentile(loaded, 50)), 2),
+        "readers": LOAD_READERS,
+        "reads_per_s_meanwhile": round(reads_per_s, 1),
+        "target": ESTOP_TARGET_MS,
+        "bound": ESTOP_BOUND_MS,
+    }
+
+
+def live_sessions_capacity(
+    tmp: Path, steps: tuple[int, ...] = (1, 2, 4, 6, 8, 10, 12)
+) -> dict[str, Any]:
+    """The most live exo3d_fes sessions, each with a viewer and a telemetry reader
+    attached, whose every trial keeps p99 tick lateness under 10 % of the control period
+    with no missed deadline. One worker with as many threads as sessions."""
+    import asyncio
+
+    import websockets
+
+    per_step: dict[str, Any] = {}
+    capacity = 0
+    dep = start(tmp, admin=ADMIN, extra_env={"REHAB_WORKER_THREADS": str(max(steps))})
+    try:
+        c = dep.client()
+        pid = int(
+            c.post("/api/patients", json={"code": "CAP", "affected_side": "left"}).json()["id"]
+        )
+        token = c.headers["Authorization"].split(" ", 1)[1]
+        ws_base = dep.base_url.replace("http://", "ws://")
+        period_ms = 25.0
+        for k in steps:
+            sids = [
+                _session(c, pid, "live", trials=1, movement_s=8.0, padding_s=1.0) for _ in range(k)
+            ]
+            for sid in sids:
+                _wait(c, sid, lambda s: s["status"] == "running", 120)
+
+            async def watch(sid: int) -> None:
+                headers = {"Authorization": f"Bearer {token}"}
+                sockets = []
+                for url in (f"{ws_base}/api/sessions/{sid}/live", f"{ws_base}/viser/{sid}/"):
+                    with contextlib.suppress(OSError, websockets.WebSocketException):
+                        sockets.append(await websockets.connect(url, additional_headers=headers))
+                try:
+                    deadline = time.monotonic() + 60
+                    while time.monotonic() < deadline:
+                        for ws in sockets:
+                            with contextlib.suppress(TimeoutError, websockets.WebSocketException):
+                                await asyncio.wait_for(ws.recv(), 0.05)
+                        s = await asyncio.to_thread(lambda: c.get(f"/api/sessions/{sid}").json())
+                        if not s["active"]:
+                            return
+                finally:
+                    for ws in sockets:
+                        await ws.close()
+
+            async def watch_all(ids: list[int]) -> None:
+                await asyncio.gather(*(watch(sid) for sid in ids))
+
+            asyncio.run(watch_all(sids))
+            worst_p99 = 0.0
+            missed = 0.0
+            for sid in sids:
+                _wait(c, sid, lambda s: not s["active"], 120)
+                for t in c.get(f"/api/sessions/{sid}/trials").json()["data"]:
+                    timing = t.get("timing") or {}
+                    worst_p99 = max(worst_p99, float(timing.get("lateness_p99_ms", 1e9)))
+                    missed += float(timing.get("missed_deadlines", 1e9))
+            ok = worst_p99 < 0.1 * period_ms and missed == 0
+            per_step[str(k)] = {"worst_p99_lateness_ms": round(worst_p99, 3), "missed": missed}
+            if not ok:
+                break
+            capacity = k
+    finally:
+        dep.stop()
+    return {
+        "value": capacity,
+        "unit": "sessions",
+        "target": 8,
+        "rule": "p99 tick lateness < 10 % of the period, no missed deadline, viewer attached",
+        "steps": per_step,
     }
 
 
@@ -240,6 +381,8 @@ def run_bench(args: argparse.Namespace) -> int:
     metrics["control_period_ms"] = {"value": period.control_period_s * 1000.0, "unit": "ms"}
     with tempfile.TemporaryDirectory(prefix="rehab-bench-") as tmp:
         metrics["report_pdf_s"] = report_pdf_metric(Path(tmp))
+        if not args.skip_capacity:
+            metrics["live_sessions_capacity"] = live_sessions_capacity(Path(tmp) / "capacity")
         dep = start(Path(tmp) / "embedded", admin=ADMIN)
         try:
             measure(dep, args.estop_samples, "", metrics)

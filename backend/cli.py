@@ -397,6 +397,11 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--json", action="store_true", help="one JSON document (default: aligned lines)")
     b.add_argument("--estop-samples", type=int, default=100)
     b.add_argument("--skip-scaled", action="store_true")
+    b.add_argument(
+        "--skip-capacity",
+        action="store_true",
+        help="platform: skip live_sessions_capacity (several minutes)",
+    )
     b.set_defaults(func=cmd_bench)
 
     fs = sub.add_parser(

@@ -96,11 +96,12 @@ def start(
     subprocess.run([*py, "migrate"], env=env, check=True, cwd=ROOT, capture_output=True)
     if create_admin:
         subprocess.run(
-            [*py, "create-user", "--email", admin[0], "--password", admin[1], "--role", "admin"],
+            [*py, "create-user", "--email", admin[0], "--password-stdin", "--role", "admin"],
             env=env,
             check=True,
             cwd=ROOT,
             capture_output=True,
+            input=f"{admin[1]}\n".encode(),
         )
     api = subprocess.Popen(
         [*py, "serve" if serve else "api", "--port", str(port)],
