@@ -49,7 +49,7 @@ def renew(*, db: Session, session_id: int, worker_id: str, lease_s: float) -> bo
     return bool(getattr(result, "rowcount", 0) == 1)
 
 
-def mark_interrupted(*, db: Session, session_id: int, reason: str) -> bool:
+def mark_interrupted(*, db: Session, session_id: int, reason: str, note: str | None = None) -> bool:
     return lifecycle.transition(
         db=db,
         session_id=session_id,
@@ -61,28 +61,27 @@ def mark_interrupted(*, db: Session, session_id: int, reason: str) -> bool:
             "control_address": None,
             "current_trial": None,
         },
-        note=reason,
+        note=note or reason,
         event_kind="interrupted",
     )
 
 
 def reap_expired(*, db: Session) -> list[int]:
     """Mark every running session whose lease ran out ``interrupted``."""
-    ids = list(
-        db.scalars(
-            RehabSession.__table__.select()  # type: ignore[attr-defined]
-            .with_only_columns(RehabSession.id)
-            .where(
-                RehabSession.status.in_(lifecycle.LIVE_STATUSES),
-                RehabSession.lease_until < utcnow(),
-            )
+    rows = db.execute(
+        select(RehabSession.id, RehabSession.worker_id).where(
+            RehabSession.status.in_(lifecycle.LIVE_STATUSES),
+            RehabSession.lease_until < utcnow(),
         )
-    )
-    for sid in ids:
-        if mark_interrupted(db=db, session_id=sid, reason="lease expired: worker lost"):
-            log.warning("session %s interrupted: lease expired", sid)
+    ).all()
+    for sid, worker in rows:
+        # all the reaper knows is that the lease was not renewed in time: its process
+        # stopped itself by rule 1 (database or worker gone), or died with its machine
+        note = f"lease lost: not renewed in time by worker {worker}"
+        if mark_interrupted(db=db, session_id=sid, reason="lease lost", note=note):
+            log.warning("session %s interrupted: %s", sid, note)
             count_lease("expired")
-    return ids
+    return [int(r[0]) for r in rows]
 
 
 #: a queued session the queue does not hold is enqueued again after this long, s
