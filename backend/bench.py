@@ -118,9 +118,10 @@ class Readers:
     """``n`` clients reading ``GET /api/patients`` and ``GET /api/sessions/{id}`` flat out,
     each on its own connection: the ordinary traffic of a busy clinic's dashboards."""
 
-    def __init__(self, dep: Deployment, sid: int, n: int) -> None:
+    def __init__(self, dep: Deployment, sid: int, n: int, headers: Any = None) -> None:
         import threading
 
+        self.headers = headers or {}
         self._stop = threading.Event()
         self.reads = 0
         self._lock = threading.Lock()
@@ -129,7 +130,9 @@ class Readers:
         ]
 
     def _run(self, dep: Deployment, sid: int) -> None:
-        c = dep.client()
+        # the dashboards of one clinic share a login (20 logins at once from one address
+        # would meet the login limits, which is not what is measured here)
+        c = httpx.Client(base_url=dep.base_url, headers=dict(self.headers), timeout=30)
         try:
             while not self._stop.is_set():
                 for url in ("/api/patients", f"/api/sessions/{sid}"):
@@ -161,12 +164,13 @@ def estop_latencies(
     with ``readers`` concurrent clients reading meanwhile (their reads per second last)."""
     from contextlib import nullcontext
 
-    sid = _session(c, pid, "live", trials=1, movement_s=30.0, padding_s=5.0)
+    # long enough that every e-stop, reset and resume lands within it, however slow
+    sid = _session(c, pid, "live", trials=10, movement_s=30.0, padding_s=5.0, rest_s=0.0)
     _wait(c, sid, lambda s: s["current_trial"] is not None and s["status"] == "running", 120)
     out: list[float] = []
     inside: list[float] = []
     rng = random.Random(1)
-    load = Readers(dep, sid, readers) if dep is not None and readers else None
+    load = Readers(dep, sid, readers, c.headers) if dep is not None and readers else None
     with load if load is not None else nullcontext():
         for _ in range(n):
             time.sleep(0.05 + rng.random() * 0.05)  # land anywhere within a control period
