@@ -3,7 +3,8 @@
 Patient ``k`` is :func:`sim.population.draw` of ``chronic_stroke`` for even ``k``
 and ``unimpaired`` for odd ``k`` (seed ``k``). Each built-in station runs the
 first three trials of its session plan for that patient (short trials: 2 s
-movement for exo3d_fes, the fast 20 deg task for planar_fes, the straight path
+movement for exo3d_fes, phase-lead ILC for patients 0, 1, 4, 5, ... and Newton ILC for
+2, 3, 6, 7, ...; the fast 20 deg task for planar_fes, the straight path
 for planar_hybrid, passive mode). Reported per station: the events of those
 trials counted by cause (saturation = ``pulse_width_clipped`` / ``torque_clipped``,
 safety trips, ``identification_failure``), the number of trials that ended
@@ -42,7 +43,13 @@ def _station(kind: str, k: int) -> BaseStation:
     context = {"virtual_patient": record}
     if kind == "exo3d_fes":
         return Exo3dFesStation(
-            Exo3dFesProtocol(trials=TRIALS, movement_s=2.0, padding_s=0.5, seed=k),
+            Exo3dFesProtocol(
+                trials=TRIALS,
+                movement_s=2.0,
+                padding_s=0.5,
+                algorithm="newton" if (k // 2) % 2 else "phase_lead",
+                seed=k,
+            ),
             patient.arm(),
             k,
             context=context,

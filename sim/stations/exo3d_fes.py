@@ -137,6 +137,9 @@ NOMINAL_MUSCLES = {
 IDENTIFICATION_S = 20.0
 TORQUE_SENSOR_NOISE_NM = 0.03
 MIN_IDENTIFICATION_VAF_PERCENT = 60.0
+#: Longest delay the controllers' model keeps, s: the discrete closed loop of eq. (12)
+#: holds at most one control period of delay (longer identified delays are cut to this).
+MAX_MODEL_DELAY_S = 0.9 * CONTROL_PERIOD_S
 #: Hand-to-sphere distance at which the patient's score for a sample is zero, m.
 SCORE_ZERO_AT_M = 0.05
 #: The standardized unassisted tracking tasks at the start and end of a session
@@ -477,6 +480,8 @@ class Exo3dFesStation(BaseStation):
             params = dict(fit.params)
             at = self._fm_model[name](rec.angle_rad if rec is not None else 0.0, 0.0)
             params["peak_torque_nm"] = params["peak_torque_nm"] / max(at, 0.05)
+            # the closed loop of eq. (12) (Newton ILC) models at most one period of delay
+            params["delay_s"] = min(params["delay_s"], MAX_MODEL_DELAY_S)
             out[name] = params
         return out
 

@@ -100,3 +100,18 @@ def test_recovery_changes_the_next_sessions_patient() -> None:
     second = Exo3dFesStation(protocol, patient.arm(), 0, context={**ctx, "recovery": state})
     assert second.recovery.sessions == 1
     assert second.voluntary_capacity != first.voluntary_capacity
+
+
+def test_newton_runs_on_a_patient_whose_delay_is_longer_than_a_period() -> None:
+    slow = {"deltoid": {"delay_s": 0.03}, "triceps": {"delay_s": 0.03}}
+    patient = draw("unimpaired", 6, slow)
+    protocol = Exo3dFesProtocol(
+        trials=2, movement_s=2.0, padding_s=0.5, impairment=1.0, algorithm="newton", seed=0
+    )
+    station = Exo3dFesStation(
+        protocol, patient.arm(), 0, context={"virtual_patient": patient.record()}
+    )
+    assert all(p["delay_s"] < 0.025 for p in station.identified.values())
+    for i in range(2):
+        result, _ = run_trial(station, i)
+        assert np.isfinite(result.rms_error)
