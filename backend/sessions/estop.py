@@ -19,6 +19,7 @@ the ordinary path, on the same private thread and connection pools.
 from __future__ import annotations
 
 import asyncio
+import contextvars
 import logging
 import threading
 import time
@@ -68,7 +69,8 @@ def _pool() -> Any:
 async def off_loop(fn: Callable[..., _T], *args: Any, **kwargs: Any) -> _T:
     """Run blocking ``fn`` on the e-stop path's own threads (never the request pool)."""
     loop = asyncio.get_running_loop()
-    return await loop.run_in_executor(_pool(), partial(fn, *args, **kwargs))
+    context = contextvars.copy_context()  # the request id goes along
+    return await loop.run_in_executor(_pool(), partial(context.run, fn, *args, **kwargs))
 
 
 def private_sessions() -> sessionmaker[Session]:

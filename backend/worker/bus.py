@@ -41,6 +41,8 @@ from typing import Any, cast
 import redis
 import redis.asyncio as aioredis
 
+from backend.observability import current_request_id, request_context
+
 log = logging.getLogger("rehab.bus")
 
 Ack = dict[str, Any]
@@ -176,7 +178,8 @@ class SessionEndpoint:
                 if op == "control":
                     endpoint._begin_command()
                     try:
-                        ack = on_control(command, user)
+                        with request_context(str(msg.get("request_id") or "") or None):
+                            ack = on_control(command, user)
                         self.wfile.write(json.dumps(ack).encode() + b"\n")
                         self.wfile.flush()
                     finally:
@@ -250,7 +253,8 @@ class SessionEndpoint:
                     ok, user = self._verify.check("control", command, text)
                     self._begin_command()
                     try:
-                        ack = on_control(command, user) if ok else REFUSED
+                        with request_context(text.get("request_id") or None):
+                            ack = on_control(command, user) if ok else REFUSED
                         if reply_to:
                             pipe = self._redis.pipeline()
                             pipe.rpush(reply_to, json.dumps(ack))
@@ -317,11 +321,19 @@ def send_control(
     secret: str | None,
     user_id: int | None = None,
     timeout_s: float = 5.0,
+    request_id: str | None = None,
 ) -> Ack:
-    """Deliver a signed control command to a running session process; wait for its ack."""
+    """Deliver a signed control command to a running session process; wait for its ack.
+
+    ``request_id`` (default: the API request this runs for) goes along, unsigned: a
+    correlation id for the process's log lines and events, not an authority.
+    """
     if not secret:
         raise BusError("the session process has not published its control secret yet")
     auth = sign(secret, op="control", session_id=session_id, command=command, user_id=user_id)
+    rid = request_id or current_request_id()
+    if rid:
+        auth = {**auth, "request_id": rid}
     if redis_url:
         try:
             return _send_redis(redis_url, session_id, command, auth, timeout_s)

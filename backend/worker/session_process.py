@@ -36,7 +36,7 @@ from backend.config import Settings, get_settings
 from backend.db import get_sessionmaker, utcnow
 from backend.identification import service as identification
 from backend.metrics import count_lease, count_safety_trip
-from backend.observability import configure_logging
+from backend.observability import configure_logging, request_note
 from backend.patients.models import Patient
 from backend.sessions import lifecycle
 from backend.sessions.models import RehabSession, SessionEvent, Trial
@@ -247,7 +247,7 @@ class SessionRun(SessionSink):
 
     def on_control(self, command: str, user_id: int | None = None) -> Ack:
         """Called from the bus thread for each authenticated command; returns the ack."""
-        by = f" (user {user_id})" if user_id is not None else ""
+        by = (f" (user {user_id})" if user_id is not None else "") + request_note()
         received_at = time.time()
         if command not in COMMANDS:
             return {"ok": False, "error": f"unknown command {command!r}", "status": self.state}

@@ -38,9 +38,13 @@ class FakeProcess:
     endpoint: bus.SessionEndpoint
     received: list[tuple[str, int | None, float]] = field(default_factory=list)
     commands: dict[str, float] = field(default_factory=lambda: {"deltoid_us": 120.0})
+    request_ids: list[str | None] = field(default_factory=list)
 
     def on_control(self, command: str, user_id: int | None) -> bus.Ack:
+        from backend.observability import current_request_id
+
         self.received.append((command, user_id, time.monotonic()))
+        self.request_ids.append(current_request_id())
         if command == "estop":
             self.commands = {k: 0.0 for k in self.commands}
             return {
@@ -100,9 +104,12 @@ def test_the_estop_reads_back_zero_and_is_audited_after_delivery(
     sid = clinic.a.session["id"]
     app_client.get(f"/api/sessions/{sid}", headers=clinic.a.therapist)  # the dashboard reads
     r = app_client.post(
-        f"/api/sessions/{sid}/control", json={"command": "estop"}, headers=clinic.a.therapist
+        f"/api/sessions/{sid}/control",
+        json={"command": "estop"},
+        headers={**clinic.a.therapist, "X-Request-ID": "estop-test-1"},
     )
     assert r.status_code == 200, r.text
+    assert live.request_ids == ["estop-test-1"]  # the request id reached the process
     body = r.json()
     assert body["status"] == "estopped"
     assert body["ack"]["commands"] == {"deltoid_us": 0.0}
