@@ -224,7 +224,7 @@ def test_fhir_bundle_validates_and_round_trips_the_item_scores(world: World) -> 
     assert r.status_code == 200 and r.headers["content-type"].startswith("application/fhir+json")
     raw = r.json()
     bundle = Bundle.model_validate(raw)
-    assert bundle.type == "collection"
+    assert bundle.type == "transaction"  # (the Bundle itself: tests/backend/test_fhir.py)
     by_type: dict[str, list[dict]] = {}  # type: ignore[type-arg]
     for e in raw["entry"]:
         by_type.setdefault(e["resource"]["resourceType"], []).append(e["resource"])
@@ -232,7 +232,7 @@ def test_fhir_bundle_validates_and_round_trips_the_item_scores(world: World) -> 
     assert "name" not in patient and patient["identifier"][0]["value"] == world.code
     assert patient["birthDate"] == "1961"
     assert len(by_type["Procedure"]) == SESSIONS + 1
-    assert {q["id"] for q in by_type["Questionnaire"]} == {"fmaue", "arat"}
+    assert {q["url"].rsplit("/", 1)[1] for q in by_type["Questionnaire"]} == {"fmaue", "arat"}
     with dbmod.get_sessionmaker()() as db:
         stored = {
             (a.id, v.version): v
@@ -244,7 +244,8 @@ def test_fhir_bundle_validates_and_round_trips_the_item_scores(world: World) -> 
         }
     assert len(by_type["QuestionnaireResponse"]) == len(stored) == 6
     for qr in by_type["QuestionnaireResponse"]:
-        aid, version = qr["id"].removeprefix("assessment-").split("-v")
+        _, aid, version = qr["identifier"]["value"].split(":")
+        version = version.removeprefix("v")
         v = stored[(int(aid), int(version))]
         answers = {
             item["linkId"]: item["answer"][0]["valueInteger"]
@@ -255,24 +256,32 @@ def test_fhir_bundle_validates_and_round_trips_the_item_scores(world: World) -> 
         totals = [
             o
             for o in by_type["Observation"]
-            if o["id"] == f"assessment-{aid}-v{version}-{o['code']['coding'][0]['code']}"
+            if o["identifier"][0]["value"].endswith(
+                f":{aid}:v{version}:{o['code']['coding'][0]['code']}"
+            )
             and o["code"]["coding"][0]["code"].endswith("total")
         ]
         assert [o["valueInteger"] for o in totals] == [v.total]
-        assert totals[0]["bodySite"]["coding"][0] == {
-            "system": "http://snomed.info/sct",
-            "code": "24028007",
-            "display": "Right (qualifier value)",
+        assert totals[0]["bodySite"]["coding"][0] == {  # a body structure; laterality in
+            "system": "http://snomed.info/sct",  # the BodyStructure it points at
+            "code": "53120007",
+            "display": "Upper limb structure (body structure)",
         }
         assert ("meta" in qr) == v.assessor.startswith("simulated")
     # per assessment: one total and one observation per subtotal (FMA-UE 4, ARAT 4)
-    assert len(by_type["Observation"]) == 6 * 5
+    scores = [
+        o for o in by_type["Observation"] if o["category"][0]["coding"][0]["code"] == "survey"
+    ]
+    assert len(scores) == 6 * 5
+    assert len(by_type["Observation"]) - len(scores) == SESSIONS * TRIALS + 1  # one per trial
 
 
 def test_researcher_exports_are_pseudonymised_and_audited(world: World) -> None:
     r = world.client.get(f"/api/patients/{world.patient_id}/fhir", headers=world.researcher)
     assert r.status_code == 200
-    patient = next(e["resource"] for e in r.json()["entry"] if e["resource"]["id"].startswith("p"))
+    patient = next(
+        e["resource"] for e in r.json()["entry"] if e["resource"]["resourceType"] == "Patient"
+    )
     assert "birthDate" not in patient and "name" not in patient
     pdf = world.client.get(f"/api/patients/{world.patient_id}/report.pdf", headers=world.researcher)
     text = _pdf_text(pdf.content)
