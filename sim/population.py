@@ -82,6 +82,9 @@ MU_MIN_RANGE = (0.1, 0.3)
 #: Shift of the true force-length optimum from the controllers' nominal one, rad
 #: (no source; range).
 OPTIMUM_OFFSET_RANGE_RAD = (-0.2, 0.2)
+#: Non-repeating involuntary elbow torque, sd in Nm, log-uniform (no source; ranges):
+#: relaxed participants still move a little, stroke adds involuntary activity.
+INVOLUNTARY_NOISE_RANGE_NM = {"unimpaired": (0.05, 0.6), "chronic_stroke": (0.1, 0.8)}
 #: Electrode placement drift between sessions (no source): threshold shift sd, us,
 #: and relative sd of the peak torque.
 DRIFT_THRESHOLD_SD_US = 6.0
@@ -201,6 +204,9 @@ class PatientDraw:
     #: slacking factor of RecoveryState (effort lost to assistance)
     slacking: float
     robot: RobotTruth = field(default_factory=RobotTruth)
+    #: sd of the non-repeating involuntary elbow torque (planar_fes), Nm: the patient's
+    #: failure to stay relaxed, which no learning law can remove
+    involuntary_noise_nm: float = 0.05
     overrides: Mapping[str, Any] = field(default_factory=dict)
 
     def arm(self) -> ArmAnthropometrics:
@@ -281,7 +287,7 @@ def _base(preset: str, rng: np.random.Generator, seed: int) -> dict[str, Any]:
     if preset == "unimpaired":
         impairment = 0.0
         muscles = {name: _muscle(rng, name, impairment) for name in MUSCLES}
-        return {
+        values = {
             "preset": preset,
             "seed": seed,
             "height_m": height,
@@ -298,6 +304,9 @@ def _base(preset: str, rng: np.random.Generator, seed: int) -> dict[str, Any]:
             "slacking": 0.0,
             "robot": robot,
         }
+        # drawn last so every other parameter of a seed stays what it was without it
+        values["involuntary_noise_nm"] = _log_uniform(rng, *INVOLUNTARY_NOISE_RANGE_NM[preset])
+        return values
     if preset == "chronic_stroke":
         impairment = float(rng.uniform(0.35, 0.9))
         muscles = {name: _muscle(rng, name, impairment) for name in MUSCLES}
@@ -308,7 +317,7 @@ def _base(preset: str, rng: np.random.Generator, seed: int) -> dict[str, Any]:
             "slacking": float(rng.uniform(0.6, 0.9)),
         }[mode]
         prognosis, recoverable = _prognosis(rng)
-        return {
+        values = {
             "preset": preset,
             "seed": seed,
             "height_m": height,
@@ -324,6 +333,8 @@ def _base(preset: str, rng: np.random.Generator, seed: int) -> dict[str, Any]:
             "slacking": 0.8 if mode == "slacking" else 0.3,
             "robot": robot,
         }
+        values["involuntary_noise_nm"] = _log_uniform(rng, *INVOLUNTARY_NOISE_RANGE_NM[preset])
+        return values
     raise ValueError(f"unknown population preset {preset!r}; known: {', '.join(PRESETS)}")
 
 
@@ -361,6 +372,8 @@ def _apply(values: dict[str, Any], overrides: Mapping[str, Any]) -> None:
         if not 0.0 <= v <= 1.0:
             raise ValueError(f"{name} must lie in [0, 1], got {v!r}")
         values[name] = v
+    if not 0.0 <= float(values["involuntary_noise_nm"]) <= 2.0:
+        raise ValueError("involuntary_noise_nm must lie in [0, 2]")
     if not 0.0 <= float(values["slacking"]) <= 2.0:
         raise ValueError("slacking must lie in [0, 2]")
     if not 0.0 <= float(values["elbow_tone_nm_per_rad"]) <= 20.0:

@@ -317,6 +317,7 @@ class PlanarFesStation(BaseStation):
                 recovery=recovery,
                 triceps=truth.muscle(truth.force_length_velocity(ForceLengthVelocity())),
                 spasticity=draw.spasticity,
+                noise_torque_nm=draw.involuntary_noise_nm,
                 # the planar arm's passive elbow: tone scaled from the exoskeleton's (defaults)
                 elbow_tone_nm_per_rad=0.3 + 0.5 * draw.elbow_tone_nm_per_rad * draw.impairment,
             )

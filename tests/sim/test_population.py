@@ -49,6 +49,7 @@ def test_unimpaired_patients_give_no_voluntary_help_and_do_not_recover() -> None
         p = draw("unimpaired", seed)
         assert p.participation == 0.0 and p.participation_mode == "none"
         assert p.spasticity == 0.0 and p.impairment == 0.0 and p.recoverable == 0.0
+        assert 0.05 <= p.involuntary_noise_nm <= 0.6
 
 
 def test_chronic_stroke_has_every_prognosis_and_participation_mode() -> None:
