@@ -25,6 +25,7 @@ from backend.audit.router import router as audit_router
 from backend.auth.router import router as auth_router
 from backend.auth.router import users_router
 from backend.config import get_settings
+from backend.display.router import router as display_router
 from backend.errors import (
     DomainError,
     Invalid,
@@ -120,6 +121,7 @@ def create_app(*, start_reaper: bool = True) -> FastAPI:
     api.include_router(reports_router)
     app.include_router(api)
     app.include_router(viewer_router)
+    app.include_router(display_router)
 
     install_problem_handlers(app)
 

@@ -39,11 +39,14 @@ from backend.sessions.schemas import (
     ControlRequest,
     EventList,
     EventRead,
+    PresetCatalog,
+    PresetInfo,
     ProtocolCatalog,
     SessionControlRead,
     SessionCreate,
     SessionList,
     SessionRead,
+    StationPresets,
     TrialList,
     TrialRead,
     TrialSamples,
@@ -307,3 +310,24 @@ def _answer(response: Response, read: SessionRead, ack: ControlAck) -> SessionCo
 async def live_telemetry(websocket: WebSocket, session_id: int) -> None:
     """Telemetry frames (trial, phase, error, commands) at 10-25 Hz, newest first."""
     await live.serve(websocket, session_id)
+
+
+@router.get("/presets", response_model=PresetCatalog, responses=LOGGED_IN)
+def list_presets(_user: CurrentUser) -> PresetCatalog:
+    """Clinical presets per station kind, and the protocol fields a therapist sets."""
+    from sim.presets import CLINICAL_FIELDS, SIMULATION_FIELDS, presets_for
+
+    return PresetCatalog(
+        data=[
+            StationPresets(
+                kind=name,
+                clinical_fields=list(CLINICAL_FIELDS.get(name, ())),
+                simulation_fields=list(SIMULATION_FIELDS.get(name, ())),
+                presets=[
+                    PresetInfo(name=p.name, title=p.title, protocol=dict(p.protocol))
+                    for p in presets_for(name)
+                ],
+            )
+            for name in sorted(kinds())
+        ]
+    )

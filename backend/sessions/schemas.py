@@ -230,3 +230,24 @@ class ProtocolInfo(BaseModel):
 
 class ProtocolCatalog(BaseModel):
     data: list[ProtocolInfo]
+
+
+class PresetInfo(BaseModel):
+    """A clinical preset: a named starting protocol (the fields it sets)."""
+
+    name: str
+    title: str
+    protocol: dict[str, Any]
+
+
+class StationPresets(BaseModel):
+    """A station kind's presets and which of its protocol fields a therapist sets."""
+
+    kind: str
+    clinical_fields: list[str]
+    simulation_fields: list[str]
+    presets: list[PresetInfo]
+
+
+class PresetCatalog(BaseModel):
+    data: list[StationPresets]

@@ -1,0 +1,40 @@
+"""Clinical presets: each one a valid protocol of its kind, clinical fields that exist."""
+
+from __future__ import annotations
+
+import pytest
+
+from sim.kinds import get_kind, kinds
+from sim.presets import CLINICAL_FIELDS, PRESETS, SIMULATION_FIELDS, presets_for
+
+
+@pytest.mark.parametrize("preset", PRESETS, ids=lambda p: f"{p.kind}:{p.name}")
+def test_preset_is_a_valid_protocol_of_its_kind(preset):
+    kind = get_kind(preset.kind)
+    valid = kind.validate(dict(preset.protocol))
+    dumped = valid.model_dump(mode="json")
+    for key, value in preset.protocol.items():
+        assert dumped[key] == value, key
+
+
+def test_every_builtin_kind_has_presets_and_clinical_fields_of_its_protocol():
+    for name, kind in kinds().items():
+        if name not in CLINICAL_FIELDS:
+            continue
+        assert presets_for(name), name
+        fields = set(kind.protocol.model_fields)
+        assert set(CLINICAL_FIELDS[name]) <= fields, name
+        # the clinical and the simulation fields are apart
+        assert not set(CLINICAL_FIELDS[name]) & set(SIMULATION_FIELDS.get(name, ()))
+        # every preset sets only clinical fields
+        for p in presets_for(name):
+            assert set(p.protocol) <= set(CLINICAL_FIELDS[name]), p.name
+
+
+def test_preset_names_unique_per_kind():
+    seen = [(p.kind, p.name) for p in PRESETS]
+    assert len(seen) == len(set(seen))
+
+
+def test_presets_for_unknown_kind_is_empty():
+    assert presets_for("no_such_kind") == []
