@@ -13,7 +13,7 @@ PIP_COMPILE  := $(BIN)/pip-compile --quiet --generate-hashes --strip-extras --ne
 UI     := backend/static/index.html
 UI_SRC := $(shell find frontend/src -type f 2>/dev/null) frontend/package-lock.json frontend/openapi.json frontend/index.html frontend/vite.config.ts
 
-.PHONY: run test lint typecheck pytest install install-dev lock ui openapi bench clean
+.PHONY: run test lint typecheck pytest install install-dev lock ui openapi bench mutants clean
 
 # runtime: the application's dependencies, hash-checked, and the package (editable here;
 # the image installs it as a wheel)
@@ -63,6 +63,17 @@ openapi: install
 
 bench: install
 	$(BIN)/rehab bench --json
+
+# mutation testing of sim/safety.py ([tool.mutmut] in pyproject.toml, docs/SAFETY.md), in a
+# copy of the tracked and new files under var/ so the tree is never mutated. The e-stop path's
+# hand mutations: $(BIN)/python tests/mutation/estop_mutants.py (about half an hour).
+MUT_DIR := var/mutants
+mutants: install-dev
+	rm -rf $(MUT_DIR) && mkdir -p $(MUT_DIR)
+	git ls-files -z --cached --others --exclude-standard \
+		| tar --null --ignore-failed-read -T - -cf - | tar -xf - -C $(MUT_DIR)
+	cd $(MUT_DIR) && $(CURDIR)/$(BIN)/mutmut run >/dev/null
+	cd $(MUT_DIR) && $(CURDIR)/$(BIN)/mutmut results
 
 clean:
 	rm -rf $(VENV) frontend/node_modules backend/static var
