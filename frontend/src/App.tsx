@@ -8,6 +8,7 @@ import AssessmentPage from "./pages/AssessmentPage";
 import AdminPage from "./pages/AdminPage";
 import AuditPage from "./pages/AuditPage";
 import TrialPage from "./pages/TrialPage";
+import DisplayPage from "./pages/DisplayPage";
 
 function NotFound() {
   return (
@@ -24,6 +25,8 @@ export default function App() {
   return (
     <Routes>
       <Route path="/login" element={<LoginPage />} />
+      {/* The patient display: its own full screen, a display token instead of a login. */}
+      <Route path="/display/:id" element={<DisplayPage />} />
       <Route element={<Layout />}>
         <Route index element={<PatientsPage />} />
         <Route path="patients" element={<PatientsPage />} />

@@ -1,7 +1,13 @@
-export function fmtDateTime(value: string | null | undefined): string {
+/** Date and time in `timeZone` (the site's), with the zone's name shown. */
+export function fmtDateTime(value: string | null | undefined, timeZone?: string): string {
   if (!value) return "—";
   const d = new Date(value);
-  return Number.isNaN(d.getTime()) ? value : d.toLocaleString();
+  if (Number.isNaN(d.getTime())) return value;
+  try {
+    return d.toLocaleString("en-GB", { timeZone, timeZoneName: "short" });
+  } catch {
+    return d.toLocaleString("en-GB", { timeZoneName: "short" });
+  }
 }
 
 /** "2026-12-12 09:31:35 UTC": for records read across time zones (the audit trail). */
@@ -11,10 +17,15 @@ export function fmtUtc(value: string | null | undefined): string {
   return Number.isNaN(d.getTime()) ? value : `${d.toISOString().slice(0, 19).replace("T", " ")} UTC`;
 }
 
-export function fmtTime(value: string | null | undefined): string {
+export function fmtTime(value: string | null | undefined, timeZone?: string): string {
   if (!value) return "—";
   const d = new Date(value);
-  return Number.isNaN(d.getTime()) ? value : d.toLocaleTimeString();
+  if (Number.isNaN(d.getTime())) return value;
+  try {
+    return d.toLocaleTimeString("en-GB", { timeZone, timeZoneName: "short" });
+  } catch {
+    return d.toLocaleTimeString("en-GB", { timeZoneName: "short" });
+  }
 }
 
 export function fmtNum(value: number | null | undefined, digits = 3): string {

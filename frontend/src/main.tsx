@@ -4,6 +4,7 @@ import { BrowserRouter } from "react-router-dom";
 import { QueryClient, QueryClientProvider } from "@tanstack/react-query";
 import { ApiError } from "./api/client";
 import App from "./App";
+import "./i18n";
 import "uplot/dist/uPlot.min.css";
 import "./styles.css";
 

@@ -1,6 +1,6 @@
 // Turns a pydantic JSON schema (ProtocolInfo.json_schema) into form field specs.
 
-export type FieldKind = "number" | "integer" | "enum" | "boolean" | "string" | "json";
+export type FieldKind = "number" | "integer" | "enum" | "boolean" | "string" | "json" | "list";
 
 export interface FieldSpec {
   name: string;
@@ -12,6 +12,10 @@ export interface FieldSpec {
   options?: string[];
   required: boolean;
   nullable: boolean;
+  /** kind "list": the fields of one item (an array of objects, e.g. planar tasks) */
+  items?: FieldSpec[];
+  /** kind "list": each item's defaults */
+  itemDefaults?: Record<string, unknown>;
 }
 
 type Json = Record<string, unknown>;
@@ -48,19 +52,19 @@ function humanize(name: string): string {
   return s.charAt(0).toUpperCase() + s.slice(1);
 }
 
-export function fieldsFromSchema(schema: Json): FieldSpec[] {
+export function fieldsFromSchema(schema: Json, root: Json = schema): FieldSpec[] {
   const props = schema["properties"];
   if (!isObj(props)) return [];
   const required = new Set(Array.isArray(schema["required"]) ? (schema["required"] as unknown[]) : []);
   const out: FieldSpec[] = [];
   for (const [name, raw] of Object.entries(props)) {
     if (!isObj(raw)) continue;
-    let node = resolve(raw, schema);
+    let node = resolve(raw, root);
     if (node["readOnly"] === true) continue; // fixed by the station kind: not a choice
     let nullable = false;
     const anyOf = node["anyOf"] ?? node["oneOf"];
     if (Array.isArray(anyOf)) {
-      const branches = anyOf.filter(isObj).map((b) => resolve(b, schema));
+      const branches = anyOf.filter(isObj).map((b) => resolve(b, root));
       const nonNull = branches.filter((b) => b["type"] !== "null");
       nullable = nonNull.length < branches.length;
       if (nonNull.length === 1 && nonNull[0]) node = { ...nonNull[0], ...withoutKey(node, anyOf === node["anyOf"] ? "anyOf" : "oneOf") };
@@ -82,6 +86,19 @@ export function fieldsFromSchema(schema: Json): FieldSpec[] {
     else if (type === "boolean") kind = "boolean";
     else if (type === "string") kind = "string";
     else kind = "json";
+    let items: FieldSpec[] | undefined;
+    let itemDefaults: Record<string, unknown> | undefined;
+    if (type === "array" && isObj(node["items"])) {
+      const item = resolve(node["items"], root);
+      if (isObj(item["properties"])) {
+        kind = "list";
+        items = fieldsFromSchema(item, root);
+        itemDefaults = {};
+        for (const [k, v] of Object.entries(item["properties"] as Json)) {
+          if (isObj(v) && v["default"] !== undefined) itemDefaults[k] = v["default"];
+        }
+      }
+    }
     out.push({
       name,
       label: typeof node["title"] === "string" ? node["title"] : humanize(name),
@@ -92,6 +109,8 @@ export function fieldsFromSchema(schema: Json): FieldSpec[] {
       options,
       required: required.has(name),
       nullable,
+      items,
+      itemDefaults,
     });
   }
   return out;
@@ -100,7 +119,7 @@ export function fieldsFromSchema(schema: Json): FieldSpec[] {
 /** Form state is kept as strings (checkbox: "true"/"false"). */
 export function initialValue(field: FieldSpec, value: unknown): string {
   if (value === undefined || value === null) return field.kind === "boolean" ? "false" : "";
-  if (field.kind === "json") return JSON.stringify(value);
+  if (field.kind === "json" || field.kind === "list") return JSON.stringify(value);
   return String(value);
 }
 
@@ -132,6 +151,7 @@ export function parseValues(fields: FieldSpec[], raw: Record<string, string>): P
         values[f.name] = text === "true";
         break;
       case "json":
+      case "list":
         try {
           values[f.name] = JSON.parse(text);
         } catch {

@@ -27,6 +27,10 @@ export type EventRead = Schemas["EventRead"];
 export type EventList = Schemas["EventList"];
 export type ControlRequest = Schemas["ControlRequest"];
 export type ControlCommand = ControlRequest["command"];
+export type PresetCatalog = Schemas["PresetCatalog"];
+export type StationPresets = Schemas["StationPresets"];
+export type DisplayTokenRead = Schemas["DisplayTokenRead"];
+export type DisplayState = Schemas["DisplayState"];
 
 export const CSRF_COOKIE = "rehab_csrf";
 const UNSAFE_METHODS = new Set(["POST", "PUT", "PATCH", "DELETE"]);
@@ -200,6 +204,29 @@ export const api = {
   },
   async protocols(): Promise<ProtocolCatalog> {
     return unwrap(await client.GET("/api/protocols"));
+  },
+  async sites(): Promise<Schemas["SiteList"]> {
+    return unwrap(await client.GET("/api/sites"));
+  },
+  async presets(): Promise<PresetCatalog> {
+    return unwrap(await client.GET("/api/presets"));
+  },
+  async displayToken(id: number): Promise<DisplayTokenRead> {
+    return unwrap(
+      await client.POST("/api/sessions/{session_id}/display-token", {
+        params: { path: { session_id: id } },
+      }),
+    );
+  },
+  /** The patient display's state: the display token, not a login (no redirect on 401). */
+  async display(id: number, token: string): Promise<DisplayState> {
+    const response = await fetch(
+      `/api/display/${encodeURIComponent(String(id))}?token=${encodeURIComponent(token)}`,
+      { credentials: "omit" },
+    );
+    const body: unknown = await response.json().catch(() => undefined);
+    if (!response.ok) throw new ApiError(response.status, body);
+    return body as DisplayState;
   },
   async createSession(body: SessionCreate): Promise<SessionRead> {
     return unwrap(await client.POST("/api/sessions", { body }));

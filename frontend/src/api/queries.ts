@@ -131,6 +131,33 @@ export function useProtocols() {
   return useQuery({ queryKey: keys.protocols, queryFn: api.protocols, staleTime: 5 * 60_000 });
 }
 
+/** The IANA time zone of site `siteId` (undefined until known). */
+export function useSiteZone(siteId: number | undefined): string | undefined {
+  const sites = useQuery({ queryKey: ["sites"], queryFn: api.sites, staleTime: 10 * 60_000 });
+  return sites.data?.data.find((s) => s.id === siteId)?.time_zone;
+}
+
+export function usePresets() {
+  return useQuery({ queryKey: ["presets"], queryFn: api.presets, staleTime: 5 * 60_000 });
+}
+
+export function useDisplayToken(id: number) {
+  return useMutation<Schemas["DisplayTokenRead"], ApiError, void>({
+    mutationFn: () => api.displayToken(id),
+  });
+}
+
+/** The patient display's state, polled every second with the display token. */
+export function useDisplay(id: number, token: string) {
+  return useQuery({
+    queryKey: ["display", id, token],
+    queryFn: () => api.display(id, token),
+    enabled: Number.isFinite(id) && token !== "",
+    refetchInterval: 1000,
+    retry: false,
+  });
+}
+
 export function useCreateSession() {
   const qc = useQueryClient();
   return useMutation<SessionRead, ApiError, SessionCreate>({

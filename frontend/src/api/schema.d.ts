@@ -370,6 +370,26 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/presets": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * List Presets
+         * @description Clinical presets per station kind, and the protocol fields a therapist sets.
+         */
+        get: operations["listPresets"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
     "/api/patients/{patient_id}/muscle-models": {
         parameters: {
             query?: never;
@@ -786,6 +806,46 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/sessions/{session_id}/display-token": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        /**
+         * Create Display Token
+         * @description A short-lived token that opens this session's patient display without a login.
+         */
+        post: operations["createDisplayToken"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/display/{session_id}": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Read Display
+         * @description The patient display's state: progress, the last score, the rest countdown.
+         */
+        get: operations["readDisplay"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
 }
 export type webhooks = Record<string, never>;
 export interface components {
@@ -1058,6 +1118,68 @@ export interface components {
              * @enum {string}
              */
             command: "pause" | "resume" | "stop" | "estop" | "reset";
+        };
+        /**
+         * DisplayState
+         * @description What the patient's screen shows of one session.
+         */
+        DisplayState: {
+            /** Session Id */
+            session_id: number;
+            /** Kind */
+            kind: string;
+            /** Status */
+            status: string;
+            /** Trials Done */
+            trials_done: number;
+            /** Trials Total */
+            trials_total: number;
+            /** Current Trial */
+            current_trial: number | null;
+            /**
+             * Score Percent
+             * @description the last trial's score, when it has one
+             */
+            score_percent: number | null;
+            /**
+             * Last Error
+             * @description the last trial's tracking error
+             */
+            last_error: number | null;
+            /** Error Unit */
+            error_unit: string;
+            /** Rest S */
+            rest_s: number;
+            /**
+             * Next Trial At
+             * @description while resting between trials: when the next one starts
+             */
+            next_trial_at: string | null;
+            /**
+             * View Url
+             * @description the 3-D view, while the session runs
+             */
+            view_url: string | null;
+            /**
+             * Token Expires At
+             * Format: date-time
+             */
+            token_expires_at: string;
+        };
+        /** DisplayTokenRead */
+        DisplayTokenRead: {
+            /** Token */
+            token: string;
+            /**
+             * Expires At
+             * Format: date-time
+             */
+            expires_at: string;
+            /**
+             * Url
+             * @description the display page, token included
+             */
+            url: string;
         };
         /** EventList */
         EventList: {
@@ -1363,6 +1485,25 @@ export interface components {
                 [key: string]: unknown;
             } | null;
         };
+        /** PresetCatalog */
+        PresetCatalog: {
+            /** Data */
+            data: components["schemas"]["StationPresets"][];
+        };
+        /**
+         * PresetInfo
+         * @description A clinical preset: a named starting protocol (the fields it sets).
+         */
+        PresetInfo: {
+            /** Name */
+            name: string;
+            /** Title */
+            title: string;
+            /** Protocol */
+            protocol: {
+                [key: string]: unknown;
+            };
+        };
         /**
          * Problem
          * @description RFC 9457 problem document (every 4xx and 5xx answer).
@@ -1643,6 +1784,20 @@ export interface components {
             name?: string | null;
             /** Time Zone */
             time_zone?: string | null;
+        };
+        /**
+         * StationPresets
+         * @description A station kind's presets and which of its protocol fields a therapist sets.
+         */
+        StationPresets: {
+            /** Kind */
+            kind: string;
+            /** Clinical Fields */
+            clinical_fields: string[];
+            /** Simulation Fields */
+            simulation_fields: string[];
+            /** Presets */
+            presets: components["schemas"]["PresetInfo"][];
         };
         /** TrialList */
         TrialList: {
@@ -3465,6 +3620,71 @@ export interface operations {
                 };
                 content: {
                     "application/problem+json": components["schemas"]["ValidationProblem"];
+                };
+            };
+            /** @description a needed part (the database, the queue, a worker) does not answer now; maybe Retry-After */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description A client error: an RFC 9457 problem document */
+            "4XX": {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description A server error: an RFC 9457 problem document */
+            "5XX": {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+        };
+    };
+    listPresets: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["PresetCatalog"];
+                };
+            };
+            /** @description not logged in, or the token is invalid, expired or revoked */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description logged in, but the role, the grants or the CSRF header do not allow this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
                 };
             };
             /** @description a needed part (the database, the queue, a worker) does not answer now; maybe Retry-After */
@@ -5559,6 +5779,169 @@ export interface operations {
             };
             /** @description the request does not fit the object's current state (archived, a duplicate code, a session not in a state that takes this) */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["ValidationProblem"];
+                };
+            };
+            /** @description a needed part (the database, the queue, a worker) does not answer now; maybe Retry-After */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description A client error: an RFC 9457 problem document */
+            "4XX": {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description A server error: an RFC 9457 problem document */
+            "5XX": {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+        };
+    };
+    createDisplayToken: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                session_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["DisplayTokenRead"];
+                };
+            };
+            /** @description not logged in, or the token is invalid, expired or revoked */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description logged in, but the role, the grants or the CSRF header do not allow this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description no such object, or one out of the user's reach (answered alike) */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["ValidationProblem"];
+                };
+            };
+            /** @description a needed part (the database, the queue, a worker) does not answer now; maybe Retry-After */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description A client error: an RFC 9457 problem document */
+            "4XX": {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description A server error: an RFC 9457 problem document */
+            "5XX": {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+        };
+    };
+    readDisplay: {
+        parameters: {
+            query?: {
+                token?: string;
+            };
+            header?: never;
+            path: {
+                session_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["DisplayState"];
+                };
+            };
+            /** @description not logged in, or the token is invalid, expired or revoked */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description no such object, or one out of the user's reach (answered alike) */
+            404: {
                 headers: {
                     [name: string]: unknown;
                 };

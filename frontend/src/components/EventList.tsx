@@ -1,7 +1,7 @@
 import type { EventRead } from "../api/client";
 import { fmtTime } from "../format";
 
-export default function EventList({ events }: { events: EventRead[] }) {
+export default function EventList({ events, timeZone }: { events: EventRead[]; timeZone?: string }) {
   const newestFirst = [...events].sort((a, b) => (a.at < b.at ? 1 : a.at > b.at ? -1 : b.id - a.id));
   return (
     <section className="card" aria-labelledby="events-title">
@@ -12,7 +12,7 @@ export default function EventList({ events }: { events: EventRead[] }) {
         <ol className="events" data-testid="event-list">
           {newestFirst.map((e) => (
             <li key={e.id} data-testid="event-row">
-              <time dateTime={e.at}>{fmtTime(e.at)}</time>
+              <time dateTime={e.at}>{fmtTime(e.at, timeZone)}</time>
               <span className={`event-kind event-${e.kind}`}>{e.kind}</span>
               <span>{e.detail}</span>
             </li>

@@ -17,6 +17,8 @@ export interface LineChartProps {
   xRange?: [number, number];
   /** Whole-number x ticks only (trial numbers). */
   integerX?: boolean;
+  /** More series on the same axes (e.g. the reference beside the actual movement). */
+  extra?: { label: string; ys: number[]; color: string; dash?: boolean }[];
 }
 
 /** A small uPlot line chart; `data-points` on the container = number of points drawn.
@@ -28,8 +30,13 @@ export default function LineChart(props: LineChartProps) {
   const { xLabel, yLabel, seriesLabel, color, points, integerX } = props;
   const holder = useRef<HTMLDivElement>(null);
   const plot = useRef<uPlot | null>(null);
-  const latest = useRef<uPlot.AlignedData>([xs, ys]);
-  latest.current = [xs, ys];
+  const extra = props.extra ?? [];
+  const extraKey = extra.map((e) => `${e.label}|${e.color}|${e.dash ? 1 : 0}`).join(",");
+  const data: uPlot.AlignedData = [xs, ys, ...extra.map((e) => e.ys)];
+  const latest = useRef<uPlot.AlignedData>(data);
+  latest.current = data;
+  const extraRef = useRef(extra);
+  extraRef.current = extra;
   const xRange = useRef(props.xRange);
   xRange.current = props.xRange;
 
@@ -60,9 +67,10 @@ export default function LineChart(props: LineChartProps) {
           label: xLabel,
           stroke: "#1f2933",
           grid: { stroke: "#e4e7eb" },
+          space: 40, // at least 3 labelled ticks on a narrow chart
           ...(integerX ? { incrs: [1, 2, 5, 10, 20, 50, 100] } : {}),
         },
-        { label: yLabel, stroke: "#1f2933", grid: { stroke: "#e4e7eb" }, size: 60 },
+        { label: yLabel, stroke: "#1f2933", grid: { stroke: "#e4e7eb" }, size: 60, space: 20 },
       ],
       series: [
         { label: xLabel },
@@ -72,6 +80,13 @@ export default function LineChart(props: LineChartProps) {
           width: 2,
           points: points ? { show: true, size: 7, fill: color } : { show: false },
         },
+        ...extraRef.current.map((e) => ({
+          label: e.label,
+          stroke: e.color,
+          width: 2,
+          dash: e.dash ? [6, 4] : undefined,
+          points: { show: false },
+        })),
       ],
     };
     const u = new uPlot(options, latest.current, el);
@@ -85,12 +100,12 @@ export default function LineChart(props: LineChartProps) {
       u.destroy();
       plot.current = null;
     };
-  }, [height, xLabel, yLabel, seriesLabel, color, points, integerX]);
+  }, [height, xLabel, yLabel, seriesLabel, color, points, integerX, extraKey]);
 
   const [lo, hi] = props.xRange ?? [Number.NaN, Number.NaN];
   useEffect(() => {
-    plot.current?.setData([xs, ys]);
-  }, [xs, ys, lo, hi]);
+    plot.current?.setData(latest.current);
+  }, [xs, ys, lo, hi, props.extra]);
 
   return (
     <figure className="chart" aria-label={ariaLabel}>

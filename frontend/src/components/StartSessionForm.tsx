@@ -1,18 +1,105 @@
+// Start a session: a clinical preset, the clinical fields only; the controller
+// (research) parameters and the virtual patient's own parameters fold away.
+// Which fields are clinical is declared in `sim` (GET /api/presets), per kind.
 import { useMemo, useState, type FormEvent } from "react";
+import { useTranslation } from "react-i18next";
 import { useNavigate } from "react-router-dom";
-import type { Pacing, ProtocolInfo } from "../api/client";
-import { useCreateSession, useProtocols } from "../api/queries";
+import type { Pacing, ProtocolInfo, SessionRead, StationPresets } from "../api/client";
+import { useCreateSession, usePatientSessions, usePresets, useProtocols } from "../api/queries";
 import { fieldsFromSchema, initialValue, parseValues, type FieldSpec } from "../protocolSchema";
 import { ErrorMessages } from "./ErrorMessages";
 
-function defaultsFor(info: ProtocolInfo | undefined, fields: FieldSpec[]): Record<string, string> {
-  const out: Record<string, string> = {};
+type Values = Record<string, string>;
+
+function valuesFor(
+  info: ProtocolInfo | undefined,
+  fields: FieldSpec[],
+  overrides: Record<string, unknown> = {},
+): Values {
+  const out: Values = {};
   const props = (info?.json_schema["properties"] ?? {}) as Record<string, { default?: unknown }>;
   for (const f of fields) {
-    const v = info?.defaults[f.name] !== undefined ? info.defaults[f.name] : props[f.name]?.default;
+    const v =
+      overrides[f.name] !== undefined
+        ? overrides[f.name]
+        : info?.defaults[f.name] !== undefined
+          ? info.defaults[f.name]
+          : props[f.name]?.default;
     out[f.name] = initialValue(f, v);
   }
   return out;
+}
+
+function ListEditor({
+  field,
+  value,
+  onChange,
+}: {
+  field: FieldSpec;
+  value: string;
+  onChange: (v: string) => void;
+}) {
+  const { t } = useTranslation();
+  let rows: Record<string, unknown>[] = [];
+  try {
+    const parsed: unknown = JSON.parse(value || "[]");
+    if (Array.isArray(parsed)) rows = parsed as Record<string, unknown>[];
+  } catch {
+    rows = [];
+  }
+  const items = field.items ?? [];
+  const set = (next: Record<string, unknown>[]) => onChange(JSON.stringify(next));
+  const typed = (name: string, raw: string): unknown =>
+    typeof field.itemDefaults?.[name] === "number" || items.find((i) => i.name === name)?.kind === "integer"
+      ? Number(raw)
+      : raw;
+  return (
+    <fieldset className="list-editor" data-testid={`protocol-${field.name}`}>
+      <legend>{field.label}</legend>
+      {field.description && <p className="hint">{field.description}</p>}
+      <ol>
+        {rows.map((row, k) => (
+          <li key={k} data-testid={`protocol-${field.name}-item`}>
+            {items.map((it) => {
+              const id = `protocol-${field.name}-${k}-${it.name}`;
+              return (
+                <span className="field inline" key={it.name}>
+                  <label htmlFor={id}>{it.label}</label>
+                  <select
+                    id={id}
+                    value={String(row[it.name] ?? field.itemDefaults?.[it.name] ?? "")}
+                    onChange={(e) =>
+                      set(rows.map((r, j) => (j === k ? { ...r, [it.name]: typed(it.name, e.target.value) } : r)))
+                    }
+                  >
+                    {(it.options ?? []).map((o) => (
+                      <option key={o} value={o}>
+                        {o}
+                      </option>
+                    ))}
+                  </select>
+                </span>
+              );
+            })}
+            <button
+              type="button"
+              onClick={() => set(rows.filter((_, j) => j !== k))}
+              aria-label={t("start.removeItem", { n: k + 1 })}
+            >
+              {t("start.remove")}
+            </button>
+          </li>
+        ))}
+      </ol>
+      <button
+        type="button"
+        data-testid={`protocol-${field.name}-add`}
+        onClick={() => set([...rows, { ...(field.itemDefaults ?? {}) }])}
+      >
+        {t("start.addItem")}
+      </button>
+    </fieldset>
+  );
 }
 
 function ProtocolInput({
@@ -26,6 +113,15 @@ function ProtocolInput({
   error?: string;
   onChange: (v: string) => void;
 }) {
+  const { t } = useTranslation();
+  if (field.kind === "list") {
+    return (
+      <div className="field wide">
+        <ListEditor field={field} value={value} onChange={onChange} />
+        {error && <span className="field-error">{error}</span>}
+      </div>
+    );
+  }
   const id = `protocol-${field.name}`;
   const descId = field.description || error ? `${id}-desc` : undefined;
   const common = { id, "data-testid": id, name: field.name, "aria-describedby": descId };
@@ -33,7 +129,7 @@ function ProtocolInput({
   if (field.kind === "enum") {
     input = (
       <select {...common} value={value} onChange={(e) => onChange(e.target.value)}>
-        {field.nullable && <option value="">(none)</option>}
+        {field.nullable && <option value="">{t("start.none")}</option>}
         {(field.options ?? []).map((o) => (
           <option key={o} value={o}>
             {o}
@@ -64,9 +160,7 @@ function ProtocolInput({
       />
     );
   } else {
-    input = (
-      <input {...common} type="text" value={value} onChange={(e) => onChange(e.target.value)} />
-    );
+    input = <input {...common} type="text" value={value} onChange={(e) => onChange(e.target.value)} />;
   }
   const range =
     field.minimum !== undefined || field.maximum !== undefined
@@ -88,21 +182,49 @@ function ProtocolInput({
   );
 }
 
+const LAST = "__last__";
+const CUSTOM = "__custom__";
+
 function ProtocolFields({
   info,
+  stationPresets,
+  last,
   patientId,
   pacing,
 }: {
   info: ProtocolInfo | undefined;
+  stationPresets: StationPresets | undefined;
+  last: SessionRead | undefined;
   patientId: number;
   pacing: Pacing;
 }) {
+  const { t } = useTranslation();
   const fields = useMemo(() => (info ? fieldsFromSchema(info.json_schema) : []), [info]);
-  const [values, setValues] = useState<Record<string, string>>(() => defaultsFor(info, fields));
+  const presets = stationPresets?.presets ?? [];
+  const initialChoice = last ? LAST : (presets[0]?.name ?? CUSTOM);
+  const overridesFor = (choice: string): Record<string, unknown> =>
+    choice === LAST && last
+      ? last.protocol
+      : (presets.find((p) => p.name === choice)?.protocol ?? {});
+  const [choice, setChoice] = useState(initialChoice);
+  const [values, setValues] = useState<Values>(() => valuesFor(info, fields, overridesFor(initialChoice)));
   const [localErrors, setLocalErrors] = useState<Record<string, string>>({});
   const create = useCreateSession();
   const navigate = useNavigate();
   const serverErrors = create.error?.fieldErrors ?? {};
+
+  const clinicalNames = stationPresets?.clinical_fields ?? fields.map((f) => f.name);
+  const simulationNames = new Set(stationPresets?.simulation_fields ?? []);
+  const byName = new Map(fields.map((f) => [f.name, f]));
+  const clinical = clinicalNames.map((n) => byName.get(n)).filter((f): f is FieldSpec => !!f);
+  const simulation = fields.filter((f) => simulationNames.has(f.name));
+  const research = fields.filter((f) => !clinicalNames.includes(f.name) && !simulationNames.has(f.name));
+
+  const applyChoice = (next: string) => {
+    setChoice(next);
+    if (next !== CUSTOM) setValues(valuesFor(info, fields, overridesFor(next)));
+    setLocalErrors({});
+  };
 
   const onSubmit = (e: FormEvent) => {
     e.preventDefault();
@@ -116,29 +238,58 @@ function ProtocolFields({
     );
   };
 
+  const input = (f: FieldSpec) => (
+    <ProtocolInput
+      key={f.name}
+      field={f}
+      value={values[f.name] ?? ""}
+      error={localErrors[f.name] ?? serverErrors[f.name]?.join("; ")}
+      onChange={(v) => {
+        setChoice(CUSTOM);
+        setValues((old) => ({ ...old, [f.name]: v }));
+      }}
+    />
+  );
+
   return (
-    <form onSubmit={onSubmit} aria-label="Protocol parameters" noValidate>
-      <div className="form-grid">
-        {fields.map((f) => (
-          <ProtocolInput
-            key={f.name}
-            field={f}
-            value={values[f.name] ?? ""}
-            error={localErrors[f.name] ?? serverErrors[f.name]?.join("; ")}
-            onChange={(v) => setValues((old) => ({ ...old, [f.name]: v }))}
-          />
-        ))}
+    <form onSubmit={onSubmit} aria-label={t("start.formLabel")} noValidate>
+      <div className="field">
+        <label htmlFor="session-preset">{t("start.preset")}</label>
+        <select
+          id="session-preset"
+          data-testid="session-preset"
+          value={choice}
+          onChange={(e) => applyChoice(e.target.value)}
+        >
+          {last && <option value={LAST}>{t("start.lastProtocol", { id: last.id })}</option>}
+          {presets.map((p) => (
+            <option key={p.name} value={p.name}>
+              {p.title}
+            </option>
+          ))}
+          <option value={CUSTOM}>{t("start.custom")}</option>
+        </select>
       </div>
+      <div className="form-grid" data-testid="clinical-fields">
+        {clinical.map(input)}
+      </div>
+      {research.length > 0 && (
+        <details className="fold" data-testid="research-fields">
+          <summary>{t("start.research", { n: research.length })}</summary>
+          <div className="form-grid">{research.map(input)}</div>
+        </details>
+      )}
+      {simulation.length > 0 && (
+        <details className="fold" data-testid="simulation-fields">
+          <summary>{t("start.simulation", { n: simulation.length })}</summary>
+          <p className="hint">{t("start.simulationHint")}</p>
+          <div className="form-grid">{simulation.map(input)}</div>
+        </details>
+      )}
       <ErrorMessages error={create.error} testId="session-start-error" />
       <div className="actions">
-        <button
-          type="button"
-          onClick={() => {
-            setValues(defaultsFor(info, fields));
-            setLocalErrors({});
-          }}
-        >
-          Restore defaults
+        <button type="button" onClick={() => applyChoice(initialChoice)}>
+          {t("start.restore")}
         </button>
         <button
           type="submit"
@@ -146,7 +297,7 @@ function ProtocolFields({
           data-testid="session-start"
           disabled={!info || create.isPending}
         >
-          {create.isPending ? "Starting…" : "Start session"}
+          {create.isPending ? t("start.starting") : t("start.start")}
         </button>
       </div>
     </form>
@@ -154,23 +305,31 @@ function ProtocolFields({
 }
 
 export default function StartSessionForm({ patientId }: { patientId: number }) {
+  const { t } = useTranslation();
   const protocols = useProtocols();
+  const presets = usePresets();
+  const sessions = usePatientSessions(patientId);
   const catalog = protocols.data?.data ?? [];
+  const history = [...(sessions.data?.data ?? [])].sort((a, b) => b.id - a.id);
   const [kind, setKind] = useState("");
   const [pacing, setPacing] = useState<Pacing>("live");
-  const info = catalog.find((p) => p.kind === kind) ?? catalog[0];
+  const chosen = kind || history[0]?.kind || "";
+  const info = catalog.find((p) => p.kind === chosen) ?? catalog[0];
+  const last = history.find((s) => s.kind === info?.kind);
+  const stationPresets = presets.data?.data.find((p) => p.kind === info?.kind);
+  const ready = protocols.isSuccess && (presets.isSuccess || presets.isError) && !sessions.isPending;
 
   return (
     <section className="card" aria-labelledby="start-session-title">
-      <h2 id="start-session-title">Start a session</h2>
+      <h2 id="start-session-title">{t("start.title")}</h2>
       {protocols.isError && (
         <p role="alert" className="error">
-          Could not load protocols: {protocols.error.message}
+          {t("start.loadError", { message: protocols.error.message })}
         </p>
       )}
       <div className="form-grid">
         <div className="field">
-          <label htmlFor="session-kind">Protocol</label>
+          <label htmlFor="session-kind">{t("start.station")}</label>
           <select
             id="session-kind"
             data-testid="session-kind"
@@ -186,20 +345,29 @@ export default function StartSessionForm({ patientId }: { patientId: number }) {
           </select>
         </div>
         <div className="field">
-          <label htmlFor="session-pacing">Pacing</label>
+          <label htmlFor="session-pacing">{t("start.pacing")}</label>
           <select
             id="session-pacing"
             data-testid="session-pacing"
             value={pacing}
             onChange={(e) => setPacing(e.target.value === "batch" ? "batch" : "live")}
           >
-            <option value="live">live (real time)</option>
-            <option value="batch">batch (as fast as possible)</option>
+            <option value="live">{t("start.pacingLive")}</option>
+            <option value="batch">{t("start.pacingBatch")}</option>
           </select>
         </div>
       </div>
-      {/* Keyed on the kind so the inputs reset to that protocol's defaults. */}
-      <ProtocolFields key={info?.kind ?? "none"} info={info} patientId={patientId} pacing={pacing} />
+      {/* Keyed on the kind and the last session so the inputs start from them. */}
+      {ready && (
+        <ProtocolFields
+          key={`${info?.kind ?? "none"}-${last?.id ?? 0}`}
+          info={info}
+          stationPresets={stationPresets}
+          last={last}
+          patientId={patientId}
+          pacing={pacing}
+        />
+      )}
     </section>
   );
 }
