@@ -55,6 +55,9 @@ def release_redis_db(client: Any) -> None:
     """Flush the benchmark's database, if it still carries the benchmark's claim."""
     if client.get(CLAIM_KEY) is not None:
         client.flushdb()
+        # keep the claim: a session process still closing may write a key after the
+        # flush, and the next run must still know the database as the benchmark's own
+        client.set(CLAIM_KEY, "1")
 
 
 def machine() -> dict[str, Any]:
@@ -114,46 +117,64 @@ def realtime_factor(c: httpx.Client, pid: int, trials: int = 5) -> tuple[float, 
     return statistics.fmean(ratios), statistics.stdev(ratios) if len(ratios) > 1 else 0.0
 
 
-class Readers:
-    """``n`` clients reading ``GET /api/patients`` and ``GET /api/sessions/{id}`` flat out,
-    each on its own connection: the ordinary traffic of a busy clinic's dashboards."""
+def _read_flat_out(
+    base_url: str, headers: dict[str, str], sid: int, n: int, stop: Any, count: Any
+) -> None:
+    """In a process of its own: ``n`` threads reading until ``stop`` is set."""
+    import threading
 
-    def __init__(self, dep: Deployment, sid: int, n: int, headers: Any = None) -> None:
-        import threading
-
-        self.headers = headers or {}
-        self._stop = threading.Event()
-        self.reads = 0
-        self._lock = threading.Lock()
-        self._threads = [
-            threading.Thread(target=self._run, args=(dep, sid), daemon=True) for _ in range(n)
-        ]
-
-    def _run(self, dep: Deployment, sid: int) -> None:
-        # the dashboards of one clinic share a login (20 logins at once from one address
-        # would meet the login limits, which is not what is measured here)
-        c = httpx.Client(base_url=dep.base_url, headers=dict(self.headers), timeout=30)
-        try:
-            while not self._stop.is_set():
+    def run() -> None:
+        with httpx.Client(base_url=base_url, headers=headers, timeout=30) as c:
+            while not stop.is_set():
                 for url in ("/api/patients", f"/api/sessions/{sid}"):
                     c.get(url).raise_for_status()
-                with self._lock:
-                    self.reads += 2
-        finally:
-            c.close()
+                with count.get_lock():
+                    count.value += 2
+
+    threads = [threading.Thread(target=run, daemon=True) for _ in range(n)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+
+
+class Readers:
+    """``n`` clients reading ``GET /api/patients`` and ``GET /api/sessions/{id}`` flat out,
+    each on its own connection: the ordinary traffic of a busy clinic's dashboards. They
+    run in a process of their own, so the e-stop prober's clock is not held up by them.
+    The dashboards share one login (20 logins at once from one address would meet the
+    login limits, which is not what is measured here)."""
+
+    def __init__(self, dep: Deployment, sid: int, n: int, headers: Any = None) -> None:
+        import multiprocessing
+
+        ctx = multiprocessing.get_context("spawn")
+        self._stop = ctx.Event()
+        self._count = ctx.Value("q", 0)
+        self._proc = ctx.Process(
+            target=_read_flat_out,
+            args=(dep.base_url, dict(headers or {}), sid, n, self._stop, self._count),
+            daemon=True,
+        )
+
+    @property
+    def reads(self) -> int:
+        return int(self._count.value)
 
     def __enter__(self) -> Readers:
-        for t in self._threads:
-            t.start()
-        time.sleep(1.0)  # under way before the first e-stop
+        self._proc.start()
+        time.sleep(2.0)  # under way before the first e-stop
+        self._at_start = self.reads
         self.started = time.monotonic()
         return self
 
     def __exit__(self, *_exc: object) -> None:
         self.elapsed = time.monotonic() - self.started
+        self.counted = self.reads - self._at_start
         self._stop.set()
-        for t in self._threads:
-            t.join(timeout=10)
+        self._proc.join(timeout=15)
+        if self._proc.is_alive():
+            self._proc.kill()
 
 
 def estop_latencies(
@@ -180,10 +201,13 @@ def estop_latencies(
             zeroed = float(r.headers["X-Commands-Zeroed-At"])
             out.append((zeroed - sent) * 1000.0)
             inside.append((zeroed - float(r.headers["X-Command-Received-At"])) * 1000.0)
-            c.post(f"/api/sessions/{sid}/control", json={"command": "reset"}).raise_for_status()
-            c.post(f"/api/sessions/{sid}/control", json={"command": "resume"}).raise_for_status()
+            for command in ("reset", "resume"):
+                r = c.post(f"/api/sessions/{sid}/control", json={"command": command})
+                if r.status_code != 200:
+                    events = c.get(f"/api/sessions/{sid}/events").json()["data"][-6:]
+                    raise RuntimeError(f"{command}: {r.status_code} {r.text}; last events {events}")
     c.post(f"/api/sessions/{sid}/control", json={"command": "stop"})
-    reads_per_s = load.reads / load.elapsed if load is not None else 0.0
+    reads_per_s = load.counted / load.elapsed if load is not None else 0.0
     return out, inside, reads_per_s
 
 
@@ -372,6 +396,10 @@ def run_bench(args: argparse.Namespace) -> int:
         from backend.bench_faults import run_faults
 
         return run_faults(args)
+    if args.suite == "api":
+        from backend.bench_api import run_api
+
+        return run_api(args)
     if args.suite == "population":
         from backend.bench_population import run_population
 

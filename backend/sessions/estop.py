@@ -322,4 +322,5 @@ def _send(route: Route, login: CachedLogin) -> bus.Ack:
         command="estop",
         secret=route.control_secret,
         user_id=login.user_id,
+        direct=True,  # scaled: the endpoint first, Redis if it cannot be reached
     )

@@ -322,11 +322,13 @@ def send_control(
     user_id: int | None = None,
     timeout_s: float = 5.0,
     request_id: str | None = None,
+    direct: bool = False,
 ) -> Ack:
     """Deliver a signed control command to a running session process; wait for its ack.
 
     ``request_id`` (default: the API request this runs for) goes along, unsigned: a
-    correlation id for the process's log lines and events, not an authority.
+    correlation id for the process's log lines and events, not an authority. ``direct``
+    (scaled mode) tries the session's authenticated endpoint before Redis.
     """
     if not secret:
         raise BusError("the session process has not published its control secret yet")
@@ -334,6 +336,16 @@ def send_control(
     rid = request_id or current_request_id()
     if rid:
         auth = {**auth, "request_id": rid}
+    if redis_url and direct and control_address:
+        # the e-stop: straight to the session's endpoint (two process hops fewer than
+        # through Redis); Redis if the endpoint cannot be reached
+        try:
+            return _send_tcp(control_address, command, auth, timeout_s)
+        except _Unreachable as exc:
+            log.warning(
+                "session %s: endpoint unreachable (%s); %s through Redis", session_id, exc, command
+            )
+            return _send_redis(redis_url, session_id, command, auth, timeout_s)
     if redis_url:
         try:
             return _send_redis(redis_url, session_id, command, auth, timeout_s)
@@ -353,6 +365,10 @@ def send_control(
 
 class _NotDelivered(BusError):
     """Redis refused the command: it never reached the session (safe to send otherwise)."""
+
+
+class _Unreachable(BusError):
+    """The endpoint could not be connected to: the command never left (safe to resend)."""
 
 
 def _send_redis(
@@ -386,7 +402,12 @@ def _send_redis(
 def _send_tcp(control_address: str, command: str, auth: dict[str, str], timeout_s: float) -> Ack:
     host, _, port = control_address.rpartition(":")
     try:
-        with socket.create_connection((host, int(port)), timeout=timeout_s) as sock:
+        sock = socket.create_connection((host, int(port)), timeout=min(timeout_s, 1.0))
+    except OSError as exc:
+        raise _Unreachable(f"session process unreachable: {exc}") from exc
+    try:
+        with sock:
+            sock.settimeout(timeout_s)
             sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
             message = {"op": "control", "command": command, **auth}
             sock.sendall(json.dumps(message).encode() + b"\n")

@@ -247,3 +247,34 @@ def test_with_redis_down_a_scaled_estop_goes_through_the_endpoint() -> None:
         assert wrong["ok"] is False and len(proc.received) == 1
     finally:
         endpoint.close()
+
+
+def test_a_scaled_estop_goes_to_the_endpoint_first_and_to_redis_if_it_cannot() -> None:
+    """The e-stop's direct way (two process hops fewer); Redis when the endpoint is gone."""
+    from tests.conftest import redis_available, require
+
+    require("redis", redis_available(), "nothing listens on 127.0.0.1:6379")
+    url = "redis://127.0.0.1:6379/13"
+    secret = bus.new_secret()
+    endpoint = bus.SessionEndpoint(9001, url, "127.0.0.1", secret)
+    proc = FakeProcess(endpoint)
+    address = endpoint.start(proc.on_control)
+    try:
+        assert address is not None
+        sent = dict(session_id=9001, redis_url=url, command="estop", secret=secret, direct=True)
+        ack = bus.send_control(control_address=address, **sent)  # type: ignore[arg-type]
+        assert ack["ok"] and ack["via"] == "endpoint"
+        time.sleep(0.6)  # the control loop is reading the stream
+        closed = f"127.0.0.1:{_closed_port()}"
+        ack = bus.send_control(control_address=closed, **sent)  # type: ignore[arg-type]
+        assert ack["via"] == "redis" and len(proc.received) == 2
+    finally:
+        endpoint.close()
+
+
+def _closed_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])  # closed again when this returns
