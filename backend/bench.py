@@ -199,6 +199,10 @@ def run_fidelity(args: argparse.Namespace) -> int:
 def run_bench(args: argparse.Namespace) -> int:
     if args.suite == "fidelity":
         return run_fidelity(args)
+    if args.suite == "sim":
+        from backend.bench_sim import run_sim
+
+        return run_sim(args)
     if args.suite == "faults":
         from backend.bench_faults import run_faults
 

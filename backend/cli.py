@@ -234,9 +234,10 @@ def build_parser() -> argparse.ArgumentParser:
         "suite",
         nargs="?",
         default="platform",
-        choices=["platform", "fidelity", "faults"],
+        choices=["platform", "fidelity", "faults", "sim"],
         help="platform: speed and e-stop latency; fidelity: a station vs its paper; "
-        "faults: how fast a session stops itself when its server, worker or bus goes",
+        "faults: how fast a session stops itself when its server, worker or bus goes; "
+        "sim: what a simulated trial costs beside MuJoCo's own stepping",
     )
     b.add_argument("--station", default=None, help="with `fidelity`: the station kind")
     b.add_argument("--json", action="store_true", help="JSON on stdout (the only format)")

@@ -35,7 +35,14 @@ inner iterations or when the error reaches a threshold.
 
 The norm-optimal step on the LTV model is :class:`sim.ilc.NormOptimal`
 (Riccati solution (S10) once per Newton update, O(N) recursions (S8)-(S9) per
-inner iteration).
+inner iteration). Here those recursions and the model's own simulation, all
+linear in the state, are each one banded triangular solve: every recursion
+:math:`z(t+1) = M(t) z(t) + r(t)` is the block-bidiagonal system
+:math:`z(t+1) - M(t) z(t) = r(t)`, of bandwidth ``2 n - 1`` for ``n`` states, solved
+by LAPACK's ``dtbtrs`` in one call instead of N small products from Python. The
+results equal the sample-by-sample recursions up to rounding (the summation order
+differs): within :data:`EQUALITY_RTOL` of the update's size, which the tests check
+on the station's own linearization.
 """
 
 from __future__ import annotations
@@ -45,12 +52,48 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
+from scipy.linalg.lapack import dtbtrs
 
 from sim.ilc import NormOptimal, StateSpace
 
-__all__ = ["NewtonILC", "NewtonStep"]
+__all__ = ["EQUALITY_RTOL", "NewtonILC", "NewtonStep"]
 
 FloatArray = npt.NDArray[np.float64]
+
+#: The banded solves equal the sample-by-sample recursions within this much of the
+#: update's largest entry (they differ only in rounding; measured: about 1e-13).
+EQUALITY_RTOL = 1e-9
+
+
+def _bidiagonal_band(m: FloatArray, lower: bool) -> FloatArray:
+    """LAPACK band storage of the block-bidiagonal matrix with identity diagonal blocks.
+
+    ``m`` is ``(N - 1, n, n)``. Lower (``lower``): block ``(t + 1, t)`` is ``-m[t]``,
+    the forward recursion ``z(t+1) = m[t] z(t) + r``. Upper: block ``(t, t + 1)`` is
+    ``-m[t]``, the backward recursion ``z(t) = m[t] z(t+1) + r``.
+    """
+    steps, n, _ = m.shape
+    size = (steps + 1) * n
+    kd = 2 * n - 1
+    ab = np.zeros((kd + 1, size))
+    rows, cols = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+    t = np.arange(steps)[:, None, None]
+    if lower:  # ab[i - j, j] = M[i, j]
+        i, j = (t + 1) * n + rows, t * n + cols
+        ab[0] = 1.0
+        ab[i - j, j] = -m
+    else:  # ab[kd + i - j, j] = M[i, j]
+        i, j = t * n + rows, (t + 1) * n + cols
+        ab[kd] = 1.0
+        ab[kd + i - j, j] = -m
+    return ab
+
+
+def _solve_band(ab: FloatArray, rhs: FloatArray, lower: bool) -> FloatArray:
+    x, info = dtbtrs(ab, rhs, uplo=b"L" if lower else b"U")
+    if info != 0:  # the diagonal is the identity: never singular
+        raise RuntimeError(f"dtbtrs failed (info {info})")
+    return np.asarray(x)
 
 
 class _RecursiveNormOptimal(NormOptimal):
@@ -62,6 +105,102 @@ class _RecursiveNormOptimal(NormOptimal):
     """
 
     MAX_OPERATOR_ENTRIES = 0
+
+    def __init__(self, *args: object, **kwargs: object) -> None:
+        self._bands: dict[int, tuple[FloatArray, ...]] = {}
+        super().__init__(*args, **kwargs)  # type: ignore[arg-type]
+
+    def _riccati(self, n: int) -> tuple[FloatArray, ...]:
+        """(S10) as in :class:`sim.ilc.NormOptimal`, with only the recursion in the loop.
+
+        What does not feed the recursion (the feedforward gains, the closed-loop
+        matrices) is computed for every sample at once afterwards.
+        """
+        cached = self._gains.get(n)
+        if cached is not None:
+            return cached
+        mdl, q, r = self.model, self.Q, self.R
+        mdl.check_length(n)
+        ns, m = mdl.n_states, mdl.n_inputs
+        a_all, b_all, c_all, d_all = (
+            np.broadcast_to(x, (n, *x.shape[1:])) for x in (mdl._a, mdl._b, mdl._c, mdl._d)
+        )
+        fb = np.zeros((n, m, ns))
+        inv_all = np.zeros((n, m, m))
+        pk = np.zeros((ns, ns))
+        lti_out = mdl._c.shape[0] == 1 and mdl._d.shape[0] == 1
+        if lti_out:
+            c0, d0 = mdl._c[0], mdl._d[0]
+            dqd, dqc, cqc = d0.T @ q @ d0 + r, d0.T @ q @ c0, c0.T @ q @ c0
+        for t in range(n - 1, -1, -1):
+            a, b = a_all[t], b_all[t]
+            if not lti_out:
+                c, d = c_all[t], d_all[t]
+                dqd, dqc, cqc = d.T @ q @ d + r, d.T @ q @ c, c.T @ q @ c
+            bp = b.T @ pk
+            h_ux = dqc + bp @ a
+            inv = np.linalg.inv(dqd + bp @ b)
+            k_t = inv @ h_ux
+            fb[t] = k_t
+            inv_all[t] = inv
+            pk = cqc + a.T @ pk @ a - h_ux.T @ k_t
+            pk = 0.5 * (pk + pk.T)
+        bt = b_all.transpose(0, 2, 1)
+        dtq = d_all.transpose(0, 2, 1) @ q
+        ff = inv_all @ dtq
+        fs = inv_all @ bt
+        phi = a_all.transpose(0, 2, 1) - fb.transpose(0, 2, 1) @ bt
+        psi = c_all.transpose(0, 2, 1) @ q - fb.transpose(0, 2, 1) @ dtq
+        acl = a_all - b_all @ fb
+        bcl = np.array(b_all)
+        gains = (fb, ff, fs, phi, psi, acl, bcl)
+        self._gains[n] = gains
+        return gains
+
+    def _band(self, n: int) -> tuple[FloatArray, ...]:
+        """The band matrices of the three recursions for ``n`` samples (cached)."""
+        cached = self._bands.get(n)
+        if cached is None:
+            _, _, _, phi, _, acl, _ = self._riccati(n)
+            a = np.broadcast_to(self.model._a, (n, *self.model._a.shape[1:]))
+            cached = (
+                _bidiagonal_band(phi[1:], lower=False),  # (S9)
+                _bidiagonal_band(acl[:-1], lower=True),  # (S8)
+                _bidiagonal_band(a[:-1], lower=True),  # the model
+            )
+            self._bands[n] = cached
+        return cached
+
+    def _apply(self, e: FloatArray) -> FloatArray:
+        """(S9) and (S8) as :meth:`sim.ilc.NormOptimal._apply`, each one banded solve."""
+        n, _, batch = e.shape
+        fb, ff, fs, _, psi, _, bcl = self._riccati(n)
+        ns = self.model.n_states
+        back, fwd, _ = self._band(n)
+        # xi_next(t) = xi(t+1): xi_next(N-1) = 0,
+        # xi_next(t) = phi_{t+1} xi_next(t+1) + psi_{t+1} e(t+1)
+        rhs = np.zeros((n, ns, batch))
+        rhs[:-1] = psi[1:] @ e[1:]
+        xi_next = _solve_band(back, rhs.reshape(n * ns, batch), lower=False).reshape(n, ns, batch)
+        kff = ff @ e + fs @ xi_next
+        # dx(0) = 0, dx(t+1) = acl_t dx(t) + bcl_t kff(t); du(t) = kff(t) - K_t dx(t)
+        rhs = np.zeros((n, ns, batch))
+        rhs[1:] = bcl[:-1] @ kff[:-1]
+        dx = _solve_band(fwd, rhs.reshape(n * ns, batch), lower=True).reshape(n, ns, batch)
+        return np.asarray(kff - fb @ dx)
+
+    def simulate(self, u: FloatArray) -> FloatArray:
+        """The model's output for ``u`` (N, m) from x(0) = 0, as ``StateSpace.simulate``."""
+        n = u.shape[0]
+        mdl = self.model
+        _, _, band = self._band(n)
+        b = np.broadcast_to(mdl._b, (n, *mdl._b.shape[1:]))
+        rhs = np.zeros((n, mdl.n_states))
+        rhs[1:] = (b[:-1] @ u[:-1, :, None])[:, :, 0]
+        x = _solve_band(band, rhs.reshape(-1, 1), lower=True).reshape(n, mdl.n_states)
+        c = np.broadcast_to(mdl._c, (n, *mdl._c.shape[1:]))
+        d = np.broadcast_to(mdl._d, (n, *mdl._d.shape[1:]))
+        return np.asarray((c @ x[:, :, None])[:, :, 0] + (d @ u[:, :, None])[:, :, 0])
 
 
 @dataclass(frozen=True)
@@ -169,7 +308,7 @@ class NewtonILC:
             if self._converged(residual, norm0):
                 break
             dv = inner.update(dv, residual)
-            residual = e_arr - model.simulate(dv)
+            residual = e_arr - inner.simulate(dv)
             iterations += 1
             now = float(np.linalg.norm(residual))
             if last - now < self.stall_tolerance * norm0:
