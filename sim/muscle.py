@@ -216,6 +216,11 @@ class SpasticReflex:
         return -self.gain * max(0.0, v - self.threshold)
 
 
+#: impulse responses of the LAD by (natural frequency, delay, dt, n): pure functions of
+#: those, asked for on every evaluation of an identification fit
+_IMPULSE_RESPONSES: dict[tuple[float, float, float, int], FloatArray] = {}
+
+
 class HammersteinMuscle:
     """IRC -> transport delay -> critically damped second-order LAD -> torque.
 
@@ -376,17 +381,24 @@ class HammersteinMuscle:
         activation ``w_k``, so the isometric torque of eq. (5) at a fixed angle is
         :math:`y = T_{peak}\\, (h * w)`; :meth:`isometric_response` uses this.
         """
-        probe = HammersteinMuscle(
-            1.0,
-            threshold_us=0.0,
-            saturation_us=MAX_PULSE_WIDTH_US,
-            natural_frequency_rad_s=self.natural_frequency_rad_s,
-            delay_s=self.delay_s,
-        )
-        out = np.zeros(n)
-        for k in range(n):
-            out[k] = probe._step_activation(1.0 if k == 0 else 0.0, dt, clip=False)
-        return out
+        key = (float(self.natural_frequency_rad_s), float(self.delay_s), float(dt), int(n))
+        cached = _IMPULSE_RESPONSES.get(key)
+        if cached is None:
+            probe = HammersteinMuscle(
+                1.0,
+                threshold_us=0.0,
+                saturation_us=MAX_PULSE_WIDTH_US,
+                natural_frequency_rad_s=self.natural_frequency_rad_s,
+                delay_s=self.delay_s,
+            )
+            cached = np.zeros(n)
+            for k in range(n):
+                cached[k] = probe._step_activation(1.0 if k == 0 else 0.0, dt, clip=False)
+            cached.flags.writeable = False
+            if len(_IMPULSE_RESPONSES) >= 256:  # bounded: drop the oldest
+                _IMPULSE_RESPONSES.pop(next(iter(_IMPULSE_RESPONSES)))
+            _IMPULSE_RESPONSES[key] = cached
+        return cached.copy()
 
     def isometric_response(self, pulse_width_us: npt.ArrayLike, dt: float) -> FloatArray:
         """Isometric torque (Nm) for a pulse-width sequence, one value per period, no fatigue.

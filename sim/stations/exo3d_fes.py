@@ -59,6 +59,7 @@ from sim.plants.arm5 import (
 from sim.protocol import Exo3dFesProtocol
 from sim.runner import run_batch as run_plan
 from sim.safety import SafetyLimits, SafetySupervisor
+from sim.samples import SampleBuffer
 from sim.station import (
     BaseStation,
     BodyPose,
@@ -315,7 +316,8 @@ class Exo3dFesStation(BaseStation):
         self._applied_pw = {"pw_deltoid_us": 0.0, "pw_triceps_us": 0.0}
         self._drive = np.zeros((self._n, 5))
         self.pose_bodies = self._body_ids
-        self._cols: dict[str, FloatArray] = {}
+        self._samples = SampleBuffer(self.sample_schema)
+        self._hand_id = self.model.body("hand").id
         self._last_score: float | None = None
         self._last_update_s = 0.0
         self._last_update_cpu_s = 0.0
@@ -454,7 +456,12 @@ class Exo3dFesStation(BaseStation):
         self._drive = np.array(
             [self.patient.drive(ref.q[i], ref.qd[i], self._gravity_ref[i]) for i in range(self._n)]
         )
-        self._cols = {name: np.zeros(self._n) for name in self.sample_schema}
+        self._samples.start(self._n)
+
+    @property
+    def _cols(self) -> dict[str, FloatArray]:
+        """The trial's sample columns (views into the preallocated rows)."""
+        return self._samples.views()
 
     @property
     def trial_duration_s(self) -> float:
@@ -507,22 +514,28 @@ class Exo3dFesStation(BaseStation):
         self.data.qfrc_applied[self._didx[_E]] = -self.reflex["e"].step(-qd[_E], CONTROL_PERIOD_S)
         self.data.ctrl[self._vol_ids] = self._drive[i]
 
-        cols = self._cols
-        cols["t"][i] = t
-        for k, j in enumerate(JOINT_NAMES):
-            cols[f"q_ref_{j}"][i] = ref.q[i, k]
-            cols[f"q_{j}"][i] = q_meas[k]
-            cols[f"qd_{j}"][i] = qd[k]
-        hand = self.data.body("hand").xpos
-        for k, ax in enumerate("xyz"):
-            cols[f"hand_{ax}"][i] = hand[k]
-            cols[f"ref_{ax}"][i] = ref.hand[i, k]
-        cols["ilc_v_b"][i] = v[_B]
-        cols["ilc_v_e"][i] = v[_E]
-        cols["pw_deltoid_us"][i] = commands["pw_deltoid_us"]
-        cols["pw_triceps_us"][i] = commands["pw_triceps_us"]
-        cols["tau_fes_b"][i] = torque[0]
-        cols["tau_fes_e"][i] = -torque[1]
+        # one row in sample_schema order: t, q_ref, q, qd, hand, ref, v, pw, tau
+        self._samples.row(
+            i,
+            np.concatenate(
+                (
+                    (t,),
+                    ref.q[i],
+                    q_meas,
+                    qd,
+                    self.data.xpos[self._hand_id],
+                    ref.hand[i],
+                    (
+                        v[_B],
+                        v[_E],
+                        commands["pw_deltoid_us"],
+                        commands["pw_triceps_us"],
+                        torque[0],
+                        -torque[1],
+                    ),
+                )
+            ),
+        )
 
         mujoco.mj_step(self.model, self.data, nstep=self._nstep)
         mujoco.mj_kinematics(self.model, self.data)
@@ -567,7 +580,7 @@ class Exo3dFesStation(BaseStation):
         self._last_update_cpu_s = time.process_time() - cpu_start
 
     def _end(self, plan: TrialPlan) -> TrialResult:
-        cols = {k: v.copy() for k, v in self._cols.items()}
+        cols = self._samples.columns()
         q_ref = np.stack([cols[f"q_ref_{j}"] for j in JOINT_NAMES], axis=1)
         q = np.stack([cols[f"q_{j}"] for j in JOINT_NAMES], axis=1)
         err = q_ref - q
