@@ -37,7 +37,7 @@ from __future__ import annotations
 
 import abc
 import threading
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field, replace
 from typing import Any, ClassVar
 
@@ -94,21 +94,73 @@ class TrialPlan:
             raise ValueError(f"block must be one of {BLOCKS}, got {self.block!r}")
 
 
-@dataclass(frozen=True)
 class Tick:
     """What happened in one control period.
 
     ``commands`` are what the station applied to the plant (pulse widths, motor
     torques); ``telemetry`` is everything else worth showing live (forces, joint
     errors, positions). Both are named with unit suffixes and declared by the kind.
+
+    A station may pass ``frame``, a function of no arguments that returns the
+    telemetry dict, instead of ``telemetry``: the frame is then built only when
+    someone reads :attr:`telemetry` (a live session publishing it), once, and a
+    batch run that never reads it never builds it.
     """
 
-    t: float  # time since trial start, s
-    phase: str  # "wait" | "move" | "hold"
-    error: float  # current tracking error in the station's ``error_unit``
-    commands: dict[str, float]
-    events: list[SafetyEvent] = field(default_factory=list)
-    telemetry: dict[str, float] = field(default_factory=dict)
+    __slots__ = ("_frame", "_telemetry", "commands", "error", "events", "phase", "t")
+
+    def __init__(
+        self,
+        t: float,
+        phase: str,
+        error: float,
+        commands: dict[str, float],
+        events: list[SafetyEvent] | None = None,
+        telemetry: dict[str, float] | None = None,
+        *,
+        frame: Callable[[], dict[str, float]] | None = None,
+    ) -> None:
+        self.t = t  # time since trial start, s
+        self.phase = phase  # "wait" | "move" | "hold"
+        self.error = error  # current tracking error in the station's ``error_unit``
+        self.commands = commands
+        self.events: list[SafetyEvent] = events if events is not None else []
+        self._telemetry = telemetry if telemetry is not None or frame is not None else {}
+        self._frame = frame
+
+    @property
+    def telemetry(self) -> dict[str, float]:
+        """The telemetry of this period (built on first read when the station gave a frame)."""
+        if self._telemetry is None:
+            assert self._frame is not None
+            self._telemetry = self._frame()
+            self._frame = None
+        return self._telemetry
+
+    @property
+    def telemetry_built(self) -> bool:
+        """True once the telemetry dict exists (given, or built by a read)."""
+        return self._telemetry is not None
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, Tick):
+            return NotImplemented
+        return (self.t, self.phase, self.error, self.commands, self.events, self.telemetry) == (
+            other.t,
+            other.phase,
+            other.error,
+            other.commands,
+            other.events,
+            other.telemetry,
+        )
+
+    __hash__ = None  # type: ignore[assignment]
+
+    def __repr__(self) -> str:
+        return (
+            f"Tick(t={self.t!r}, phase={self.phase!r}, error={self.error!r}, "
+            f"commands={self.commands!r}, events={self.events!r})"
+        )
 
 
 @dataclass(frozen=True)

@@ -542,13 +542,15 @@ class Exo3dFesStation(BaseStation):
         self._i += 1
         err_b = float(ref.q[i, _B] - q_meas[_B])
         err_e = float(ref.q[i, _E] - q_meas[_E])
+        # the filter's dict and list are new on every call: no copies; the telemetry
+        # frame is built when someone reads it
         return Tick(
-            t=t,
-            phase=_PHASES[int(ref.phase[i])],
-            error=float(np.hypot(err_b, err_e)),
-            commands=dict(commands),
-            events=list(events),
-            telemetry={"error_b_rad": err_b, "error_e_rad": err_e},
+            t,
+            _PHASES[int(ref.phase[i])],
+            float(np.hypot(err_b, err_e)),
+            commands,
+            events,
+            frame=lambda: {"error_b_rad": err_b, "error_e_rad": err_e},
         )
 
     def _learn(self, cols: dict[str, FloatArray], err: FloatArray) -> None:

@@ -64,6 +64,7 @@ from sim.plants.planar_arm import (
 from sim.protocol import PlanarFesProtocol
 from sim.runner import run_batch as run_plan
 from sim.safety import SafetyLimits, SafetySupervisor
+from sim.samples import SampleBuffer
 from sim.station import BaseStation, FloatArray, SafetyEvent, Tick, TrialPlan, TrialResult
 
 __all__ = [
@@ -322,7 +323,7 @@ class PlanarFesStation(BaseStation):
         self._line_angle = math.pi / 2 + math.radians(20)
         self._n = self._ref.n
         self.pose_bodies = self._body_ids
-        self._buf = np.zeros((0, len(self.sample_schema)))
+        self._samples = SampleBuffer(self.sample_schema)
         self._trials_learned = 0
         self._last_trial_index = -1
         mujoco.mj_resetDataKeyframe(self.model, self.data, self.model.key("home").id)
@@ -410,12 +411,12 @@ class PlanarFesStation(BaseStation):
         self.data.ctrl[self._act["robot_shoulder"]] = self.data.qpos[0]
         mujoco.mj_forward(self.model, self.data)
         self._place_robot(self.data)
-        self._buf = np.zeros((self._n, len(self.sample_schema)))
+        self._samples.start(self._n)
 
     @property
     def _cols(self) -> dict[str, FloatArray]:
         """The trial's sample columns (views into the row buffer)."""
-        return {name: self._buf[:, j] for j, name in enumerate(self.sample_schema)}
+        return self._samples.views()
 
     def _place_robot(self, data: Any) -> None:
         """Put the robot's links (mocap bodies) where the hand in ``data`` holds them."""
@@ -493,36 +494,33 @@ class PlanarFesStation(BaseStation):
         err_mm = 1000.0 * math.hypot(hand[0] - ref.hand[i, 0], hand[1] - ref.hand[i, 1])
         fatigue = self.patient.triceps.fatigue
         # one row in sample_schema order (a single assignment keeps the tick cheap)
-        self._buf[i] = (
-            t,
-            ref.hand[i, 0],
-            ref.hand[i, 1],
-            hand[0],
-            hand[1],
-            ref.shoulder[i],
-            q_meas[0],
-            ref.elbow[i],
-            elbow,
-            v,
-            pw,
-            tau_fes,
-            -tau_vol,
-            -tau_inv,
-            0.0,
-            fatigue.fitness if fatigue is not None else 1.0,
-            err_mm,
-            TABLE_HEIGHT_M,
+        self._samples.row(
+            i,
+            (
+                t,
+                ref.hand[i, 0],
+                ref.hand[i, 1],
+                hand[0],
+                hand[1],
+                ref.shoulder[i],
+                q_meas[0],
+                ref.elbow[i],
+                elbow,
+                v,
+                pw,
+                tau_fes,
+                -tau_vol,
+                -tau_inv,
+                0.0,
+                fatigue.fitness if fatigue is not None else 1.0,
+                err_mm,
+                TABLE_HEIGHT_M,
+            ),
         )
 
         mujoco.mj_step(self.model, self.data, nstep=self._nstep)
         self._i += 1
-        return Tick(
-            t=t,
-            phase=_PHASES[int(ref.phase[i])],
-            error=err_mm,
-            commands={"pw_triceps_us": pw},
-            events=list(events),
-        )
+        return Tick(t, _PHASES[int(ref.phase[i])], err_mm, {"pw_triceps_us": pw}, events)
 
     def _tick_isometric(self) -> Tick:
         i = self._i
@@ -553,13 +551,11 @@ class PlanarFesStation(BaseStation):
         fatigue = self.patient.triceps.fatigue
         cols["fitness"][i] = fatigue.fitness if fatigue is not None else 1.0
         self._i += 1
-        return Tick(
-            t=t, phase="hold", error=0.0, commands={"pw_triceps_us": pw}, events=list(events)
-        )
+        return Tick(t, "hold", 0.0, {"pw_triceps_us": pw}, events)
 
     def _end(self, plan: TrialPlan) -> TrialResult:
         self._last_trial_index = self._index
-        cols = {k: v.copy() for k, v in self._cols.items()}
+        cols = self._samples.columns()
         if plan.label == "identification":
             return self._end_identification(cols)
         ref = self._ref

@@ -47,6 +47,7 @@ from sim.plants.five_bar import (
 from sim.protocol import PlanarHybridProtocol
 from sim.runner import run_batch as run_plan
 from sim.safety import MotionLimits, SafetyLimits, SafetySupervisor, check_motion
+from sim.samples import SampleBuffer
 from sim.station import BaseStation, FloatArray, Tick, TrialPlan, TrialResult
 
 __all__ = ["KIND", "MovementNoise", "PlanarHybridStation", "plan", "run_batch", "shoulder_position"]
@@ -286,7 +287,7 @@ class PlanarHybridStation(BaseStation):
             self._max_s = self._guided_s + HOLD_S
         self._n_max = math.ceil(self._max_s / CONTROL_PERIOD_S) + 1
         self._n = self._n_max
-        self._cols: dict[str, FloatArray] = {}
+        self._samples = SampleBuffer(self.sample_schema, self._n_max)
         self._done = False
         self._target = self.path.start
         self._delay = max(1, round(SPASTIC_DELAY_S / CONTROL_PERIOD_S))
@@ -318,7 +319,7 @@ class PlanarHybridStation(BaseStation):
         )
         self._noise.reset()
         self._arm_v_hist: list[tuple[float, float]] = [(0.0, 0.0)] * self._delay
-        self._cols = {name: np.zeros(self._n_max) for name in self.sample_schema}
+        self._samples.start(self._n_max)
         self._done = False
         self._target = self.path.start
 
@@ -352,10 +353,11 @@ class PlanarHybridStation(BaseStation):
         rng = self._rng
         th = (float(d.qpos[self._q[0]]), float(d.qpos[self._q[1]]))
         dth = (float(d.qvel[self._v[0]]), float(d.qvel[self._v[1]]))
-        raw = d.sensordata[self._force_adr : self._force_adr + 3]
-        rot = d.site_xmat[self._ft_site]
-        fx = rot[0] * raw[0] + rot[1] * raw[1] + rot[2] * raw[2]
-        fy = rot[3] * raw[0] + rot[4] * raw[1] + rot[5] * raw[2]
+        # plain floats (the same IEEE products as numpy's scalars, without their cost)
+        raw0, raw1, raw2 = d.sensordata[self._force_adr : self._force_adr + 3].tolist()
+        rot0, rot1, rot2, rot3, rot4, rot5 = d.site_xmat[self._ft_site][:6].tolist()
+        fx = rot0 * raw0 + rot1 * raw1 + rot2 * raw2
+        fy = rot3 * raw0 + rot4 * raw1 + rot5 * raw2
         noise = rng.standard_normal(4)
         fx += FORCE_SENSOR_NOISE_N * float(noise[0])
         fy += FORCE_SENSOR_NOISE_N * float(noise[1])
@@ -405,26 +407,29 @@ class PlanarHybridStation(BaseStation):
         if self.with_arm:
             self._drive_arm(out.index, v_t, noise)
 
-        cols = self._cols
         err_cm = 100.0 * abs(out.lateral_m)
-        for name, value in (
-            ("t", t),
-            ("x", x),
-            ("y", y),
-            ("path_x", near_pt[0]),
-            ("path_y", near_pt[1]),
-            ("target_x", self._target[0]),
-            ("target_y", self._target[1]),
-            ("path_error_cm", err_cm),
-            ("progress_m", path.arc_length(out.index)),
-            ("speed_m_s", speed),
-            ("force_t_n", out.force_t_n),
-            ("force_n_n", out.force_n_n),
-            ("force_desired_n", desired),
-            ("tau1_nm", commands["tau1_nm"]),
-            ("tau2_nm", commands["tau2_nm"]),
-        ):
-            cols[name][i] = value
+        target = self._target
+        # one row in sample_schema order
+        self._samples.row(
+            i,
+            (
+                t,
+                x,
+                y,
+                near_pt[0],
+                near_pt[1],
+                target[0],
+                target[1],
+                err_cm,
+                path.arc_length(out.index),
+                speed,
+                out.force_t_n,
+                out.force_n_n,
+                desired,
+                commands["tau1_nm"],
+                commands["tau2_nm"],
+            ),
+        )
 
         mujoco.mj_step(self.model, d, nstep=self._nstep)
         self._i += 1
@@ -432,23 +437,24 @@ class PlanarHybridStation(BaseStation):
             self._done = out.index >= path.points.shape[0] - 3 and (not path.closed or t > 1.0)
         else:
             self._done = t >= self._guided_s + HOLD_S
-        telemetry = dict(
-            force_t_n=out.force_t_n,
-            force_n_n=out.force_n_n,
-            force_desired_n=desired,
-            speed_cm_s=100.0 * speed,
-            x_cm=100.0 * x,
-            y_cm=100.0 * y,
-            target_x_cm=100.0 * float(self._target[0]),
-            target_y_cm=100.0 * float(self._target[1]),
-        )
+        # the filter's dict and list are new on every call: no copies. The telemetry
+        # frame is built only when someone reads it (a live session, not a batch)
         return Tick(
-            t=t,
-            phase="move",
-            error=err_cm,
-            commands=dict(commands),
-            events=list(events),
-            telemetry=telemetry,
+            t,
+            "move",
+            err_cm,
+            commands,
+            events,
+            frame=lambda: {
+                "force_t_n": out.force_t_n,
+                "force_n_n": out.force_n_n,
+                "force_desired_n": desired,
+                "speed_cm_s": 100.0 * speed,
+                "x_cm": 100.0 * x,
+                "y_cm": 100.0 * y,
+                "target_x_cm": 100.0 * float(target[0]),
+                "target_y_cm": 100.0 * float(target[1]),
+            },
         )
 
     def _drive_arm(self, index: int, v_t: float, noise: FloatArray) -> None:
@@ -493,7 +499,7 @@ class PlanarHybridStation(BaseStation):
 
     def _end(self, plan: TrialPlan) -> TrialResult:
         n = self._i
-        cols = {k: v[:n].copy() for k, v in self._cols.items()}
+        cols = self._samples.columns(n)
         err = cols["path_error_cm"]
         rms = float(np.sqrt(np.mean(err**2))) if n else 0.0
         metrics = {
