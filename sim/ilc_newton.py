@@ -86,7 +86,7 @@ def _bidiagonal_band(m: FloatArray, lower: bool) -> FloatArray:
         i, j = t * n + rows, (t + 1) * n + cols
         ab[kd] = 1.0
         ab[kd + i - j, j] = -m
-    return ab
+    return np.asfortranarray(ab)  # LAPACK's order: no copy on every solve
 
 
 def _solve_band(ab: FloatArray, rhs: FloatArray, lower: bool) -> FloatArray:
@@ -109,6 +109,8 @@ class _RecursiveNormOptimal(NormOptimal):
     def __init__(self, *args: object, **kwargs: object) -> None:
         self._bands: dict[int, tuple[FloatArray, ...]] = {}
         super().__init__(*args, **kwargs)  # type: ignore[arg-type]
+        #: D = 0 (the exo's model: the input acts one period later): no feedthrough terms
+        self._feedthrough = bool(np.any(self.model._d))
 
     def _riccati(self, n: int) -> tuple[FloatArray, ...]:
         """(S10) as in :class:`sim.ilc.NormOptimal`, with only the recursion in the loop.
@@ -182,7 +184,9 @@ class _RecursiveNormOptimal(NormOptimal):
         rhs = np.zeros((n, ns, batch))
         rhs[:-1] = psi[1:] @ e[1:]
         xi_next = _solve_band(back, rhs.reshape(n * ns, batch), lower=False).reshape(n, ns, batch)
-        kff = ff @ e + fs @ xi_next
+        kff = fs @ xi_next
+        if self._feedthrough:
+            kff += ff @ e
         # dx(0) = 0, dx(t+1) = acl_t dx(t) + bcl_t kff(t); du(t) = kff(t) - K_t dx(t)
         rhs = np.zeros((n, ns, batch))
         rhs[1:] = bcl[:-1] @ kff[:-1]
@@ -198,9 +202,12 @@ class _RecursiveNormOptimal(NormOptimal):
         rhs = np.zeros((n, mdl.n_states))
         rhs[1:] = (b[:-1] @ u[:-1, :, None])[:, :, 0]
         x = _solve_band(band, rhs.reshape(-1, 1), lower=True).reshape(n, mdl.n_states)
-        c = np.broadcast_to(mdl._c, (n, *mdl._c.shape[1:]))
-        d = np.broadcast_to(mdl._d, (n, *mdl._d.shape[1:]))
-        return np.asarray((c @ x[:, :, None])[:, :, 0] + (d @ u[:, :, None])[:, :, 0])
+        lti_c = mdl._c.shape[0] == 1
+        y = x @ mdl._c[0].T if lti_c else (mdl._c @ x[:, :, None])[:, :, 0]
+        if self._feedthrough:
+            d = np.broadcast_to(mdl._d, (n, *mdl._d.shape[1:]))
+            y = y + (d @ u[:, :, None])[:, :, 0]
+        return np.asarray(y)
 
 
 @dataclass(frozen=True)
