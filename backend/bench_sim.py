@@ -29,6 +29,7 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
+import sys
 import time
 from collections.abc import Callable
 from typing import Any
@@ -120,8 +121,6 @@ def _instrument(kind: str, station: BaseStation, clock: _Clock) -> None:
     sup = station.supervisor
     sup.filter = clock.wrap(sup.filter, "safety")  # type: ignore[method-assign]
     sup.trip = clock.wrap(sup.trip, "safety")  # type: ignore[method-assign]
-    import sys
-
     module = sys.modules[type(station).__module__]
     if hasattr(module, "check_motion"):
         module.check_motion = clock.wrap(module.check_motion, "safety")  # type: ignore[attr-defined]
@@ -306,11 +305,15 @@ def patient_programme_s(
 def run_sim(args: argparse.Namespace) -> int:
     from backend.bench import machine
 
+    sessions = int(getattr(args, "programme_sessions", PROGRAMME_SESSIONS))
+    if sessions < 1:
+        print("rehab bench sim: --programme-sessions must be >= 1", file=sys.stderr)
+        return 2
     metrics: dict[str, Any] = {}
     for kind in BUILT_IN:
         metrics[kind] = overhead(kind)
     for kind in ("planar_fes", "exo3d_fes"):
-        metrics[kind]["patient_programme_s"] = patient_programme_s(kind)
+        metrics[kind]["patient_programme_s"] = patient_programme_s(kind, sessions)
     metrics["patient_programme_s"] = metrics["planar_fes"]["patient_programme_s"]
     print(json.dumps({"benchmark": "sim", "machine": machine(), "metrics": metrics}, indent=2))
     return 0

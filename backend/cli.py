@@ -242,6 +242,12 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--station", default=None, help="with `fidelity`: the station kind")
     b.add_argument("--json", action="store_true", help="JSON on stdout (the only format)")
     b.add_argument("--estop-samples", type=int, default=100)
+    b.add_argument(
+        "--programme-sessions",
+        type=int,
+        default=18,
+        help="with `sim`: sessions of the patient programme (30 trials each)",
+    )
     b.add_argument("--skip-scaled", action="store_true")
     b.set_defaults(func=cmd_bench)
 
