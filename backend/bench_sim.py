@@ -39,15 +39,17 @@ import numpy as np
 
 from sim.patient import ArmAnthropometrics
 from sim.runner import BatchSink, run_batch, run_session
-from sim.station import BaseStation, Tick
+from sim.station import BaseStation, Tick, run_trial
 from sim.stations import BUILT_IN, get_kind, make_station
 
 __all__ = ["PROTOCOLS", "SPLIT", "overhead", "patient_programme_s", "run_sim"]
 
-#: the session each kind is measured on (a short one; defaults otherwise)
+#: the session each kind is measured on (a short one; defaults otherwise). planar_fes
+#: runs without its identification test, whose least-squares fit is no per-tick cost
+#: (``identification_trial_s`` reports it apart)
 PROTOCOLS: dict[str, dict[str, Any]] = {
     "planar_hybrid": {"trials": 4},
-    "planar_fes": {"trials": 4},
+    "planar_fes": {"trials": 4, "identification": "never"},
     "exo3d_fes": {"trials": 4},
 }
 #: the per-tick buckets, in report order ("station" is what is left)
@@ -56,7 +58,10 @@ SPLIT = ("physics", "controller", "safety", "logging", "telemetry", "station")
 _CONTROLLERS: dict[str, tuple[str, ...]] = {
     "planar_hybrid": ("controller.step",),
     "planar_fes": ("pd.__call__", "linearizer.pulse_width"),
-    "exo3d_fes": ("id_deltoid.inverse_recruitment", "id_triceps.inverse_recruitment"),
+    "exo3d_fes": (
+        "id_deltoid.inverse_recruitment_scalar",
+        "id_triceps.inverse_recruitment_scalar",
+    ),
 }
 _PHYSICS = ("mj_step", "mj_forward", "mj_kinematics")
 _SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
@@ -239,7 +244,7 @@ def overhead(kind: str) -> dict[str, Any]:
     # the telemetry bucket holds the frame reads too; report them apart
     split["telemetry"] = max(0.0, split["telemetry"] - isink.frame_s / ticks)
     split["station"] = max(0.0, per_tick - sum(split.values()))
-    return {
+    out: dict[str, Any] = {
         "trial_overhead_vs_mj_step": {
             "value": round(wall / bare, 3),
             "unit": "x",
@@ -264,6 +269,23 @@ def overhead(kind: str) -> dict[str, Any]:
         "timestep_s": float(model.opt.timestep),
         "control_period_s": float(station.control_period_s),
     }
+    if kind == "planar_fes":
+        out["identification_trial_s"] = _identification_trial_s()
+    return out
+
+
+def _identification_trial_s() -> dict[str, Any]:
+    """Wall time of planar_fes's identification trial: 20 s of staircase, then the fit."""
+    station = make_station(
+        "planar_fes",
+        {"trials": 1, "identification": "always", "unassisted_tracking": False},
+        ArmAnthropometrics(),
+        0,
+    )
+    t0 = time.perf_counter()
+    result = run_trial(station, 0)[0]
+    wall = time.perf_counter() - t0
+    return {"value": round(wall, 3), "unit": "s", "sim_s": result.duration_s}
 
 
 def patient_programme_s(

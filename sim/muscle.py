@@ -322,6 +322,19 @@ class HammersteinMuscle:
         pw = self.threshold_us + x * (self.saturation_us - self.threshold_us)
         return np.asarray(np.where(w > 0.0, pw, 0.0), dtype=np.float64)
 
+    def inverse_recruitment_scalar(self, activation: float) -> float:
+        """:meth:`inverse_recruitment` of one activation: the same number, no arrays.
+
+        The same numpy ufuncs (``sin``, ``arcsin``: numpy's own, not ``math``'s) on a
+        scalar, so the result is bit for bit the array version's.
+        """
+        w = float(activation)
+        w = 0.0 if w < 0.0 else (1.0 if w > 1.0 else w)  # NaN stays NaN: 0 us below
+        if not w > 0.0:
+            return 0.0
+        x = 0.5 - float(np.sin(np.arcsin(1.0 - 2.0 * w) / 3.0))
+        return self.threshold_us + x * (self.saturation_us - self.threshold_us)
+
     def _transition(self, h: float) -> tuple[FloatArray, FloatArray]:
         key = round(h, 9)
         cached = self._cache.get(key)

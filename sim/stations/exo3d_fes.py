@@ -478,11 +478,11 @@ class Exo3dFesStation(BaseStation):
 
         tau = self._kp * (v[_BE] - q_meas[_BE]) + self._kd * (ref.qd[i, _BE] - qd[_BE])
         wanted = {
-            "pw_deltoid_us": float(
-                self.id_deltoid.inverse_recruitment(tau[0] / self.id_deltoid.peak_torque_nm)
+            "pw_deltoid_us": self.id_deltoid.inverse_recruitment_scalar(
+                tau[0] / self.id_deltoid.peak_torque_nm
             ),
-            "pw_triceps_us": float(
-                self.id_triceps.inverse_recruitment(-tau[1] / self.id_triceps.peak_torque_nm)
+            "pw_triceps_us": self.id_triceps.inverse_recruitment_scalar(
+                -tau[1] / self.id_triceps.peak_torque_nm
             ),
         }
         if self._label == "unassisted":

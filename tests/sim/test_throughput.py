@@ -183,3 +183,11 @@ def test_banded_newton_solve_equals_the_recursions_on_the_exo_linearization() ->
     lin, e = captured["lin"], captured["e"]
     assert isinstance(e, np.ndarray) and e.shape[1] == len(_BE) and len(JOINT_NAMES) == 5
     _assert_equal_steps(station.newton, lin, e)  # type: ignore[arg-type]
+
+
+def test_scalar_inverse_recruitment_is_the_array_version_bit_for_bit() -> None:
+    muscle = HammersteinMuscle(5.0, threshold_us=40.0, saturation_us=250.0)
+    values = np.concatenate([np.linspace(-0.5, 1.5, 4001), [0.0, -0.0, 1.0, np.nan]])
+    array = muscle.inverse_recruitment(values)
+    scalar = np.array([muscle.inverse_recruitment_scalar(float(v)) for v in values])
+    assert np.array_equal(array, scalar)
