@@ -20,8 +20,10 @@ And ``patient_programme_s``: a virtual patient's 18 sessions of 30 trials (unass
 ones included) through :func:`sim.runner.run_batch`, one process, for ``planar_fes``
 and ``exo3d_fes``.
 
-The timing run and the instrumented run are separate: the ratio and the real-time
-factor never carry the instrumentation's own cost.
+The timing runs and the instrumented run are separate: the ratio and the real-time
+factor never carry the instrumentation's own cost. Both sides of the ratio are the
+fastest of :data:`REPEATS` (fresh, identical stations; the bare replay likewise), so a
+shared machine's load spikes weigh on neither.
 """
 
 from __future__ import annotations
@@ -42,7 +44,7 @@ from sim.runner import BatchSink, run_batch, run_session
 from sim.station import BaseStation, Tick, run_trial
 from sim.stations import BUILT_IN, get_kind, make_station
 
-__all__ = ["PROTOCOLS", "SPLIT", "overhead", "patient_programme_s", "run_sim"]
+__all__ = ["PROTOCOLS", "REPEATS", "SPLIT", "overhead", "patient_programme_s", "run_sim"]
 
 #: the session each kind is measured on (a short one; defaults otherwise). planar_fes
 #: runs without its identification test, whose least-squares fit is no per-tick cost
@@ -65,6 +67,8 @@ _CONTROLLERS: dict[str, tuple[str, ...]] = {
 }
 _PHYSICS = ("mj_step", "mj_forward", "mj_kinematics")
 _SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
+#: timing runs and bare replays per kind; the fastest of each is reported
+REPEATS = 3
 PROGRAMME_SESSIONS = 18
 PROGRAMME_TRIALS = 30
 
@@ -160,12 +164,15 @@ def overhead(kind: str) -> dict[str, Any]:
         station = _build(kind)
         builds.append(time.perf_counter() - t0)
 
-    # 1. the timing run: nothing wrapped
-    station = _build(kind)
-    sink = _TimingSink()
-    t0 = time.perf_counter()
-    run_session(station, sink)
-    wall = time.perf_counter() - t0
+    # 1. the timing runs: nothing wrapped; the fastest of REPEATS (the machine is shared)
+    walls = []
+    for _ in range(REPEATS):
+        station = _build(kind)
+        sink = _TimingSink()
+        t0 = time.perf_counter()
+        run_session(station, sink)
+        walls.append(time.perf_counter() - t0)
+    wall = min(walls)
     sim_s = sum(r.duration_s for r in sink.results)
     ticks = sink.ticks
 
@@ -230,12 +237,16 @@ def overhead(kind: str) -> dict[str, Any]:
 
     # 3. the bare steps: the same model, the same states, the same nstep
     scratch = mujoco.MjData(model)
-    bare = 0.0
-    for state, nstep in states:
-        mujoco.mj_setState(model, scratch, state, _SPEC)
-        t0 = time.perf_counter()
-        mujoco.mj_step(model, scratch, nstep=nstep)
-        bare += time.perf_counter() - t0
+    bares = []
+    for _ in range(REPEATS):
+        bare = 0.0
+        for state, nstep in states:
+            mujoco.mj_setState(model, scratch, state, _SPEC)
+            t0 = time.perf_counter()
+            mujoco.mj_step(model, scratch, nstep=nstep)
+            bare += time.perf_counter() - t0
+        bares.append(bare)
+    bare = min(bares)
 
     # what the timing run's ticks cost, without the trials' begin and scoring
     tick_wall = max(0.0, wall - begin_end[0] * (wall / instrumented_wall))
@@ -251,7 +262,11 @@ def overhead(kind: str) -> dict[str, Any]:
             "target": 1.5,
             "limit": 2.0,
         },
-        "realtime_factor": {"value": round(sim_s / wall, 1), "unit": "x"},
+        "realtime_factor": {
+            "value": round(sim_s / wall, 1),
+            "unit": "x",
+            "runs_s": [round(w, 4) for w in walls],
+        },
         "build_s": {
             "value": round(statistics.median(builds), 4),
             "unit": "s",
