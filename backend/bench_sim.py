@@ -120,7 +120,9 @@ def _instrument(kind: str, station: BaseStation, clock: _Clock) -> None:
         owner: Any = station
         parent: Any = station
         for part in owner_name.split("."):
-            parent, owner = owner, getattr(owner, part)
+            parent, owner = owner, getattr(owner, part, None)
+        if owner is None or not hasattr(owner, method):
+            continue  # a station without that part (a plugin, an older version)
         if method == "__call__":
             setattr(
                 parent, owner_name.split(".")[-1], _Callable(owner, clock.wrap(owner, "controller"))
