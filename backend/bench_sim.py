@@ -23,7 +23,8 @@ and ``exo3d_fes``.
 The timing runs and the instrumented run are separate: the ratio and the real-time
 factor never carry the instrumentation's own cost. Both sides of the ratio are the
 fastest of :data:`REPEATS` (fresh, identical stations; the bare replay likewise), so a
-shared machine's load spikes weigh on neither.
+shared machine's load spikes weigh on neither; ``cpu`` beside the ratio is the same ratio
+in this process's CPU time.
 """
 
 from __future__ import annotations
@@ -68,7 +69,7 @@ _CONTROLLERS: dict[str, tuple[str, ...]] = {
 _PHYSICS = ("mj_step", "mj_forward", "mj_kinematics")
 _SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
 #: timing runs and bare replays per kind; the fastest of each is reported
-REPEATS = 3
+REPEATS = 5
 PROGRAMME_SESSIONS = 18
 PROGRAMME_TRIALS = 30
 
@@ -167,14 +168,15 @@ def overhead(kind: str) -> dict[str, Any]:
         builds.append(time.perf_counter() - t0)
 
     # 1. the timing runs: nothing wrapped; the fastest of REPEATS (the machine is shared)
-    walls = []
+    walls, cpus = [], []
     for _ in range(REPEATS):
         station = _build(kind)
         sink = _TimingSink()
-        t0 = time.perf_counter()
+        c0, t0 = time.process_time(), time.perf_counter()
         run_session(station, sink)
         walls.append(time.perf_counter() - t0)
-    wall = min(walls)
+        cpus.append(time.process_time() - c0)
+    wall, cpu = min(walls), min(cpus)
     sim_s = sum(r.duration_s for r in sink.results)
     ticks = sink.ticks
 
@@ -239,16 +241,18 @@ def overhead(kind: str) -> dict[str, Any]:
 
     # 3. the bare steps: the same model, the same states, the same nstep
     scratch = mujoco.MjData(model)
-    bares = []
+    bares, bare_cpus = [], []
     for _ in range(REPEATS):
-        bare = 0.0
+        bare = bare_cpu = 0.0
         for state, nstep in states:
             mujoco.mj_setState(model, scratch, state, _SPEC)
-            t0 = time.perf_counter()
+            c0, t0 = time.process_time(), time.perf_counter()
             mujoco.mj_step(model, scratch, nstep=nstep)
             bare += time.perf_counter() - t0
+            bare_cpu += time.process_time() - c0
         bares.append(bare)
-    bare = min(bares)
+        bare_cpus.append(bare_cpu)
+    bare, bare_cpu = min(bares), min(bare_cpus)
 
     # what the timing run's ticks cost, without the trials' begin and scoring
     tick_wall = max(0.0, wall - begin_end[0] * (wall / instrumented_wall))
@@ -261,6 +265,9 @@ def overhead(kind: str) -> dict[str, Any]:
         "trial_overhead_vs_mj_step": {
             "value": round(wall / bare, 3),
             "unit": "x",
+            # the same ratio in CPU time of this process: what the code costs when the
+            # shared machine's other jobs preempt it (wall time counts their share)
+            "cpu": round(cpu / bare_cpu, 3),
             "target": 1.5,
             "limit": 2.0,
         },
