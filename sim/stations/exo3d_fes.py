@@ -476,13 +476,22 @@ class Exo3dFesStation(BaseStation):
         q_meas = self.patient.measure(q_true)
         v = self._v[i]
 
-        tau = self._kp * (v[_BE] - q_meas[_BE]) + self._kd * (ref.qd[i, _BE] - qd[_BE])
+        # PD on b and e in plain floats: the same IEEE operations, element by element, as
+        # numpy's on two-element arrays, without their cost
+        (kp_b, kp_e), (kd_b, kd_e) = self._kp.tolist(), self._kd.tolist()
+        qd_ref = ref.qd[i]
+        tau_b = kp_b * (float(v[_B]) - float(q_meas[_B])) + kd_b * (
+            float(qd_ref[_B]) - float(qd[_B])
+        )
+        tau_e = kp_e * (float(v[_E]) - float(q_meas[_E])) + kd_e * (
+            float(qd_ref[_E]) - float(qd[_E])
+        )
         wanted = {
             "pw_deltoid_us": self.id_deltoid.inverse_recruitment_scalar(
-                tau[0] / self.id_deltoid.peak_torque_nm
+                tau_b / self.id_deltoid.peak_torque_nm
             ),
             "pw_triceps_us": self.id_triceps.inverse_recruitment_scalar(
-                -tau[1] / self.id_triceps.peak_torque_nm
+                -tau_e / self.id_triceps.peak_torque_nm
             ),
         }
         if self._label == "unassisted":
