@@ -386,9 +386,12 @@ def build_parser() -> argparse.ArgumentParser:
         "suite",
         nargs="?",
         default="platform",
-        choices=["platform", "fidelity", "faults", "population"],
+        choices=["platform", "fidelity", "faults", "population", "sim", "api"],
         help="platform: speed and e-stop latency; fidelity: a station vs its paper; "
-        "faults: how fast a session stops itself when its server, worker or bus goes",
+        "faults: how fast a session stops itself when its server, worker or bus goes; "
+        "population: every station on N virtual patients, events by kind; "
+        "sim: what a simulated trial costs beside MuJoCo's own stepping; "
+        "api: authenticated read throughput and latency against a bare endpoint",
     )
     b.add_argument("--station", default=None, help="with `fidelity`: the station kind")
     b.add_argument(
@@ -396,6 +399,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     b.add_argument("--json", action="store_true", help="one JSON document (default: aligned lines)")
     b.add_argument("--estop-samples", type=int, default=100)
+    b.add_argument(
+        "--programme-sessions",
+        type=int,
+        default=18,
+        help="with `sim`: sessions of the patient programme (30 trials each)",
+    )
     b.add_argument("--skip-scaled", action="store_true")
     b.add_argument(
         "--skip-capacity",

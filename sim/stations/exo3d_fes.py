@@ -75,6 +75,7 @@ from sim.population import MuscleTruth, from_record
 from sim.protocol import Exo3dFesProtocol
 from sim.runner import run_batch as run_plan
 from sim.safety import SafetyEvent, SafetyLimits, SafetySupervisor
+from sim.samples import SampleBuffer
 from sim.station import (
     BaseStation,
     BodyPose,
@@ -406,7 +407,8 @@ class Exo3dFesStation(BaseStation):
         self._applied_pw = {"pw_deltoid_us": 0.0, "pw_triceps_us": 0.0}
         self._drive = np.zeros((self._n, 5))
         self.pose_bodies = self._body_ids
-        self._cols: dict[str, FloatArray] = {}
+        self._samples = SampleBuffer(self.sample_schema)
+        self._hand_id = self.model.body("hand").id
         self._last_score: float | None = None
         self._last_update_s = 0.0
         self._last_update_cpu_s = 0.0
@@ -619,7 +621,12 @@ class Exo3dFesStation(BaseStation):
         self._drive = np.array(
             [self.patient.drive(ref.q[i], ref.qd[i], self._gravity_ref[i]) for i in range(self._n)]
         )
-        self._cols = {name: np.zeros(self._n) for name in self.sample_schema}
+        self._samples.start(self._n)
+
+    @property
+    def _cols(self) -> dict[str, FloatArray]:
+        """The trial's sample columns (views into the preallocated rows)."""
+        return self._samples.views()
 
     @property
     def trial_duration_s(self) -> float:
@@ -634,13 +641,22 @@ class Exo3dFesStation(BaseStation):
         q_meas = self.patient.measure(q_true)
         v = self._v[i]
 
-        tau = self._kp * (v[_BE] - q_meas[_BE]) + self._kd * (ref.qd[i, _BE] - qd[_BE])
+        # PD on b and e in plain floats: the same IEEE operations, element by element, as
+        # numpy's on two-element arrays, without their cost
+        (kp_b, kp_e), (kd_b, kd_e) = self._kp.tolist(), self._kd.tolist()
+        qd_ref = ref.qd[i]
+        tau_b = kp_b * (float(v[_B]) - float(q_meas[_B])) + kd_b * (
+            float(qd_ref[_B]) - float(qd[_B])
+        )
+        tau_e = kp_e * (float(v[_E]) - float(q_meas[_E])) + kd_e * (
+            float(qd_ref[_E]) - float(qd[_E])
+        )
         wanted = {
-            "pw_deltoid_us": float(
-                self.id_deltoid.inverse_recruitment(tau[0] / self.id_deltoid.peak_torque_nm)
+            "pw_deltoid_us": self.id_deltoid.inverse_recruitment_scalar(
+                tau_b / self.id_deltoid.peak_torque_nm
             ),
-            "pw_triceps_us": float(
-                self.id_triceps.inverse_recruitment(-tau[1] / self.id_triceps.peak_torque_nm)
+            "pw_triceps_us": self.id_triceps.inverse_recruitment_scalar(
+                -tau_e / self.id_triceps.peak_torque_nm
             ),
         }
         if self._label == "unassisted":
@@ -672,35 +688,43 @@ class Exo3dFesStation(BaseStation):
         self.data.qfrc_applied[self._didx[_E]] = -self.reflex["e"].step(-qd[_E], CONTROL_PERIOD_S)
         self.data.ctrl[self._vol_ids] = self._drive[i]
 
-        cols = self._cols
-        cols["t"][i] = t
-        for k, j in enumerate(JOINT_NAMES):
-            cols[f"q_ref_{j}"][i] = ref.q[i, k]
-            cols[f"q_{j}"][i] = q_meas[k]
-            cols[f"qd_{j}"][i] = qd[k]
-        hand = self.data.body("hand").xpos
-        for k, ax in enumerate("xyz"):
-            cols[f"hand_{ax}"][i] = hand[k]
-            cols[f"ref_{ax}"][i] = ref.hand[i, k]
-        cols["ilc_v_b"][i] = v[_B]
-        cols["ilc_v_e"][i] = v[_E]
-        cols["pw_deltoid_us"][i] = commands["pw_deltoid_us"]
-        cols["pw_triceps_us"][i] = commands["pw_triceps_us"]
-        cols["tau_fes_b"][i] = torque[0]
-        cols["tau_fes_e"][i] = -torque[1]
+        # one row in sample_schema order: t, q_ref, q, qd, hand, ref, v, pw, tau
+        self._samples.row(
+            i,
+            np.concatenate(
+                (
+                    (t,),
+                    ref.q[i],
+                    q_meas,
+                    qd,
+                    self.data.xpos[self._hand_id],
+                    ref.hand[i],
+                    (
+                        v[_B],
+                        v[_E],
+                        commands["pw_deltoid_us"],
+                        commands["pw_triceps_us"],
+                        torque[0],
+                        -torque[1],
+                    ),
+                )
+            ),
+        )
 
         mujoco.mj_step(self.model, self.data, nstep=self._nstep)
         mujoco.mj_kinematics(self.model, self.data)
         self._i += 1
         err_b = float(ref.q[i, _B] - q_meas[_B])
         err_e = float(ref.q[i, _E] - q_meas[_E])
+        # the filter's dict and list are new on every call: no copies; the telemetry
+        # frame is built when someone reads it
         return Tick(
-            t=t,
-            phase=_PHASES[int(ref.phase[i])],
-            error=float(np.hypot(err_b, err_e)),
-            commands=dict(commands),
-            events=[*self._take_events(), *events],
-            telemetry={"error_b_rad": err_b, "error_e_rad": err_e},
+            t,
+            _PHASES[int(ref.phase[i])],
+            float(np.hypot(err_b, err_e)),
+            commands,
+            [*self._take_events(), *events],
+            frame=lambda: {"error_b_rad": err_b, "error_e_rad": err_e},
         )
 
     def _learn(self, cols: dict[str, FloatArray], err: FloatArray) -> None:
@@ -732,7 +756,7 @@ class Exo3dFesStation(BaseStation):
         self._last_update_cpu_s = time.process_time() - cpu_start
 
     def _end(self, plan: TrialPlan) -> TrialResult:
-        cols = {k: v.copy() for k, v in self._cols.items()}
+        cols = self._samples.columns()
         q_ref = np.stack([cols[f"q_ref_{j}"] for j in JOINT_NAMES], axis=1)
         q = np.stack([cols[f"q_{j}"] for j in JOINT_NAMES], axis=1)
         err = q_ref - q
