@@ -65,8 +65,9 @@ def save_recovery(
 def station_context(
     *, db: Session, patient_id: int, kind: str, now: datetime | None = None
 ) -> dict[str, Any]:
-    """What a station may use about the patient: recovery, and per stimulated muscle the latest
-    model with its age (``muscle_models``; ``muscle_model`` is the kind's first muscle's)."""
+    """What a station may use about the patient: recovery, per stimulated muscle the latest
+    model with its age (``muscle_models``; ``muscle_model`` is the kind's first muscle's),
+    and for a simulated patient its virtual patient (``virtual_patient``)."""
     context: dict[str, Any] = {}
     models: dict[str, dict[str, Any]] = {}
     for muscle in get_kind(kind).muscles:
@@ -94,4 +95,12 @@ def station_context(
     )
     if rec is not None:
         context["recovery"] = dict(rec.state)
+    # a simulated patient's own virtual patient (preset, seed, overrides): the plant
+    from backend.patients import service as patients_service
+    from backend.patients.models import Patient
+
+    patient = db.get(Patient, patient_id)
+    record = patients_service.virtual_patient(patient) if patient is not None else None
+    if record is not None:
+        context["virtual_patient"] = record
     return context

@@ -112,3 +112,34 @@ def test_the_demo_draws_patients_who_recover_well_slowly_and_not_at_all() -> Non
         assert drawn.prognosis == p.prognosis
     by_prognosis = {p.prognosis: p.draw().recoverable for p in demo.PATIENTS}
     assert by_prognosis["good"] > by_prognosis["slow"] > by_prognosis["poor"] == 0.0
+
+
+def test_a_session_of_a_simulated_patient_runs_on_its_virtual_patient(
+    app_client: TestClient, clinic: Clinic
+) -> None:
+    """The worker's station context carries the record's virtual patient (the plant), and
+    a station built from it identifies its own model (identification error reported)."""
+    from backend.db import get_sessionmaker
+    from backend.identification.service import station_context
+    from sim.kinds import get_kind
+    from sim.patient import ArmAnthropometrics
+
+    t = clinic.a.therapist
+    body = {
+        "code": "SIM-2",
+        "affected_side": "left",
+        "population_preset": "unimpaired",
+        "population_seed": 4,
+    }
+    sim_patient = app_client.post("/api/patients", json=body, headers=t).json()
+    real = app_client.post(
+        "/api/patients", json={"code": "REAL-2", "affected_side": "left"}, headers=t
+    ).json()
+    with get_sessionmaker()() as db:
+        ctx = station_context(db=db, patient_id=sim_patient["id"], kind="exo3d_fes")
+        assert ctx["virtual_patient"] == {"preset": "unimpaired", "seed": 4, "overrides": {}}
+        plain = station_context(db=db, patient_id=real["id"], kind="exo3d_fes")
+        assert "virtual_patient" not in plain
+    station = get_kind("exo3d_fes").build({"trials": 1}, ArmAnthropometrics(), context=ctx)
+    assert station.virtual_patient is not None
+    assert station.virtual_patient == from_record(ctx["virtual_patient"])
