@@ -161,7 +161,12 @@ def list_users(
 ) -> UserList:
     """Every account (admins only), optionally of one site."""
     rows, count = service.list_users(db=db, site_id=site_id, limit=limit, offset=offset)
-    return UserList(data=[_read(db, u) for u in rows], count=count)
+    grants = service.granted_site_ids_of(db=db, user_ids=[u.id for u in rows])
+    data = [
+        UserAdminRead(**UserRead.model_validate(u).model_dump(), granted_site_ids=grants[u.id])
+        for u in rows
+    ]
+    return UserList(data=data, count=count)
 
 
 @users_router.post(

@@ -142,6 +142,20 @@ def granted_site_ids(*, db: Session, user_id: int) -> list[int]:
     )
 
 
+def granted_site_ids_of(*, db: Session, user_ids: list[int]) -> dict[int, list[int]]:
+    """The granted sites of many users in one query (a list of users: no query per row)."""
+    out: dict[int, list[int]] = {uid: [] for uid in user_ids}
+    if user_ids:
+        rows = db.execute(
+            select(SiteGrant.user_id, SiteGrant.site_id)
+            .where(SiteGrant.user_id.in_(user_ids))
+            .order_by(SiteGrant.user_id, SiteGrant.site_id)
+        )
+        for uid, site_id in rows:
+            out[uid].append(site_id)
+    return out
+
+
 def list_users(
     *, db: Session, site_id: int | None, limit: int, offset: int
 ) -> tuple[list[User], int]:

@@ -4,19 +4,51 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import Depends, Path
+import anyio
+import anyio.to_thread
+from fastapi import Depends, Path, Request
+from sqlalchemy import select
+from sqlalchemy.orm import Session
 
-from backend.deps import AccessDep, SessionDep, authorize, session_site_id
+from backend.db import get_sessionmaker
+from backend.deps import (
+    Access,
+    AccessDep,
+    BearerDep,
+    CookieDep,
+    SessionDep,
+    authorize,
+    check_csrf,
+    get_access,
+    lookup_login,
+    request_token,
+)
+from backend.errors import NotAuthenticated, NotFound
+from backend.patients.models import Patient
 from backend.sessions import estop, lifecycle, service
 from backend.sessions.models import RehabSession
+from backend.sessions.schemas import SessionRead
+
+SessionIdPath = Annotated[int, Path(ge=1, le=2**31 - 1)]
 
 
-def valid_session(
-    session_id: Annotated[int, Path(ge=1, le=2**31 - 1)], db: SessionDep, access: AccessDep
-) -> RehabSession:
-    """A session the user may read: sessions follow their patient's site (404 otherwise)."""
-    row = service.get_or_raise(db=db, session_id=session_id)
-    site_id = session_site_id(db=db, session_id=row.id)
+def session_with_site(*, db: Session, session_id: int) -> tuple[RehabSession, int | None]:
+    """The session and its patient's site (sessions follow it), in one query; 404 if none."""
+    found = db.execute(
+        select(RehabSession, Patient.site_id)
+        .join(Patient, Patient.id == RehabSession.patient_id)
+        .where(RehabSession.id == session_id)
+    ).first()
+    if found is None:
+        raise NotFound(f"session {session_id} not found")
+    return found[0], found[1]
+
+
+def readable_session(
+    *, db: Session, access: Access, session_id: int
+) -> tuple[RehabSession, SessionRead | None]:
+    """A session the user may read (404 otherwise), and its read when it is live."""
+    row, site_id = session_with_site(db=db, session_id=session_id)
     authorize(
         db=db,
         access=access,
@@ -27,8 +59,52 @@ def valid_session(
     )
     # every read of a live session keeps the way to it warm for its next e-stop
     live = row.status in lifecycle.ACTIVE_STATUSES
-    estop.remember(row, site_id, service.session_read(row) if live else None)
-    return row
+    read = service.session_read(row) if live else None
+    estop.remember(row, site_id, read)
+    return row, read
+
+
+def valid_session(session_id: SessionIdPath, db: SessionDep, access: AccessDep) -> RehabSession:
+    """A session the user may read: sessions follow their patient's site (404 otherwise)."""
+    return readable_session(db=db, access=access, session_id=session_id)[0]
 
 
 SessionRowDep = Annotated[RehabSession, Depends(valid_session)]
+
+
+#: threads reading session states at once: fewer than the pool's connections (10), so a
+#: burst of polls neither opens and closes overflow connections nor crowds the GIL
+STATE_READERS = 8
+_state_readers: anyio.CapacityLimiter | None = None
+
+
+async def session_state(
+    session_id: SessionIdPath, request: Request, bearer: BearerDep, cookie: CookieDep
+) -> SessionRead:
+    """``GET /sessions/{id}`` in one thread and one database session: the login (cached),
+    the access decision and the session with its site in one query. The dashboards poll
+    it; the chain of ordinary dependencies would hop threads once per dependency."""
+    global _state_readers
+    token, via_cookie = request_token(request, bearer, cookie)
+    if _state_readers is None:
+        _state_readers = anyio.CapacityLimiter(STATE_READERS)
+    return await anyio.to_thread.run_sync(
+        _session_state, session_id, request, token, via_cookie, limiter=_state_readers
+    )
+
+
+def _session_state(session_id: int, request: Request, token: str, via_cookie: bool) -> SessionRead:
+    with get_sessionmaker()() as db:
+        # reads only: no transaction, so no ROLLBACK round trip when the connection goes
+        # back to the pool (and the driver keeps its prepared statements)
+        db.connection(execution_options={"isolation_level": "AUTOCOMMIT"})
+        login = lookup_login(db, token)
+        if login is None:
+            raise NotAuthenticated("token invalid, expired or revoked")
+        check_csrf(request, login, via_cookie)
+        access = get_access(db.merge(login.user, load=False), db)
+        row, read = readable_session(db=db, access=access, session_id=session_id)
+        return read if read is not None else service.session_read(row)
+
+
+SessionStateDep = Annotated[SessionRead, Depends(session_state)]

@@ -31,9 +31,18 @@ from backend.deps import (
     session_site_id,
 )
 from backend.errors import NotAuthenticated, NotPermitted
+from backend.http_cache import (
+    IMMUTABLE,
+    NO_STORE,
+    NOT_MODIFIED,
+    cached,
+    none_match,
+    not_modified,
+    strong_etag,
+)
 from backend.patients.deps import PatientDep, patient_for
-from backend.sessions import estop, live, service
-from backend.sessions.deps import SessionRowDep
+from backend.sessions import estop, lifecycle, live, service
+from backend.sessions.deps import SessionRowDep, SessionStateDep
 from backend.sessions.schemas import (
     ControlAck,
     ControlRequest,
@@ -55,6 +64,9 @@ from backend.sessions.schemas import (
 from sim.kinds import kinds
 
 router = APIRouter(tags=["sessions"])
+
+#: over for good: no trial is added any more (``interrupted`` can resume)
+FINAL_NO_RESUME = tuple(s for s in lifecycle.FINAL_STATUSES if s != "interrupted")
 
 
 @router.get("/protocols", response_model=ProtocolCatalog, responses=LOGGED_IN)
@@ -92,9 +104,12 @@ def create_session(
 
 
 @router.get("/sessions/{session_id}", response_model=SessionRead, responses=ONE_OBJECT)
-def get_session(row: SessionRowDep) -> SessionRead:
-    """Status, progress and the viewer address of one session."""
-    return service.session_read(row)
+async def get_session(read: SessionStateDep) -> Response:
+    """Status, progress and the viewer address of one session (never cached: `no-store`)."""
+    # serialised once, here: the model was built from the row a moment ago
+    return Response(
+        read.model_dump_json(), media_type="application/json", headers={"Cache-Control": NO_STORE}
+    )
 
 
 @router.get("/patients/{patient_id}/sessions", response_model=SessionList, responses=ONE_OBJECT)
@@ -115,27 +130,51 @@ def list_unassisted_tracking(patient: PatientDep, db: SessionDep) -> UnassistedL
     return UnassistedList(data=rows, count=len(rows))
 
 
-@router.get("/sessions/{session_id}/trials", response_model=TrialList, responses=ONE_OBJECT)
-def list_trials(row: SessionRowDep, db: SessionDep) -> TrialList:
-    """The session's finished trials, in order."""
+@router.get(
+    "/sessions/{session_id}/trials",
+    response_model=TrialList,
+    responses={**ONE_OBJECT, **NOT_MODIFIED},
+)
+def list_trials(row: SessionRowDep, db: SessionDep, request: Request) -> Response:
+    """The session's finished trials, in order.
+
+    Once the session is over (completed, stopped, failed) the list never changes: it
+    carries a strong `ETag` and `Cache-Control: private, max-age=86400`, and
+    `If-None-Match` with that tag answers 304. While the session may still add trials
+    (interrupted ones included: they can resume), `no-store`.
+    """
     rows = service.trials(db=db, session_id=row.id)
-    return TrialList(data=[TrialRead.model_validate(t) for t in rows], count=len(rows))
+    body = TrialList(data=[TrialRead.model_validate(t) for t in rows], count=len(rows))
+    data = body.model_dump_json().encode()
+    if row.status not in FINAL_NO_RESUME:
+        return Response(data, media_type="application/json", headers={"Cache-Control": NO_STORE})
+    return cached(request, strong_etag(data), data, "application/json")
 
 
 @router.get(
     "/sessions/{session_id}/trials/{index}/samples",
     response_model=TrialSamples,
-    responses=ONE_OBJECT,
+    responses={**ONE_OBJECT, **NOT_MODIFIED},
 )
 def get_trial_samples(
     row: SessionRowDep,
     db: SessionDep,
+    request: Request,
     index: Annotated[int, Path(ge=0, le=2**31 - 1)],
     max_points: Annotated[int, Query(ge=10, le=100_000)] = 2000,
-) -> TrialSamples:
-    """One trial's per-sample time series (columns and units in ``schema``)."""
+) -> Response:
+    """One trial's per-sample time series (columns and units in ``schema``).
+
+    A stored trial never changes: the answer carries a strong `ETag` (from the trial,
+    its stored samples and `max_points`) and `Cache-Control: private, max-age=86400`;
+    `If-None-Match` with that tag answers 304 without decoding the samples.
+    """
     trial = service.get_trial_or_raise(db=db, session_id=row.id, index=index)
-    return service.trial_samples(trial=trial, max_points=max_points)
+    etag = strong_etag("samples", trial.id, trial.index, max_points, trial.samples)
+    if none_match(request, etag):
+        return not_modified(etag, IMMUTABLE)
+    body = service.trial_samples(trial=trial, max_points=max_points)
+    return cached(request, etag, body.model_dump_json(by_alias=True).encode(), "application/json")
 
 
 @router.get("/sessions/{session_id}/events", response_model=EventList, responses=ONE_OBJECT)
