@@ -1,0 +1,751 @@
+"""Cohort fidelity: each published figure by the paper's own definition, on N virtual patients.
+
+``run_cohort(station, n)`` draws ``n`` virtual patients of the figure's population
+preset (:mod:`sim.population`, default ``"unimpaired"``: no voluntary help, no
+spasticity, resting tone), runs each patient's trials in a process pool (one BLAS
+thread a worker), and returns, for every published figure the station's bench
+computes:
+
+- ``definition``: the samples counted and the window, the trials counted and, where
+  the paper speaks of convergence, the rule (``CONVERGENCE``);
+- the cohort's ``value`` (mean), ``sd``, ``ci_low`` / ``ci_high`` (95 %, t) over the
+  patients, for the movement-only window and the whole trial (``whole_trial``);
+- ``paper`` (and ``paper_sd``, ``paper_n``), the ``test`` fixed in :data:`TEST_PLAN`
+  before the run, its result and a ``verdict``, ``"agree"`` or ``"disagree"``.
+
+The tests (alpha = 5 %):
+
+- the paper gives mean, sd and n: Welch's t test on the summary statistics
+  (``scipy.stats.ttest_ind_from_stats(equal_var=False)``), with the difference
+  (ours minus the paper's) and its 95 % Welch-Satterthwaite confidence interval;
+- the paper's n is trials of one subject (paper 001): the same test on the trials
+  of one virtual subject, patient 0 (the verdict); the share of the cohort's
+  patients whose own trials agree is reported beside it;
+- the paper gives one value: that value inside our 95 % CI of the cohort mean;
+- the paper gives a share ("all four subjects"): that share inside the exact
+  (Clopper-Pearson) 95 % CI of ours.
+
+Figures with no published number (a sweep shown only as curves) carry
+``verdict: "no published value"``.
+"""
+
+from __future__ import annotations
+
+import math
+import multiprocessing
+import os
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from typing import Any
+
+import numpy as np
+from scipy import stats
+
+__all__ = [
+    "ALPHA",
+    "CONVERGENCE",
+    "TEST_PLAN",
+    "convergence_trial",
+    "run_cohort",
+    "share_test",
+    "value_in_ci",
+    "welch",
+]
+
+ALPHA = 0.05
+#: convergence, where a paper claims it and does not define it
+CONVERGENCE = (
+    "the first trial n from which every trial's RMS is within 10 % of the final (last) trial's RMS"
+)
+#: Fixed before any run: the population preset, the default cohort size and the test.
+TEST_PLAN: dict[str, dict[str, Any]] = {
+    station: {"preset": "unimpaired", "n": 30, "alpha": ALPHA}
+    for station in ("planar_hybrid", "planar_fes", "exo3d_fes")
+}
+
+
+# --------------------------------------------------------------------------- statistics
+
+
+def ci95(values: Sequence[float]) -> dict[str, float]:
+    """Mean, sd and the 95 % t confidence interval of the mean."""
+    x = np.asarray(values, dtype=np.float64)
+    n = int(x.shape[0])
+    mean = float(np.mean(x))
+    sd = float(np.std(x, ddof=1)) if n > 1 else 0.0
+    half = float(stats.t.ppf(0.975, n - 1) * sd / math.sqrt(n)) if n > 1 else 0.0
+    return {"value": mean, "sd": sd, "ci_low": mean - half, "ci_high": mean + half, "n": n}
+
+
+def welch(
+    mean: float, sd: float, n: float, paper_mean: float, paper_sd: float, paper_n: float
+) -> dict[str, Any]:
+    """Welch's test on summary statistics; difference (ours - paper's) and its 95 % CI."""
+    res = stats.ttest_ind_from_stats(mean, sd, n, paper_mean, paper_sd, paper_n, equal_var=False)
+    v1, v2 = sd**2 / n, paper_sd**2 / paper_n
+    se = math.sqrt(v1 + v2)
+    df = (v1 + v2) ** 2 / (v1**2 / (n - 1) + v2**2 / (paper_n - 1)) if se > 0 else 1.0
+    half = float(stats.t.ppf(0.975, df)) * se
+    diff = mean - paper_mean
+    p = float(res.pvalue)
+    return {
+        "test": "welch",
+        "t": float(res.statistic),
+        "df": float(df),
+        "p": p,
+        "difference": diff,
+        "difference_ci_low": diff - half,
+        "difference_ci_high": diff + half,
+        "verdict": "agree" if p >= ALPHA else "disagree",
+    }
+
+
+def value_in_ci(values: Sequence[float], paper: float) -> dict[str, Any]:
+    """The paper's single value inside our 95 % CI of the mean."""
+    c = ci95(values)
+    inside = c["ci_low"] <= paper <= c["ci_high"]
+    return {
+        "test": "paper value inside our 95 % CI",
+        "difference": c["value"] - paper,
+        "verdict": "agree" if inside else "disagree",
+    }
+
+
+def share_test(flags: Sequence[bool], paper_share: float) -> dict[str, Any]:
+    """The paper's share inside the exact (Clopper-Pearson) 95 % CI of our share."""
+    k, n = int(sum(bool(f) for f in flags)), len(flags)
+    ci = stats.binomtest(k, n).proportion_ci(confidence_level=0.95, method="exact")
+    inside = float(ci.low) <= paper_share <= float(ci.high)
+    return {
+        "test": "paper share inside our exact 95 % CI",
+        "value": k / n,
+        "ci_low": float(ci.low),
+        "ci_high": float(ci.high),
+        "n": n,
+        "verdict": "agree" if inside else "disagree",
+    }
+
+
+def convergence_trial(rms: Sequence[float], tolerance: float = 0.10) -> int:
+    """1-based first trial from which every RMS is within ``tolerance`` of the last one."""
+    final = float(rms[-1])
+    n = len(rms)
+    for i in range(n - 1, -1, -1):
+        if abs(float(rms[i]) - final) > tolerance * final:
+            return i + 2
+    return 1
+
+
+def _rms(x: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(x**2))) if x.size else 0.0
+
+
+# --------------------------------------------------------------------------- workers
+
+
+def _one_blas_thread() -> None:
+    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ[var] = "1"
+
+
+def _planar_fes_patient(job: tuple[int, str, int]) -> dict[str, Any]:
+    from sim.population import draw
+    from sim.protocol import PlanarFesProtocol
+    from sim.station import run_trial
+    from sim.stations.planar_fes import WAIT_S, PlanarFesStation
+
+    k, preset, trials = job
+    patient = draw(preset, k)
+
+    def station(**fields: Any) -> PlanarFesStation:
+        context: dict[str, Any] = {"virtual_patient": patient.record()}
+        model = fields.pop("muscle_model", None)
+        if model is not None:
+            context["muscle_model"] = model
+        protocol = PlanarFesProtocol(
+            impairment=0.0,
+            participation=0.0,
+            assist_as_needed=False,
+            unassisted_tracking=False,
+            rest_s=30.0,
+            seed=k,
+            **fields,
+        )
+        return PlanarFesStation(protocol, patient.arm(), context=context)
+
+    ident = station(trials=1, identification="always")
+    run_trial(ident, 0)
+    model = ident.identified_model
+    stored = {"params": model["params"], "age_days": 0.0} if model else None
+
+    def series(law: str, speed: str, angle: int, **gains: Any) -> dict[str, list[float]]:
+        st = station(
+            trials=trials,
+            tasks=[{"angle_deg": angle, "speed": speed}],
+            identification="never",
+            ilc_law=law,
+            muscle_model=stored,
+            **gains,
+        )
+        out: dict[str, list[float]] = {k_: [] for k_ in ("whole", "movement", "pw_move")}
+        out.update(peak_pw=[], saturated=[])
+        for i in range(trials):
+            r = run_trial(st, i)[0]
+            move = r.samples["t"] >= WAIT_S
+            err = r.samples["error_mm"]
+            pw = r.samples["pw_triceps_us"]
+            out["whole"].append(_rms(err))
+            out["movement"].append(_rms(err[move]))
+            out["pw_move"].append(float(np.mean(pw[move])))
+            out["peak_pw"].append(float(np.max(pw)))
+            out["saturated"].append(float(r.metrics.get("saturated_share", 0.0)))
+        return out
+
+    result: dict[str, Any] = {"patient": k}
+    for speed in ("slow", "fast"):
+        for angle in (20, 40):
+            result[f"adjoint_{speed}_{angle}"] = series("adjoint", speed, angle, ilc_gain=0.2)
+    for lam in LAMBDAS:
+        result[f"phase_lead_lambda_{lam}"] = series(
+            "phase_lead", "slow", 20, ilc_gain=0.2, ilc_lead_samples=lam
+        )
+    return result
+
+
+def _planar_hybrid_patient(job: tuple[int, str, int]) -> dict[str, Any]:
+    from sim.population import draw
+    from sim.protocol import PlanarHybridProtocol
+    from sim.runner import BatchSink, run_session
+    from sim.stations.planar_hybrid import PlanarHybridStation
+
+    k, preset, trials = job
+    patient = draw(preset, k)
+    result: dict[str, Any] = {"patient": k}
+    for key, fields in HYBRID_CONDITIONS.items():
+        protocol = PlanarHybridProtocol(trials=trials, **fields)
+        st = PlanarHybridStation(
+            protocol, patient.arm(), seed=k, context={"virtual_patient": patient.record()}
+        )
+        sink = BatchSink(on_trip="finish")
+        rows: dict[str, list[float]] = {
+            "whole": [],
+            "movement": [],
+            "max_whole": [],
+            "max_movement": [],
+            "force_t": [],
+            "completed": [],
+        }
+        for i in range(trials):
+            run_session(st, sink, start=i, stop=i + 1)
+            r = sink.results[-1]
+            err = r.samples["path_error_cm"]
+            prog = r.samples["progress_m"]
+            move = (prog > 0.0) & (prog < st.path.length)
+            rows["whole"].append(float(np.mean(err)) if err.size else 0.0)
+            rows["movement"].append(float(np.mean(err[move])) if move.any() else 0.0)
+            rows["max_whole"].append(float(np.max(err)) if err.size else 0.0)
+            rows["max_movement"].append(float(np.max(err[move])) if move.any() else 0.0)
+            if "force_t_n" in r.samples and err.size:
+                late = r.samples["t"] >= 0.5
+                rows["force_t"].append(float(np.mean(r.samples["force_t_n"][late])))
+            rows["completed"].append(r.metrics["completed"])
+        rows["protective_stops"] = [float(sink.protective_stops)]
+        result[key] = rows
+    return result
+
+
+def _exo3d_patient(job: tuple[int, str, int, str]) -> dict[str, Any]:
+    from sim.population import draw
+    from sim.protocol import Exo3dFesProtocol
+    from sim.station import run_trial
+    from sim.stations.exo3d_fes import Exo3dFesStation
+
+    k, preset, trials, task = job
+    patient = draw(preset, k)
+    padding, movement = 5.0, 10.0
+    protocol = Exo3dFesProtocol(
+        trials=trials,
+        task=task,  # type: ignore[arg-type]
+        reach_fraction=0.8,
+        movement_s=movement,
+        padding_s=padding,
+        algorithm="phase_lead",
+        impairment=1.0,  # what the controller assumes: no voluntary help
+        spasticity=0.0,
+        elbow_tone_nm_per_rad=1.0,
+        support_fraction=0.8,
+        rest_s=20.0,
+        seed=k,
+    )
+    st = Exo3dFesStation(
+        protocol, patient.arm(), seed=k, context={"virtual_patient": patient.record()}
+    )
+    out: dict[str, Any] = {"patient": k, "task": task, "events": []}
+    for joint in ("b", "e"):
+        out[f"{joint}_whole"] = []
+        out[f"{joint}_movement"] = []
+    for i in range(trials):
+        r, events = run_trial(st, i)
+        out["events"].extend(e.cause for e in events)
+        t = r.samples["t"]
+        move = (t >= padding) & (t <= padding + movement)
+        for joint in ("b", "e"):
+            err = r.samples[f"q_ref_{joint}"] - r.samples[f"q_{joint}"]
+            out[f"{joint}_whole"].append(_rms(err))
+            out[f"{joint}_movement"].append(_rms(err[move]))
+    return out
+
+
+#: paper 003 Fig. 8's sweep of the phase-lead lambda (samples); 35 is the paper's choice
+LAMBDAS = (20, 35, 50)
+#: paper 001's conditions: Fig. 10 (left oblique), Fig. 11 (three lines, 10 N), Fig. 12
+HYBRID_CONDITIONS: dict[str, dict[str, Any]] = {
+    "robot_alone_fuzzy": {
+        "mode": "robot_alone",
+        "controller": "fuzzy",
+        "trajectory": "left_oblique",
+    },
+    "robot_alone_pi": {"mode": "robot_alone", "controller": "pi", "trajectory": "left_oblique"},
+    "passive_fuzzy": {"mode": "passive", "controller": "fuzzy", "trajectory": "left_oblique"},
+    "passive_pi": {"mode": "passive", "controller": "pi", "trajectory": "left_oblique"},
+    **{
+        f"active_{line}": {"mode": "active", "trajectory": line, "load_n": 10.0}
+        for line in ("left_oblique", "straight", "right_oblique")
+    },
+    **{
+        f"{shape}_{d}": {"mode": "active", "trajectory": shape, "direction": d, "load_n": 10.0}
+        for shape in ("circle", "figure_eight")
+        for d in ("cw", "ccw")
+    },
+}
+
+
+# --------------------------------------------------------------------------- figures
+
+
+def _figure(
+    definition: dict[str, str],
+    unit: str,
+    movement: Sequence[float],
+    whole: Sequence[float],
+    paper: Any,
+    test: dict[str, Any],
+    **extra: Any,
+) -> dict[str, Any]:
+    out: dict[str, Any] = {
+        "definition": definition,
+        **ci95(movement),
+        "unit": unit,
+        "whole_trial": ci95(whole),
+        "paper": paper,
+        **test,
+    }
+    out.update(extra)
+    return out
+
+
+def _planar_fes_figures(rows: list[dict[str, Any]], trials: int) -> dict[str, dict[str, Any]]:
+    from sim.fidelity.planar_fes import TABLE_1
+
+    figs: dict[str, dict[str, Any]] = {}
+    window = (
+        "movement only: samples of the 50 Hz record from the end of the 5 s wait to the "
+        "end of the task (whole_trial: every sample, the wait included)"
+    )
+    for cond, (paper_mean, paper_sd) in TABLE_1.items():
+        key = f"adjoint_{cond}"
+        move = [r[key]["movement"][-1] for r in rows]
+        whole = [r[key]["whole"][-1] for r in rows]
+        c = ci95(move)
+        figs[f"table1_last_rms_mm_{cond}"] = _figure(
+            {
+                "paper": "paper 003 Table 1: mean (sd) of the last-trial RMS error, 18 subjects",
+                "samples": "RMS of the hand's distance to the moving spot, mm; " + window,
+                "trials": f"the last of {trials} adjoint ILC trials (K = 0.2), one per patient",
+                "unit_of_n": "subjects",
+            },
+            "mm",
+            move,
+            whole,
+            paper_mean,
+            welch(c["value"], c["sd"], c["n"], paper_mean, paper_sd, 18),
+            paper_sd=paper_sd,
+            paper_n=18,
+            whole_trial_test=welch(
+                ci95(whole)["value"], ci95(whole)["sd"], len(whole), paper_mean, paper_sd, 18
+            ),
+            by_trial=[float(np.mean([r[key]["movement"][i] for r in rows])) for i in range(trials)],
+        )
+    for speed in ("slow", "fast"):
+        n_move, n_whole = [], []
+        for r in rows:
+            for angle in (20, 40):
+                s = r[f"adjoint_{speed}_{angle}"]
+                n_move.append(float(convergence_trial(s["movement"])))
+                n_whole.append(float(convergence_trial(s["whole"])))
+        test = share_test([n <= 5 for n in n_move], 1.0)
+        figs[f"fig11_adjoint_converged_within_5_{speed}"] = _figure(
+            {
+                "paper": "paper 003 Fig. 11: 'convergence can be achieved within five trials' "
+                "(adjoint, K = 0.2, four subjects: all four)",
+                "samples": "per-trial RMS error, mm; " + window,
+                "trials": f"{trials} trials, both angles (20 and 40 deg) per patient",
+                "convergence": CONVERGENCE + "; converged within five when n <= 5",
+                "unit_of_n": "subject-tasks",
+            },
+            "trial",
+            n_move,
+            n_whole,
+            1.0,
+            {k_: v for k_, v in test.items() if k_ not in ("value", "ci_low", "ci_high", "n")},
+            share_converged_within_5=test["value"],
+            share_ci_low=test["ci_low"],
+            share_ci_high=test["ci_high"],
+            share_converged_within_5_whole_trial=float(np.mean([n <= 5 for n in n_whole])),
+            paper_note="value: the mean convergence trial n; the test is on the share n <= 5",
+        )
+        last_move = [r[f"adjoint_{speed}_{a}"]["movement"][-1] for r in rows for a in (20, 40)]
+        last_whole = [r[f"adjoint_{speed}_{a}"]["whole"][-1] for r in rows for a in (20, 40)]
+        test10 = share_test([x < 10.0 for x in last_move], 1.0)
+        figs[f"fig11_last_rms_below_10mm_{speed}"] = _figure(
+            {
+                "paper": "paper 003 Fig. 11: 'an RMS tracking error of less than 10 mm over the "
+                "course of the movement is possible in all cases' (four subjects: all four)",
+                "samples": "RMS error of the last trial, mm; " + window,
+                "trials": f"the last of {trials} adjoint trials, both angles per patient",
+                "unit_of_n": "subject-tasks",
+            },
+            "mm",
+            last_move,
+            last_whole,
+            1.0,
+            {k_: v for k_, v in test10.items() if k_ not in ("value", "ci_low", "ci_high", "n")},
+            share_below_10mm=test10["value"],
+            share_ci_low=test10["ci_low"],
+            share_ci_high=test10["ci_high"],
+        )
+    pl = [r["phase_lead_lambda_35"] for r in rows]
+    fig8 = {
+        "paper": "paper 003 Fig. 8: one subject, phase-lead (L = 0.2, lambda = 35), slow "
+        "trajectory, K_p = 10, K_d = 2: 'converges to approximately 5 mm with a minimum "
+        "value of 3.2 mm'",
+        "samples": "per-trial RMS error, mm; " + window,
+        "trials": f"{trials} trials per patient",
+        "unit_of_n": "one subject (a single value): compared with our cohort's 95 % CI",
+    }
+    mins = [min(s["movement"]) for s in pl]
+    figs["fig8_phase_lead_min_rms_mm"] = _figure(
+        {**fig8, "trials": f"the smallest of {trials} trials' RMS per patient"},
+        "mm",
+        mins,
+        [min(s["whole"]) for s in pl],
+        3.2,
+        value_in_ci(mins, 3.2),
+    )
+    last = [s["movement"][-1] for s in pl]
+    figs["fig8_phase_lead_last_rms_mm"] = _figure(
+        {**fig8, "trials": f"the last of {trials} trials per patient ('converges to ~5 mm')"},
+        "mm",
+        last,
+        [s["whole"][-1] for s in pl],
+        5.0,
+        value_in_ci(last, 5.0),
+    )
+    sweep = {
+        str(lam): {
+            "last_rms_mm": ci95([r[f"phase_lead_lambda_{lam}"]["movement"][-1] for r in rows]),
+            "min_rms_mm": ci95([min(r[f"phase_lead_lambda_{lam}"]["movement"]) for r in rows]),
+        }
+        for lam in LAMBDAS
+    }
+    best = min(LAMBDAS, key=lambda lam: sweep[str(lam)]["last_rms_mm"]["value"])
+    best_vals = [r[f"phase_lead_lambda_{best}"]["movement"][-1] for r in rows]
+    figs["fig8_lambda_sweep_best_last_rms_mm"] = _figure(
+        {**fig8, "trials": f"the last of {trials} trials at each lambda in {list(LAMBDAS)}"},
+        "mm",
+        best_vals,
+        [r[f"phase_lead_lambda_{best}"]["whole"][-1] for r in rows],
+        None,
+        {"test": "none", "verdict": "no published value"},
+        best_lambda=best,
+        sweep=sweep,
+        paper_note="the paper shows the sweep as curves only; it chose lambda = 35",
+    )
+    peak = [s["peak_pw"][0] for s in pl]
+    figs["fig10_first_trial_peak_pulse_width_us"] = _figure(
+        {
+            "paper": "paper 003 Fig. 10(a): 'the stimulation applied during k = 1 saturates "
+            "at 300 us' (one subject, phase-lead, lambda = 35, slow)",
+            "samples": "largest triceps pulse width of trial 1, every sample (whole trial)",
+            "trials": "trial 1 per patient",
+            "unit_of_n": "one subject (a single value)",
+        },
+        "us",
+        peak,
+        peak,
+        300.0,
+        value_in_ci(peak, 300.0),
+        saturated_share_first_trial=ci95([s["saturated"][0] for s in pl]),
+    )
+    drop = [s["pw_move"][-1] - s["pw_move"][0] for s in pl]
+    ci = ci95(drop)
+    figs["fig10_movement_pulse_width_change_us"] = _figure(
+        {
+            "paper": "paper 003 Fig. 10(a): further trials 'produce lower levels of "
+            "stimulation over the course of the trial' (a direction, no number)",
+            "samples": "mean triceps pulse width over the movement (after the 5 s wait)",
+            "trials": f"trial {trials} minus trial 1 per patient",
+            "unit_of_n": "one subject (a direction): our 95 % CI wholly below 0 agrees",
+        },
+        "us",
+        drop,
+        drop,
+        "< 0",
+        {
+            "test": "our 95 % CI of the change wholly below 0",
+            "verdict": "agree" if ci["ci_high"] < 0.0 else "disagree",
+        },
+    )
+    return figs
+
+
+def _planar_hybrid_figures(rows: list[dict[str, Any]], trials: int) -> dict[str, dict[str, Any]]:
+    figs: dict[str, dict[str, Any]] = {}
+    window = (
+        "mean over the 50 Hz control periods of the end point's distance to the path, cm; "
+        "movement only: periods with the path progress strictly between start and end "
+        "(whole_trial: every period of the trial)"
+    )
+    published = {
+        "fig10_robot_alone_fuzzy": ("robot_alone_fuzzy", 0.148, 0.016, 9, "Fig. 10"),
+        "fig10_robot_alone_pi": ("robot_alone_pi", 0.853, 0.096, 9, "Fig. 10"),
+        "fig10_passive_fuzzy": ("passive_fuzzy", 0.086, 0.021, 9, "Fig. 10"),
+        "fig10_passive_pi": ("passive_pi", 1.014, 0.298, 9, "Fig. 10"),
+        "fig11_active_10n_left_oblique": ("active_left_oblique", 0.432, 0.098, 9, "Fig. 11"),
+        "fig11_active_10n_straight": ("active_straight", 0.250, 0.029, 9, "Fig. 11"),
+        "fig11_active_10n_right_oblique": ("active_right_oblique", 0.595, 0.122, 9, "Fig. 11"),
+    }
+    for name, (key, paper_mean, paper_sd, paper_n, fig) in published.items():
+        means = [float(np.mean(r[key]["movement"])) for r in rows]
+        whole = [float(np.mean(r[key]["whole"])) for r in rows]
+        per_patient = []
+        for r in rows:
+            x = r[key]["movement"]
+            per_patient.append(
+                welch(
+                    float(np.mean(x)),
+                    float(np.std(x, ddof=1)),
+                    len(x),
+                    paper_mean,
+                    paper_sd,
+                    paper_n,
+                )
+            )
+        primary = per_patient[0]
+        n_note = (
+            "nine consecutive trials (stated)"
+            if fig == "Fig. 11"
+            else "'repeated trials', n not stated: 9 assumed (Fig. 11's count)"
+        )
+        x0 = rows[0][key]["whole"]
+        figs[f"{name}_path_error_cm"] = _figure(
+            {
+                "paper": f"paper 001 {fig}: mean (sd) of the mean path errors for repeated "
+                f"trials of one subject, {n_note}",
+                "samples": window,
+                "trials": f"{trials} trials per patient, each on its own seed",
+                "unit_of_n": "trials of one subject: Welch on virtual patient 0's trials "
+                "(the verdict); cohort: the share of patients whose trials agree",
+            },
+            "cm",
+            means,
+            whole,
+            paper_mean,
+            primary,
+            paper_sd=paper_sd,
+            paper_n=paper_n,
+            patient0_trials_mean=float(np.mean(rows[0][key]["movement"])),
+            patient0_trials_sd=float(np.std(rows[0][key]["movement"], ddof=1)),
+            whole_trial_test=welch(
+                float(np.mean(x0)),
+                float(np.std(x0, ddof=1)),
+                len(x0),
+                paper_mean,
+                paper_sd,
+                paper_n,
+            ),
+            share_of_patients_agreeing=float(
+                np.mean([p["verdict"] == "agree" for p in per_patient])
+            ),
+            incomplete_trials=int(sum(sum(1 for c in r[key]["completed"] if c == 0) for r in rows)),
+        )
+    for shape in ("circle", "figure_eight"):
+        keys = [f"{shape}_cw", f"{shape}_ccw"]
+        worst_move = [max(max(r[k_]["max_movement"]) for k_ in keys) for r in rows]
+        worst_whole = [max(max(r[k_]["max_whole"]) for k_ in keys) for r in rows]
+        test = share_test([w < 1.25 for w in worst_move], 1.0)
+        figs[f"fig12_{shape}_max_path_error_cm"] = _figure(
+            {
+                "paper": "paper 001 Fig. 12: 'position error less than 1.25 cm during the whole "
+                "trajectory in all four types of movements' (one subject)",
+                "samples": "largest distance to the path of any 50 Hz period, cm; movement only "
+                "(whole_trial: every period)",
+                "trials": f"{trials} trials each way round (cw, ccw) per patient, the largest",
+                "unit_of_n": "subjects: the paper's 'all' (1.0) inside our share's exact CI",
+            },
+            "cm",
+            worst_move,
+            worst_whole,
+            1.0,
+            {k_: v for k_, v in test.items() if k_ not in ("value", "ci_low", "ci_high", "n")},
+            share_below_1_25_cm=test["value"],
+            share_ci_low=test["ci_low"],
+            share_ci_high=test["ci_high"],
+        )
+        force = [float(np.mean(r[k_]["force_t"])) for r in rows for k_ in keys if r[k_]["force_t"]]
+        figs[f"fig12_{shape}_tangential_force_n"] = _figure(
+            {
+                "paper": "paper 001 Fig. 12: 'the control system kept a resistive load of 10 N'",
+                "samples": "mean tangential force from 0.5 s to the end of the trial, N "
+                "(negative: against the movement); the same for both windows",
+                "trials": f"{trials} trials each way round per patient, their mean",
+                "unit_of_n": "one value (-10 N) inside our 95 % CI",
+            },
+            "N",
+            force,
+            force,
+            -10.0,
+            value_in_ci(force, -10.0),
+        )
+    return figs
+
+
+def _exo3d_figures(rows: list[dict[str, Any]], trials: int) -> dict[str, dict[str, Any]]:
+    from sim.fidelity.exo3d_fes import TABLE_2
+
+    figs: dict[str, dict[str, Any]] = {}
+    events: dict[str, int] = {}
+    for r in rows:
+        for cause in r["events"]:
+            events[cause] = events.get(cause, 0) + 1
+    for task in ("front", "side"):
+        mine = [r for r in rows if r["task"] == task]
+        for joint, key in (("shoulder", "b"), ("elbow", "e")):
+            for stat in ("best", "first6"):
+
+                def pick(
+                    window: str, stat: str = stat, key: str = key, mine: list[Any] = mine
+                ) -> list[float]:
+                    series = [r[f"{key}_{window}"] for r in mine]
+                    if stat == "best":
+                        return [min(s) for s in series]
+                    return [float(np.mean(s[:6])) for s in series]
+
+                name = f"{stat}_rms_{joint}_rad_{task}"
+                paper_mean, paper_sd = TABLE_2[name]
+                move, whole = pick("movement"), pick("whole")
+                c, cw = ci95(move), ci95(whole)
+                figs[f"table2_{name}"] = _figure(
+                    {
+                        "paper": "paper 003 Table 2: mean (sd) over six unimpaired participants "
+                        "of the RMS error (eq. 20), 'no voluntary assistance', phase-lead",
+                        "samples": "eq. (20) over the joint's samples at 40 Hz; movement only: "
+                        "the 10 s movement, padding excluded (whole_trial: all N samples, "
+                        "5 s padding each side, as eq. (20) sums t = 0..N-1)",
+                        "trials": (
+                            f"the lowest of {trials} trials per patient"
+                            if stat == "best"
+                            else "the mean of trials 1-6 per patient"
+                        ),
+                        "unit_of_n": "subjects (6 in the paper)",
+                    },
+                    "rad",
+                    move,
+                    whole,
+                    paper_mean,
+                    welch(c["value"], c["sd"], c["n"], paper_mean, paper_sd, 6),
+                    paper_sd=paper_sd,
+                    paper_n=6,
+                    whole_trial_test=welch(cw["value"], cw["sd"], cw["n"], paper_mean, paper_sd, 6),
+                )
+    figs["events"] = {"value": float(sum(events.values())), "unit": "count", "by_cause": events}
+    return figs
+
+
+# --------------------------------------------------------------------------- runner
+
+_WORKERS: dict[str, tuple[Callable[[Any], dict[str, Any]], int]] = {
+    "planar_fes": (_planar_fes_patient, 10),
+    "planar_hybrid": (_planar_hybrid_patient, 9),
+    "exo3d_fes": (_exo3d_patient, 10),
+}
+
+
+def run_cohort(
+    station: str,
+    n: int | None = None,
+    *,
+    preset: str | None = None,
+    trials: int | None = None,
+    workers: int | None = None,
+) -> dict[str, Any]:
+    """Run ``station``'s figures on ``n`` virtual patients (default :data:`TEST_PLAN`)."""
+    if station not in _WORKERS:
+        raise ValueError(
+            f"no cohort benchmark for station {station!r} (known: {', '.join(_WORKERS)})"
+        )
+    plan = TEST_PLAN[station]
+    n = plan["n"] if n is None else n
+    preset = plan["preset"] if preset is None else preset
+    worker, default_trials = _WORKERS[station]
+    trials = default_trials if trials is None else trials
+    if n < 2:
+        raise ValueError(f"a cohort needs at least 2 patients (for a CI), got {n}")
+    if trials < (6 if station != "planar_hybrid" else 2):
+        raise ValueError(f"too few trials for {station}'s figures: {trials}")
+    from sim.population import PRESETS
+
+    if preset not in PRESETS:
+        raise ValueError(f"unknown population preset {preset!r}; known: {', '.join(PRESETS)}")
+    jobs: list[Any]
+    if station == "exo3d_fes":
+        jobs = [(k, preset, trials, task) for k in range(n) for task in ("front", "side")]
+    else:
+        jobs = [(k, preset, trials) for k in range(n)]
+    workers = workers or os.cpu_count() or 1
+    start = time.perf_counter()
+    if workers > 1:
+        saved = {v: os.environ.get(v) for v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS")}
+        _one_blas_thread()  # inherited by the spawned workers before numpy loads there
+        try:
+            ctx = multiprocessing.get_context("spawn")
+            with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_one_blas_thread) as ex:
+                rows = list(ex.map(worker, jobs))
+        finally:
+            for var, value in saved.items():
+                if value is None:
+                    os.environ.pop(var, None)
+                else:
+                    os.environ[var] = value
+    else:
+        rows = [worker(job) for job in jobs]
+    wall = time.perf_counter() - start
+    build = {
+        "planar_fes": _planar_fes_figures,
+        "planar_hybrid": _planar_hybrid_figures,
+        "exo3d_fes": _exo3d_figures,
+    }[station]
+    figures = build(rows, trials)
+    load = os.getloadavg() if hasattr(os, "getloadavg") else (0.0, 0.0, 0.0)
+    return {
+        "station": station,
+        "preset": preset,
+        "patients": n,
+        "trials": trials,
+        "test_plan": {**plan, "n": n, "preset": preset, "convergence": CONVERGENCE},
+        "workers": workers,
+        "wall_s": round(wall, 1),
+        "load_average": [round(x, 2) for x in load],
+        "metrics": figures,
+    }
