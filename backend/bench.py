@@ -375,6 +375,18 @@ def run_fidelity(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return 2
+    cohort = getattr(args, "cohort", None)
+    if cohort is not None:
+        from sim.fidelity.cohort import run_cohort
+
+        try:
+            doc = run_cohort(args.station, cohort)
+        except ValueError as exc:
+            print(f"rehab bench fidelity: {exc}", file=sys.stderr)
+            return 2
+        bench = {"benchmark": f"fidelity.{args.station}.cohort", "machine": machine()}
+        print(json.dumps({**bench, **doc}, indent=2))
+        return 0
     try:
         metrics = fidelity.run(args.station)
     except ValueError as exc:

@@ -395,6 +395,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     b.add_argument("--station", default=None, help="with `fidelity`: the station kind")
     b.add_argument(
+        "--cohort",
+        type=int,
+        default=None,
+        metavar="N",
+        help="with `fidelity`: every published figure on N virtual patients of its preset "
+        "(mean, 95 %% CI, the paper's value, agree/disagree; the test plan sets N = 30)",
+    )
+    b.add_argument(
         "--patients", type=int, default=20, help="with `population`: virtual patients (default 20)"
     )
     b.add_argument("--json", action="store_true", help="one JSON document (default: aligned lines)")
