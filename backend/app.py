@@ -41,6 +41,7 @@ from backend.patients.router import router as patients_router
 from backend.reports.router import router as reports_router
 from backend.sessions.router import router as sessions_router
 from backend.sites.router import router as sites_router
+from backend.studies.router import router as studies_router
 from backend.viewer.router import router as viewer_router
 from backend.worker.health import readiness
 from backend.worker.lease import Reaper
@@ -119,6 +120,7 @@ def create_app(*, start_reaper: bool = True) -> FastAPI:
     api.include_router(users_router)
     api.include_router(audit_router)
     api.include_router(reports_router)
+    api.include_router(studies_router)
     app.include_router(api)
     app.include_router(viewer_router)
     app.include_router(display_router)

@@ -35,6 +35,7 @@ class Settings(BaseSettings):
     token_ttl_s: int = Field(default=12 * 3600, gt=0)
     cookie_secure: bool = False
     worker_threads: int = Field(default=2, ge=1, le=64, description="sessions per worker at once")
+    study_sessions_per_worker: int = Field(default=1, ge=1, le=64, description="study sessions")
     start_worker: bool = Field(default=True, description="`rehab serve` starts a worker child")
     lease_s: float = Field(default=10.0, gt=0, description="session lease; renewed every ~1 s")
     viser_bind_host: str = Field(default="127.0.0.1", description="private address for viser")

@@ -170,6 +170,21 @@ class Access:
         return self.user.role == "researcher"
 
 
+def may_run_studies(access: Access, site_id: int | None) -> bool:
+    """In-silico studies: an admin anywhere, a researcher at their own site; nobody else
+    (therapists do not run studies). A study's sessions are of its virtual patients only:
+    this permission never reaches a clinical session (see ``may_control_study_session``)."""
+    if access.user.role == "admin":
+        return True
+    return access.user.role == "researcher" and site_id == access.user.site_id
+
+
+def may_control_study_session(access: Access, site_id: int | None, study_id: int | None) -> bool:
+    """A researcher may control a session only when its patient is a study's virtual patient
+    (``study_id`` not None) at a site where they run studies; never a clinical session."""
+    return study_id is not None and may_run_studies(access, site_id)
+
+
 def get_access(user: CurrentUser, db: SessionDep) -> Access:
     granted: frozenset[int] = frozenset()
     if user.role == "researcher":

@@ -7,6 +7,7 @@ from backend.identification.models import MuscleModel, RecoveryRecord
 from backend.patients.models import Patient
 from backend.sessions.models import RehabSession, SessionEvent, Trial
 from backend.sites.models import Site, SiteGrant
+from backend.studies.models import Study, StudyPatient, StudySession
 from backend.worker.models import WorkerHeartbeat
 
 __all__ = [
@@ -21,6 +22,9 @@ __all__ = [
     "SessionEvent",
     "Site",
     "SiteGrant",
+    "Study",
+    "StudyPatient",
+    "StudySession",
     "Trial",
     "User",
     "WorkerHeartbeat",

@@ -54,6 +54,10 @@ class Patient(Base):
     population_preset: Mapped[str | None] = mapped_column(String(30), default=None)
     population_seed: Mapped[int | None] = mapped_column(default=None)
     population_overrides: Mapped[dict[str, Any] | None] = mapped_column(JSON, default=None)
+    #: the in-silico study a simulated patient belongs to (backend.studies); NULL otherwise
+    study_id: Mapped[int | None] = mapped_column(
+        ForeignKey("study.id", ondelete="RESTRICT"), default=None, index=True
+    )
     archived_at: Mapped[datetime | None] = mapped_column(UTCDateTime, default=None)
     created_by_id: Mapped[int | None] = mapped_column(
         ForeignKey("user_account.id", ondelete="SET NULL"), default=None

@@ -19,6 +19,7 @@ from backend.patients.schemas import (
     check_population,
 )
 from backend.sites.models import Site
+from backend.studies import models as _studies  # noqa: F401  (patient.study_id's table)
 
 #: segment length / standing height (Winter; de Leva; docs/MODELS.md#anthropometrics)
 SEGMENT_RATIOS = {"upper_arm": 0.186, "forearm": 0.146, "hand": 0.108}
@@ -81,8 +82,12 @@ def list_(
     site_id: int | None = None,
     affected_side: str | None = None,
     archived: bool | None = False,
+    study_id: int | None = None,
 ) -> tuple[list[Patient], int]:
-    stmt = select(Patient)
+    # a study's virtual patients stay out of the clinical list unless their study is asked for
+    stmt = select(Patient).where(
+        Patient.study_id.is_(None) if study_id is None else Patient.study_id == study_id
+    )
     if site_ids is not None:
         stmt = stmt.where(Patient.site_id.in_(site_ids))
     if site_id is not None:

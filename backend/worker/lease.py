@@ -117,6 +117,9 @@ class Reaper(threading.Thread):
             try:
                 with get_sessionmaker()() as db:
                     reap_expired(db=db)
+                    from backend.studies import service as studies
+
+                    studies.reap(db=db)  # interrupted study sessions back, chains extended
                     queued = queued_sessions(db=db)
                 if queued:
                     self.requeue_lost(queued, pending_in_queue(), time.monotonic())

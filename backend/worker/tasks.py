@@ -9,7 +9,10 @@ from backend.worker.supervisor import supervise
 @huey.task()
 def run_session(session_id: int) -> None:
     """Run (or continue) one session in its own process."""
-    supervise(session_id)
+    from backend.studies import execution  # a study's sessions: capped, niced, then chained
+
+    if not execution.run_if_study_session(session_id, supervise):
+        supervise(session_id)
 
 
 def enqueue_session(session_id: int) -> None:
