@@ -209,8 +209,11 @@ def describing_function(
         "n_im": n_df.imag.tolist(),
         "minus_inv_g": {},
         "stable": {},
+        "stable_sampled": {},
         "min_distance": {},
     }
+    from sim.analysis.sampled_stability import one_joint_spectral_radius
+
     for k_e in contact_stiffnesses:
         if not k_e > 0:
             raise ValueError(f"contact stiffness must be > 0, got {k_e!r}")
@@ -226,6 +229,9 @@ def describing_function(
         k = p.k_m * k_e
         stable = bool(np.all(p.b_f * k * kp_eff > p.h11 * k * ki_eff))
         out["stable"][str(k_e)] = stable  # type: ignore[index]
+        out["stable_sampled"][str(k_e)] = (  # type: ignore[index]
+            one_joint_spectral_radius(k_e, p, fuzzy=True) < 1.0
+        )
         out["min_distance"][str(k_e)] = float(  # type: ignore[index]
             np.min(np.abs(n_df - minus_inv[None, :]))
         )
