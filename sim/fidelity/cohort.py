@@ -222,11 +222,14 @@ def _planar_hybrid_patient(job: tuple[int, str, int]) -> dict[str, Any]:
     k, preset, trials = job
     patient = draw(preset, k)
     result: dict[str, Any] = {"patient": k}
-    for key, fields in HYBRID_CONDITIONS.items():
+    for key, condition in HYBRID_CONDITIONS.items():
+        fields = dict(condition)
+        loop_on = bool(fields.pop("guide_force_loop", False))
         protocol = PlanarHybridProtocol(trials=trials, **fields)
         st = PlanarHybridStation(
             protocol, patient.arm(), seed=k, context={"virtual_patient": patient.record()}
         )
+        st.guide_force_loop = loop_on
         sink = BatchSink(on_trip="finish")
         rows: dict[str, list[float]] = {
             "whole": [],
@@ -299,6 +302,8 @@ def _exo3d_patient(job: tuple[int, str, int, str]) -> dict[str, Any]:
 
 #: paper 003 Fig. 8's sweep of the phase-lead lambda (samples); 35 is the paper's choice
 LAMBDAS = (20, 35, 50)
+#: paper 001 Fig. 7(a)'s K_P values (K_I = K_P / 10)
+KP_SWEEP = (0.06, 0.6, 6.0, 60.0)
 #: paper 001's conditions: Fig. 10 (left oblique), Fig. 11 (three lines, 10 N), Fig. 12
 HYBRID_CONDITIONS: dict[str, dict[str, Any]] = {
     "robot_alone_fuzzy": {
@@ -309,6 +314,20 @@ HYBRID_CONDITIONS: dict[str, dict[str, Any]] = {
     "robot_alone_pi": {"mode": "robot_alone", "controller": "pi", "trajectory": "left_oblique"},
     "passive_fuzzy": {"mode": "passive", "controller": "fuzzy", "trajectory": "left_oblique"},
     "passive_pi": {"mode": "passive", "controller": "pi", "trajectory": "left_oblique"},
+    # departure switch: the guide force through the closed force loop (the station's
+    # default feeds it forward with the loop off)
+    "robot_alone_fuzzy_loop_on": {
+        "mode": "robot_alone",
+        "controller": "fuzzy",
+        "trajectory": "left_oblique",
+        "guide_force_loop": True,
+    },
+    "passive_fuzzy_loop_on": {
+        "mode": "passive",
+        "controller": "fuzzy",
+        "trajectory": "left_oblique",
+        "guide_force_loop": True,
+    },
     **{
         f"active_{line}": {"mode": "active", "trajectory": line, "load_n": 10.0}
         for line in ("left_oblique", "straight", "right_oblique")
@@ -618,7 +637,83 @@ def _planar_hybrid_figures(rows: list[dict[str, Any]], trials: int) -> dict[str,
             -10.0,
             value_in_ci(force, -10.0),
         )
+    for mode in ("robot_alone", "passive"):
+        off = [float(np.mean(r[f"{mode}_fuzzy"]["movement"])) for r in rows]
+        on = [float(np.mean(r[f"{mode}_fuzzy_loop_on"]["movement"])) for r in rows]
+        change = [b - a for a, b in zip(off, on, strict=True)]
+        figs[f"departure_guide_force_loop_{mode}_fuzzy_cm"] = _figure(
+            {
+                "paper": "departure, not a paper figure: paper 001 runs its force loop (eq. 8) "
+                "in every mode; here robot-alone and passive trials feed the guide force "
+                "forward with the loop off",
+                "samples": window,
+                "trials": f"{trials} left-oblique trials per patient with the loop off and on",
+                "unit_of_n": "patients: the mean path error with the loop on minus off",
+            },
+            "cm",
+            change,
+            [
+                float(np.mean(r[f"{mode}_fuzzy_loop_on"]["whole"]))
+                - float(np.mean(r[f"{mode}_fuzzy"]["whole"]))
+                for r in rows
+            ],
+            None,
+            {"test": "none", "verdict": "no published value"},
+            loop_off=ci95(off),
+            loop_on=ci95(on),
+            loop_on_incomplete_trials=int(
+                sum(sum(1 for c in r[f"{mode}_fuzzy_loop_on"]["completed"] if c == 0) for r in rows)
+            ),
+        )
+    figs["fig7a_kp_sweep"] = _kp_sweep()
     return figs
+
+
+def _finite(x: float) -> float | None:
+    return float(x) if math.isfinite(x) else None
+
+
+def _kp_sweep() -> dict[str, Any]:
+    """Paper 001 Fig. 7(a): the one-joint force loop's step response, PI alone, K_I/K_P = 0.1."""
+    from sim.analysis.force_loop import ForceLoopParams, step_metrics, step_response
+
+    rows = []
+    for kp in KP_SWEEP:
+        m = step_metrics(step_response(ForceLoopParams(kp=kp, ki=kp / 10.0), fuzzy=False))
+        rows.append(
+            {
+                "kp": kp,
+                "ki": kp / 10.0,
+                "rise_time_s": _finite(m["rise_time_s"]),
+                "overshoot_pct": _finite(m["overshoot_pct"]),
+                "rms_error_late_n": _finite(m["rms_error_late_n"]),
+                "diverges": not m["rms_error_late_n"] < 10.0,
+            }
+        )
+    chosen = next(r for r in rows if r["kp"] == 0.6)
+    return {
+        "definition": {
+            "paper": "paper 001 Fig. 7(a): simulated step responses of the PI force loop "
+            "without the fuzzy part for K_P/K_I = 0.06/0.006, 0.6/0.06, 6/0.6, 60/6 (curves "
+            "only; 0.6/0.06 chosen)",
+            "samples": "10 N step of the one-joint model (sim.analysis.force_loop), 50 Hz, "
+            "10 s; rise 10-90 %, overshoot, RMS error over the second half",
+            "trials": "one deterministic response per gain pair (no patient)",
+            "unit_of_n": "none",
+        },
+        "value": chosen["rise_time_s"] if chosen["rise_time_s"] is not None else 0.0,
+        "unit": "s",
+        "sd": 0.0,
+        "ci_low": chosen["rise_time_s"],
+        "ci_high": chosen["rise_time_s"],
+        "n": 1,
+        "whole_trial": {"n": 1},
+        "paper": None,
+        "test": "none",
+        "verdict": "no published value",
+        "sweep": rows,
+        "paper_note": "value: rise time at the chosen K_P = 0.6",
+    }
 
 
 def _exo3d_figures(rows: list[dict[str, Any]], trials: int) -> dict[str, dict[str, Any]]:

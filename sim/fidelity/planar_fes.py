@@ -21,8 +21,9 @@ trial. Assumptions (not from the paper): 0.05 Nm low-pass involuntary torque
 noise (not repeating), encoder noise 2 mrad.
 
 Reported: RMS error per trial and the last trial's mean (sd) beside Table 1;
-the share of subjects whose adjoint RMS falls monotonically over trials 1-5
-(Fig. 11: "convergence within five trials"); phase-lead minimum RMS (Fig. 8:
+the share of subjects whose adjoint RMS is within 10 % of the final trial's from
+trial 5 on (Fig. 11: "convergence within five trials"; the old rule, falling
+monotonically over trials 1-5, beside it); phase-lead minimum RMS (Fig. 8:
 3.2 mm); first- and last-trial pulse width and saturation (Fig. 10), split into
 the 5 s wait and the movement, with the mean FES torque; the fitted
 IRC and LAD against the true ones; the cost of one norm-optimal update (N = 500)
@@ -39,6 +40,7 @@ from typing import Any
 
 import numpy as np
 
+from sim.fidelity.cohort import CONVERGENCE, convergence_trial
 from sim.ilc import NormOptimal
 from sim.patient import ArmAnthropometrics
 from sim.protocol import PlanarFesProtocol
@@ -216,11 +218,15 @@ def run(subjects: int = SUBJECTS) -> dict[str, dict[str, Any]]:
         paper_mean, paper_sd = TABLE_1[cond]
         adj = rms[("adjoint", cond)]
         pl = rms[("phase_lead", cond)]
-        monotone = [all(b < a for a, b in itertools.pairwise(r[:5])) for r in adj]
+        converged = [convergence_trial(r) <= 5 for r in adj]
         metrics[f"adjoint_converged_within_5_share_{cond}"] = {
-            "value": float(np.mean(monotone)),
+            "value": float(np.mean(converged)),
             "unit": "1",
             "paper": 1.0,
+            "definition": CONVERGENCE + " (whole-trial RMS); converged within five: n <= 5",
+            "monotone_over_1_5_share": float(
+                np.mean([all(b < a for a, b in itertools.pairwise(r[:5])) for r in adj])
+            ),
         }
         by_trial_adj = [float(np.mean([r[i] for r in adj])) for i in range(TRIALS)]
         by_trial_pl = [float(np.mean([r[i] for r in pl])) for i in range(TRIALS)]

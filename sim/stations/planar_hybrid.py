@@ -226,6 +226,10 @@ class PlanarHybridStation(BaseStation):
     control_period_s = CONTROL_PERIOD_S
     error_unit = "cm"
     sample_schema = _schema()
+    #: robot-alone and passive trials feed the guide force forward with the force loop
+    #: off; True closes the force loop on it as in active trials (a fidelity switch,
+    #: sim.fidelity.cohort measures the departure on and off)
+    guide_force_loop: bool = False
 
     def __init__(
         self,
@@ -395,7 +399,7 @@ class PlanarHybridStation(BaseStation):
             s_now = path.arc_length(self.controller.index)
             desired = GUIDE_STIFFNESS * (s_ref - s_now) + GUIDE_DAMPING * (v_ref - v_t)
             desired = min(max(desired, -GUIDE_LIMIT_N), GUIDE_LIMIT_N)
-            force_loop = False
+            force_loop = self.guide_force_loop
             self._target = path.point_at(s_ref)
         out = self.controller.step(th, dth, (fx, fy), desired, force_loop=force_loop)
         near_pt = path.points[out.index]
