@@ -3,10 +3,9 @@
 - ``POST /api/sessions/{id}/display-token`` (clinician who may read the session): a
   token valid :data:`~backend.display.service.TTL_S` for that session's display only.
 - ``GET /api/display/{id}?token=``: what the patient's screen shows (no login).
-- ``/display-view/{id}/`` and its websocket: the session's viser view, proxied like
-  ``/viser/{id}/`` but with the token instead of a login. The page's first request
-  carries ``?token=``; the answer keeps it in a cookie scoped to this path, so the
-  viewer's files and websocket (same path) send it back.
+- ``/display-view/{id}/{token}/`` and its websocket: the session's viser view, proxied
+  like ``/viser/{id}/`` but with the token in the path instead of a login (the viser
+  client opens its websocket on its page's path, without the query).
 """
 
 from __future__ import annotations
@@ -65,10 +64,6 @@ class DisplayState(BaseModel):
     )
     view_url: str | None = Field(description="the 3-D view, while the session runs")
     token_expires_at: datetime
-
-
-def _cookie(session_id: int) -> str:
-    return f"rehab_display_{session_id}"
 
 
 @router.post(
@@ -146,7 +141,7 @@ def read_display(
             rest_s=rest_s,
             next_trial_at=next_at,
             view_url=(
-                f"{_VIEW}/{row.id}/?token={token}"
+                f"{_VIEW}/{row.id}/{token}/"
                 if row.viewer_address and row.status in _VIEWABLE
                 else None
             ),
@@ -160,11 +155,11 @@ def _viewer_address(session_id: int) -> str | None:
         return row.viewer_address if row is not None else None
 
 
-@router.get(_VIEW + "/{session_id}/{path:path}", include_in_schema=False)
-async def display_view_page(session_id: SessionId, path: str, request: Request) -> Response:
+@router.get(_VIEW + "/{session_id}/{token}/{path:path}", include_in_schema=False)
+async def display_view_page(
+    session_id: SessionId, token: str, path: str, request: Request
+) -> Response:
     """The viser client page and its files for the display, with the display token."""
-    query = dict(request.query_params)
-    token = query.pop("token", None) or request.cookies.get(_cookie(session_id))
     if not service.verify(token, session_id):
         raise NotAuthenticated("display token invalid or expired")
     address = await run_in_threadpool(_viewer_address, session_id)
@@ -172,28 +167,19 @@ async def display_view_page(session_id: SessionId, path: str, request: Request) 
         raise NotFound(f"session {session_id} has no live view")
     try:
         async with httpx.AsyncClient(timeout=10.0) as client:
-            upstream = await client.get(f"http://{address}/{path}", params=query)
+            upstream = await client.get(
+                f"http://{address}/{path}", params=dict(request.query_params)
+            )
     except httpx.HTTPError as exc:
         raise BadGateway(f"viewer unreachable: {exc}") from exc
     headers = {k: v for k, v in upstream.headers.items() if k.lower() not in _HOP_HEADERS}
     headers["Cache-Control"] = "no-store"
-    answer = Response(upstream.content, status_code=upstream.status_code, headers=headers)
-    assert token is not None  # verified above
-    answer.set_cookie(
-        _cookie(session_id),
-        token,
-        max_age=max(1, int(_expiry(token).timestamp() - datetime.now(UTC).timestamp())),
-        path=f"{_VIEW}/{session_id}",
-        httponly=True,
-        samesite="strict",
-    )
-    return answer
+    return Response(upstream.content, status_code=upstream.status_code, headers=headers)
 
 
-@router.websocket(_VIEW + "/{session_id}")
-async def display_view_socket(websocket: WebSocket, session_id: int) -> None:
+@router.websocket(_VIEW + "/{session_id}/{token}")
+async def display_view_socket(websocket: WebSocket, session_id: int, token: str) -> None:
     """The viser websocket for the display, checked against the display token."""
-    token = websocket.query_params.get("token") or websocket.cookies.get(_cookie(session_id))
     if not service.verify(token, session_id):
         await websocket.close(code=4401, reason="display token invalid or expired")
         return

@@ -96,6 +96,7 @@ def start_live_session(
     if kind is not None:
         page.get_by_test_id("session-kind").select_option(kind)
     page.get_by_test_id("session-pacing").select_option("live")
+    open_folds(page)
     for name, value in protocol.items():
         field = page.get_by_test_id(f"protocol-{name}")
         if field.evaluate("e => e.tagName") == "SELECT":
@@ -107,3 +108,47 @@ def start_live_session(
         "() => document.querySelector('[data-testid=session-status]')?.textContent === 'running'"
     )
     return page
+
+
+def open_folds(page: Any) -> None:
+    """Unfold the start form's folded parameters (controller, virtual patient)."""
+    page.get_by_test_id("session-start").wait_for()
+    page.evaluate("() => document.querySelectorAll('details.fold').forEach(d => { d.open = true })")
+
+
+def not_blank(png: bytes, min_colours: int = 16) -> bool:
+    """A screenshot that shows something: its decoded pixels have many colours and vary
+    (a blank page, whatever its PNG bytes, has one or two)."""
+    import io
+
+    from PIL import Image, ImageStat
+
+    image = Image.open(io.BytesIO(png)).convert("RGB")
+    colours = image.getcolors(maxcolors=1 << 20) or []
+    spread = max(ImageStat.Stat(image).stddev)
+    return len(colours) >= min_colours and spread > 2.0
+
+
+AXE = ROOT / "frontend/node_modules/axe-core/axe.min.js"
+
+
+def axe_violations(page: Any) -> list[dict[str, Any]]:
+    """axe-core's serious and critical violations on the page (iframes such as the
+    viser view excluded)."""
+    require("axe-core", AXE.exists(), "frontend/node_modules/axe-core is not installed")
+    if not page.evaluate("() => typeof window.axe !== 'undefined'"):
+        page.add_script_tag(path=str(AXE))
+    found: list[dict[str, Any]] = page.evaluate(
+        """async () => {
+            const r = await window.axe.run(
+              { exclude: [['iframe']] }, { resultTypes: ['violations'] });
+            return r.violations
+              .filter(v => v.impact === 'serious' || v.impact === 'critical')
+              .map(v => ({
+                id: v.id,
+                impact: v.impact,
+                nodes: v.nodes.map(n => n.target.join(' ')).slice(0, 5),
+              }));
+        }"""
+    )
+    return found

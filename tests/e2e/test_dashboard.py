@@ -9,7 +9,7 @@ from typing import Any
 import pytest
 
 from tests.conftest import Server
-from tests.e2e.conftest import create_patient, login
+from tests.e2e.conftest import create_patient, login, not_blank, open_folds
 
 pytestmark = pytest.mark.e2e
 
@@ -22,6 +22,7 @@ def test_live_session_view_chart_and_estop(server: Server, browser: Any, tmp_pat
     assert "E2E-001" in page.get_by_test_id("patient-code-heading").inner_text()
 
     page.get_by_test_id("session-pacing").select_option("live")
+    open_folds(page)
     page.get_by_test_id("protocol-trials").fill("3")
     page.get_by_test_id("protocol-movement_s").fill("20")
     page.get_by_test_id("session-start").click()
@@ -39,7 +40,7 @@ def test_live_session_view_chart_and_estop(server: Server, browser: Any, tmp_pat
     shot = page.get_by_test_id("viewer-frame").screenshot(
         timeout=90_000, path=str(tmp_path / "viewer.png")
     )
-    assert len(set(shot[::97])) > 20  # not a blank image
+    assert not_blank(shot)  # decoded pixels, not the compressed bytes
 
     # the live error chart moves
     chart = page.get_by_test_id("error-chart")

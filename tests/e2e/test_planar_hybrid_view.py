@@ -59,15 +59,16 @@ def test_fig12_plots_live_and_on_the_trial_page(
         timeout=120_000,
     )
     session_url = page.url
-    # opened again when it is over, the session page offers no empty live plots
+    # opened again when it is over, the session page shows its summary, no live panel
     page.reload()
-    page.get_by_test_id("live-idle").wait_for()
+    page.get_by_test_id("session-summary").wait_for()
+    assert page.get_by_test_id("live-idle").count() == 0
     assert page.get_by_test_id("error-chart").count() == 0
     assert page.get_by_test_id("live-fig12").count() == 0
-    assert int(page.get_by_test_id("rms-chart").get_attribute("data-points") or 0) == 1
-    # the trials table: units in the headers, each trial's kind
+    assert int(page.get_by_test_id("summary-error-chart").get_attribute("data-points") or 0) == 1
+    # the trials table: declared labels with units in the headers, each trial's kind
     head = page.get_by_test_id("trial-table").locator("thead").inner_text()
-    assert "RMS error (cm)" in head and "path RMS (cm)" in head and "Duration (s)" in head
+    assert "RMS error (cm)" in head and "Mean path error, cm" in head and "_" not in head
     assert page.get_by_test_id("trial-kind").all_inner_texts() == ["resisted"]
     page.goto(session_url.rstrip("/") + "/trials/0")
     page.get_by_test_id("trial-fig12").wait_for()

@@ -8,7 +8,7 @@ from typing import Any
 import pytest
 
 from tests.conftest import Server, wait_for
-from tests.e2e.conftest import chromium, login, require_dashboard
+from tests.e2e.conftest import chromium, login, not_blank, require_dashboard
 
 pytestmark = pytest.mark.e2e
 
@@ -66,7 +66,7 @@ def test_downloaded_replay_plays_offline_with_a_scrub_bar(tmp_path: Path) -> Non
         scrub.wait_for(state="attached")
         page.wait_for_timeout(2500)
         shot = page.screenshot(timeout=90_000, path=str(tmp_path / "replay.png"))
-        assert len(set(shot[::97])) > 20  # the arm is drawn, not a blank page
+        assert not_blank(shot)  # the arm is drawn (decoded pixels), not a blank page
 
 
 def test_trial_replay_plays_in_the_dashboard(server: Server, tmp_path: Path) -> None:
@@ -90,7 +90,7 @@ def test_trial_replay_plays_in_the_dashboard(server: Server, tmp_path: Path) -> 
         shot = page.get_by_test_id("replay-frame").screenshot(
             timeout=90_000, path=str(tmp_path / "replay-panel.png")
         )
-        assert len(set(shot[::97])) > 20
+        assert not_blank(shot)
         with page.expect_download() as download:
             page.get_by_test_id("replay-download").click()
         saved = tmp_path / "downloaded.html"

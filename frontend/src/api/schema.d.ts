@@ -229,7 +229,7 @@ export interface paths {
         };
         /**
          * Get Session
-         * @description Status, progress and the viewer address of one session.
+         * @description Status, progress and the viewer address of one session (never cached: `no-store`).
          */
         get: operations["getSession"];
         put?: never;
@@ -290,6 +290,11 @@ export interface paths {
         /**
          * List Trials
          * @description The session's finished trials, in order.
+         *
+         *     Once the session is over (completed, stopped, failed) the list never changes: it
+         *     carries a strong `ETag` and `Cache-Control: private, max-age=86400`, and
+         *     `If-None-Match` with that tag answers 304. While the session may still add trials
+         *     (interrupted ones included: they can resume), `no-store`.
          */
         get: operations["listTrials"];
         put?: never;
@@ -310,6 +315,10 @@ export interface paths {
         /**
          * Get Trial Samples
          * @description One trial's per-sample time series (columns and units in ``schema``).
+         *
+         *     A stored trial never changes: the answer carries a strong `ETag` (from the trial,
+         *     its stored samples and `max_points`) and `Cache-Control: private, max-age=86400`;
+         *     `If-None-Match` with that tag answers 304 without decoding the samples.
          */
         get: operations["getTrialSamples"];
         put?: never;
@@ -776,6 +785,10 @@ export interface paths {
         /**
          * Replay Recording
          * @description The trial's viser recording, built from its stored samples (cached).
+         *
+         *     A stored trial never changes: a strong `ETag` (from the trial and its samples) and
+         *     `Cache-Control: private, max-age=86400`; `If-None-Match` with that tag answers 304
+         *     without building or reading the recording.
          */
         get: operations["replayRecording"];
         put?: never;
@@ -798,6 +811,132 @@ export interface paths {
          * @description A standalone HTML file that plays the trial offline.
          */
         get: operations["replayDownload"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/studies": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * List Studies
+         * @description The studies you may run (researchers: your site's).
+         */
+        get: operations["listStudies"];
+        put?: never;
+        /**
+         * Create Study
+         * @description Create a study: its virtual patients, their randomisation, and the first session of
+         *     each patient queued (below live sessions).
+         */
+        post: operations["createStudy"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/studies/{study_id}": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Get Study
+         * @description A study with its progress: sessions done / total, rate and ETA, and its patients.
+         */
+        get: operations["getStudy"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/studies/{study_id}/control": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        /**
+         * Control Study
+         * @description pause (no new session starts), resume, or cancel (its active sessions stop).
+         */
+        post: operations["controlStudy"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/studies/{study_id}/results": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Get Results
+         * @description Per arm and outcome: mean, sd, 95 % CI at baseline and each session; between arms:
+         *     the difference at the last session and in the change from baseline (Welch).
+         */
+        get: operations["getResults"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/studies/{study_id}/results.csv": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Export Csv
+         * @description One row per patient x session x outcome (session 0 = baseline).
+         */
+        get: operations["exportCsv"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/studies/{study_id}/data-dictionary.csv": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Export Dictionary
+         * @description The meaning and unit of every column and outcome of the results CSV.
+         */
+        get: operations["exportDictionary"];
         put?: never;
         post?: never;
         delete?: never;
@@ -1067,6 +1206,38 @@ export interface components {
             /** New */
             new?: unknown;
         };
+        /** Comparison */
+        Comparison: {
+            /** Outcome */
+            outcome: string;
+            /** Unit */
+            unit: string;
+            /**
+             * Measure
+             * @enum {string}
+             */
+            measure: "last_session" | "change_from_baseline";
+            /** Arm */
+            arm: string;
+            /** Reference */
+            reference: string;
+            /** Difference */
+            difference: number | null;
+            /** Ci Low */
+            ci_low: number | null;
+            /** Ci High */
+            ci_high: number | null;
+            /** Statistic */
+            statistic: number | null;
+            /** P Value */
+            p_value: number | null;
+            /** Test */
+            test: string;
+            /** N Arm */
+            n_arm: number;
+            /** N Reference */
+            n_reference: number;
+        };
         /**
          * ControlAck
          * @description What came back from the command: the session process's answer, or the latch.
@@ -1311,6 +1482,30 @@ export interface components {
             fitted_at: string;
             /** Session Id */
             session_id: number | null;
+        };
+        /** OutcomeSummary */
+        OutcomeSummary: {
+            /** Arm */
+            arm: string;
+            /** Outcome */
+            outcome: string;
+            /** Unit */
+            unit: string;
+            /**
+             * Session
+             * @description 0 = baseline
+             */
+            session: number;
+            /** N */
+            n: number;
+            /** Mean */
+            mean: number | null;
+            /** Sd */
+            sd: number | null;
+            /** Ci Low */
+            ci_low: number | null;
+            /** Ci High */
+            ci_high: number | null;
         };
         /**
          * PatientCreate
@@ -1798,6 +1993,198 @@ export interface components {
             simulation_fields: string[];
             /** Presets */
             presets: components["schemas"]["PresetInfo"][];
+        };
+        /** StudyArm */
+        StudyArm: {
+            /** Name */
+            name: string;
+            /**
+             * Kind
+             * @description a registered station kind
+             */
+            kind: string;
+            /**
+             * Protocol
+             * @description the kind's protocol (GET /api/protocols/{kind})
+             */
+            protocol?: {
+                [key: string]: unknown;
+            };
+        };
+        /** StudyControl */
+        StudyControl: {
+            /**
+             * Command
+             * @enum {string}
+             */
+            command: "pause" | "resume" | "cancel";
+        };
+        /**
+         * StudyCreate
+         * @example {
+         *       "arms": [
+         *         {
+         *           "kind": "exo3d_fes",
+         *           "name": "phase lead",
+         *           "protocol": {
+         *             "trials": 4
+         *           }
+         *         },
+         *         {
+         *           "kind": "exo3d_fes",
+         *           "name": "newton",
+         *           "protocol": {
+         *             "algorithm": "newton",
+         *             "trials": 4
+         *           }
+         *         }
+         *       ],
+         *       "n_patients": 20,
+         *       "name": "Phase-lead vs Newton",
+         *       "outcomes": [
+         *         "unassisted_error",
+         *         "fmaue",
+         *         "arat"
+         *       ],
+         *       "population": {
+         *         "overrides": {},
+         *         "preset": "chronic_stroke",
+         *         "seed": 7
+         *       },
+         *       "sessions_per_patient": 6
+         *     }
+         */
+        StudyCreate: {
+            /** Name */
+            name: string;
+            /**
+             * Site Id
+             * @description default: the researcher's own site
+             */
+            site_id?: number | null;
+            population: components["schemas"]["StudyPopulation"];
+            /** N Patients */
+            n_patients: number;
+            /** Arms */
+            arms: components["schemas"]["StudyArm"][];
+            /** Sessions Per Patient */
+            sessions_per_patient: number;
+            /**
+             * Outcomes
+             * @description unassisted_error, fmaue, arat, or metrics every arm's kind declares
+             */
+            outcomes: string[];
+        };
+        /** StudyList */
+        StudyList: {
+            /** Items */
+            items: components["schemas"]["StudyRead"][];
+            /** Total */
+            total: number;
+        };
+        /** StudyPatientRead */
+        StudyPatientRead: {
+            /** Patient Id */
+            patient_id: number;
+            /** Number */
+            number: number;
+            /** Arm */
+            arm: string;
+            /** Sessions Done */
+            sessions_done: number;
+        };
+        /** StudyPopulation */
+        StudyPopulation: {
+            /**
+             * Preset
+             * @enum {string}
+             */
+            preset: "unimpaired" | "chronic_stroke";
+            /**
+             * Seed
+             * @description seed of the simulated patient's draw
+             */
+            seed: number;
+            /**
+             * Overrides
+             * @description parameters fixed instead of drawn (sim.population.draw overrides)
+             */
+            overrides?: {
+                [key: string]: unknown;
+            };
+        };
+        /** StudyProgress */
+        StudyProgress: {
+            /** Sessions Total */
+            sessions_total: number;
+            /** Sessions Done */
+            sessions_done: number;
+            /** Sessions Active */
+            sessions_active: number;
+            /** Sessions Failed */
+            sessions_failed: number;
+            /** Rate Sessions Per S */
+            rate_sessions_per_s: number | null;
+            /** Eta S */
+            eta_s: number | null;
+        };
+        /** StudyRead */
+        StudyRead: {
+            /** Id */
+            id: number;
+            /** Name */
+            name: string;
+            /** Site Id */
+            site_id: number;
+            /**
+             * Status
+             * @enum {string}
+             */
+            status: "running" | "paused" | "cancelled" | "completed";
+            /** Population Preset */
+            population_preset: string;
+            /** Population Overrides */
+            population_overrides: {
+                [key: string]: unknown;
+            };
+            /** Seed */
+            seed: number;
+            /** N Patients */
+            n_patients: number;
+            /** Arms */
+            arms: components["schemas"]["StudyArm"][];
+            /** Sessions Per Patient */
+            sessions_per_patient: number;
+            /** Outcomes */
+            outcomes: string[];
+            /**
+             * Created At
+             * Format: date-time
+             */
+            created_at: string;
+            /** Finished At */
+            finished_at: string | null;
+            progress: components["schemas"]["StudyProgress"];
+            /** Patients */
+            patients: components["schemas"]["StudyPatientRead"][];
+        };
+        /** StudyResults */
+        StudyResults: {
+            /** Study Id */
+            study_id: number;
+            /**
+             * Status
+             * @enum {string}
+             */
+            status: "running" | "paused" | "cancelled" | "completed";
+            /** Complete */
+            complete: boolean;
+            /** Sessions Per Patient */
+            sessions_per_patient: number;
+            /** Summaries */
+            summaries: components["schemas"]["OutcomeSummary"][];
+            /** Comparisons */
+            comparisons: components["schemas"]["Comparison"][];
         };
         /** TrialList */
         TrialList: {
@@ -3315,6 +3702,13 @@ export interface operations {
                     "application/json": components["schemas"]["TrialList"];
                 };
             };
+            /** @description not modified: `If-None-Match` names the current `ETag` (no body) */
+            304: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
             /** @description not logged in, or the token is invalid, expired or revoked */
             401: {
                 headers: {
@@ -3402,6 +3796,13 @@ export interface operations {
                 content: {
                     "application/json": components["schemas"]["TrialSamples"];
                 };
+            };
+            /** @description not modified: `If-None-Match` names the current `ETag` (no body) */
+            304: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
             };
             /** @description not logged in, or the token is invalid, expired or revoked */
             401: {
@@ -5654,6 +6055,13 @@ export interface operations {
                     "application/octet-stream": unknown;
                 };
             };
+            /** @description not modified: `If-None-Match` names the current `ETag` (no body) */
+            304: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
             /** @description not logged in, or the token is invalid, expired or revoked */
             401: {
                 headers: {
@@ -5779,6 +6187,605 @@ export interface operations {
             };
             /** @description the request does not fit the object's current state (archived, a duplicate code, a session not in a state that takes this) */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["ValidationProblem"];
+                };
+            };
+            /** @description a needed part (the database, the queue, a worker) does not answer now; maybe Retry-After */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description A client error: an RFC 9457 problem document */
+            "4XX": {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description A server error: an RFC 9457 problem document */
+            "5XX": {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+        };
+    };
+    listStudies: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["StudyList"];
+                };
+            };
+            /** @description not logged in, or the token is invalid, expired or revoked */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description logged in, but the role, the grants or the CSRF header do not allow this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description a needed part (the database, the queue, a worker) does not answer now; maybe Retry-After */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description A client error: an RFC 9457 problem document */
+            "4XX": {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description A server error: an RFC 9457 problem document */
+            "5XX": {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+        };
+    };
+    createStudy: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        requestBody: {
+            content: {
+                "application/json": components["schemas"]["StudyCreate"];
+            };
+        };
+        responses: {
+            /** @description Successful Response */
+            201: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["StudyRead"];
+                };
+            };
+            /** @description not logged in, or the token is invalid, expired or revoked */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description logged in, but the role, the grants or the CSRF header do not allow this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description no such object, or one out of the user's reach (answered alike) */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description the request does not fit the object's current state (archived, a duplicate code, a session not in a state that takes this) */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["ValidationProblem"];
+                };
+            };
+            /** @description a needed part (the database, the queue, a worker) does not answer now; maybe Retry-After */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description A client error: an RFC 9457 problem document */
+            "4XX": {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description A server error: an RFC 9457 problem document */
+            "5XX": {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+        };
+    };
+    getStudy: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                study_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["StudyRead"];
+                };
+            };
+            /** @description not logged in, or the token is invalid, expired or revoked */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description logged in, but the role, the grants or the CSRF header do not allow this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description no such object, or one out of the user's reach (answered alike) */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["ValidationProblem"];
+                };
+            };
+            /** @description a needed part (the database, the queue, a worker) does not answer now; maybe Retry-After */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description A client error: an RFC 9457 problem document */
+            "4XX": {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description A server error: an RFC 9457 problem document */
+            "5XX": {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+        };
+    };
+    controlStudy: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                study_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody: {
+            content: {
+                "application/json": components["schemas"]["StudyControl"];
+            };
+        };
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["StudyRead"];
+                };
+            };
+            /** @description not logged in, or the token is invalid, expired or revoked */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description logged in, but the role, the grants or the CSRF header do not allow this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description no such object, or one out of the user's reach (answered alike) */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description the request does not fit the object's current state (archived, a duplicate code, a session not in a state that takes this) */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["ValidationProblem"];
+                };
+            };
+            /** @description a needed part (the database, the queue, a worker) does not answer now; maybe Retry-After */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description A client error: an RFC 9457 problem document */
+            "4XX": {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description A server error: an RFC 9457 problem document */
+            "5XX": {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+        };
+    };
+    getResults: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                study_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["StudyResults"];
+                };
+            };
+            /** @description not logged in, or the token is invalid, expired or revoked */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description logged in, but the role, the grants or the CSRF header do not allow this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description no such object, or one out of the user's reach (answered alike) */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["ValidationProblem"];
+                };
+            };
+            /** @description a needed part (the database, the queue, a worker) does not answer now; maybe Retry-After */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description A client error: an RFC 9457 problem document */
+            "4XX": {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description A server error: an RFC 9457 problem document */
+            "5XX": {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+        };
+    };
+    exportCsv: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                study_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description CSV */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "text/csv": unknown;
+                };
+            };
+            /** @description not logged in, or the token is invalid, expired or revoked */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description logged in, but the role, the grants or the CSRF header do not allow this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description no such object, or one out of the user's reach (answered alike) */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["ValidationProblem"];
+                };
+            };
+            /** @description a needed part (the database, the queue, a worker) does not answer now; maybe Retry-After */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description A client error: an RFC 9457 problem document */
+            "4XX": {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description A server error: an RFC 9457 problem document */
+            "5XX": {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+        };
+    };
+    exportDictionary: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                study_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description CSV */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "text/csv": unknown;
+                };
+            };
+            /** @description not logged in, or the token is invalid, expired or revoked */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description logged in, but the role, the grants or the CSRF header do not allow this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description no such object, or one out of the user's reach (answered alike) */
+            404: {
                 headers: {
                     [name: string]: unknown;
                 };

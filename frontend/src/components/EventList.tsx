@@ -9,7 +9,7 @@ export default function EventList({ events, timeZone }: { events: EventRead[]; t
       {newestFirst.length === 0 ? (
         <p className="muted">No events yet.</p>
       ) : (
-        <ol className="events" data-testid="event-list">
+        <ol className="events" data-testid="event-list" tabIndex={0} aria-labelledby="events-title">
           {newestFirst.map((e) => (
             <li key={e.id} data-testid="event-row">
               <time dateTime={e.at}>{fmtTime(e.at, timeZone)}</time>

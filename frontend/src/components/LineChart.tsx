@@ -43,6 +43,13 @@ export default function LineChart(props: LineChartProps) {
   useEffect(() => {
     const el = holder.current;
     if (!el) return;
+    // the labelled ticks of each axis, counted for the tests (data-x-ticks, data-y-ticks)
+    const ticks =
+      (axis: "x" | "y") =>
+      (_u: uPlot, splits: number[]): string[] => {
+        el.dataset[axis === "x" ? "xTicks" : "yTicks"] = String(splits.length);
+        return splits.map((v) => (Number.isInteger(v) ? String(v) : String(Number(v.toPrecision(4)))));
+      };
     const options: uPlot.Options = {
       width: Math.max(200, el.clientWidth),
       height,
@@ -68,9 +75,10 @@ export default function LineChart(props: LineChartProps) {
           stroke: "#1f2933",
           grid: { stroke: "#e4e7eb" },
           space: 40, // at least 3 labelled ticks on a narrow chart
+          values: ticks("x"),
           ...(integerX ? { incrs: [1, 2, 5, 10, 20, 50, 100] } : {}),
         },
-        { label: yLabel, stroke: "#1f2933", grid: { stroke: "#e4e7eb" }, size: 60, space: 20 },
+        { label: yLabel, stroke: "#1f2933", grid: { stroke: "#e4e7eb" }, size: 60, space: 20, values: ticks("y") },
       ],
       series: [
         { label: xLabel },

@@ -137,7 +137,8 @@ export default function LivePanel({
     <>
       <div className="live-row">
         {viewer}
-        <section className="card readout" aria-labelledby="live-title">
+        {/* focusable: it scrolls, and a keyboard user must be able to scroll it */}
+        <section className="card readout" aria-labelledby="live-title" tabIndex={0}>
         <h2 id="live-title">
           Live {" "}
           <span className={`conn conn-${conn}`} data-testid="live-connection">

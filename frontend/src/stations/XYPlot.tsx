@@ -14,8 +14,18 @@ export function SeriesLegend({ series, className }: { series: XYSeries[]; classN
   return (
     <figcaption className={className}>
       {series.map((s) => (
-        <span key={s.label} style={{ color: s.color, marginRight: "1em" }}>
-          {s.dashed ? "- - " : "— "}
+        <span key={s.label} style={{ marginRight: "1em" }}>
+          {/* a line sample in the series' colour; the label keeps the text colour (contrast) */}
+          <span
+            aria-hidden="true"
+            style={{
+              display: "inline-block",
+              width: "1.6em",
+              marginRight: "0.3em",
+              verticalAlign: "middle",
+              borderTop: `3px ${s.dashed ? "dashed" : "solid"} ${s.color}`,
+            }}
+          />
           {s.label}
         </span>
       ))}
@@ -59,6 +69,7 @@ export default function XYPlot({
         data-testid={testId}
         data-points={series.reduce((n, s) => n + s.xs.length, 0)}
         role="img"
+        aria-label={ariaLabel}
       >
         <rect x={0} y={0} width={size} height={size} fill="#fff" stroke="#e4e7eb" />
         {series.map((s) => (
