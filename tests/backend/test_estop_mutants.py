@@ -291,7 +291,7 @@ def _run(app_client: Any) -> Any:
     for _ in range(20):  # commands on the motors
         run.station.tick()
     run._lease_ok_at = time.monotonic()
-    run._record = lambda *_a, **_k: None  # no session row here
+    run._record = lambda *_a, **_k: None  # type: ignore[method-assign,assignment]
     return run
 
 

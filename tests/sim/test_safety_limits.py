@@ -5,6 +5,8 @@ sim/safety.py (docs/SAFETY.md)."""
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import pytest
 
@@ -175,7 +177,7 @@ def test_a_negative_pulse_width_ends_a_clipping_episode() -> None:
 
 
 @pytest.mark.parametrize("speeds", [[5.0], [-5.0], (4.99, -5.0), np.array([5.0, -5.0])])
-def test_a_joint_speed_exactly_at_the_limit_does_not_trip(speeds: object) -> None:
+def test_a_joint_speed_exactly_at_the_limit_does_not_trip(speeds: Any) -> None:
     sup = SafetySupervisor(SafetyLimits(max_joint_speed_rad_s=5.0))
     assert sup.filter({"tau_nm": 1.0}, joint_speeds=speeds) == ({"tau_nm": 1.0}, [])
     assert not sup.latched and sup.cause == ""
@@ -194,7 +196,7 @@ def test_a_joint_speed_just_above_the_limit_trips_and_names_the_worst_joint() ->
 
 
 @pytest.mark.parametrize("speeds", [[7.0, NAN], (NAN,), np.array([NAN, 9.0])])
-def test_a_joint_speed_that_is_not_a_number_trips_and_says_so(speeds: object) -> None:
+def test_a_joint_speed_that_is_not_a_number_trips_and_says_so(speeds: Any) -> None:
     sup = SafetySupervisor(SafetyLimits(max_joint_speed_rad_s=5.0))
     _, events = sup.filter({"tau_nm": 1.0}, joint_speeds=speeds)
     assert events == [
@@ -302,13 +304,14 @@ def test_each_motion_limit_refuses_zero_negative_and_nan_with_its_name(
     name: str, value: float
 ) -> None:
     with pytest.raises(ValueError) as info:
-        MotionLimits(**{name: value})
+        MotionLimits(**{name: value})  # type: ignore[arg-type]
     assert str(info.value) == f"{name} must be > 0, got {value!r}"
 
 
 @pytest.mark.parametrize("name", ["max_path_deviation_m", "max_speed_m_s", "max_force_n"])
 def test_each_motion_limit_accepts_a_small_positive_value(name: str) -> None:
-    assert getattr(MotionLimits(**{name: 0.5}), name) == 0.5
+    limits = MotionLimits(**{name: 0.5})  # type: ignore[arg-type]
+    assert getattr(limits, name) == 0.5
 
 
 @pytest.mark.parametrize(
