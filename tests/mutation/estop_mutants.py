@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import signal
 import subprocess
 import sys
 import tarfile
@@ -444,12 +445,17 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{m.id}  {m.file}: {m.what}")
         return 0
 
+    # SIGTERM unwinds like Ctrl+C: the running pytest is killed, the copy removed
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
+    commit = subprocess.run(
+        ["git", "-C", str(ROOT), "rev-parse", args.ref], capture_output=True, text=True, check=True
+    ).stdout.strip()
     results: dict[str, dict[str, object]] = {}
     if args.out.exists():
         results = {r["id"]: r for r in json.loads(args.out.read_text())["mutants"]}
     with tempfile.TemporaryDirectory(prefix="estop-mutants-") as tmp:
         copy = Path(tmp)
-        export(args.ref, copy)
+        export(commit, copy)
         probe = subprocess.run(
             [sys.executable, "-c", "import backend, sim; print(backend.__file__, sim.__file__)"],
             cwd=copy,
@@ -484,23 +490,22 @@ def main(argv: list[str] | None = None) -> int:
                 "by": "" if ok else failed_test(tail),
                 "tests": ran,
                 "seconds": round(time.monotonic() - started, 1),
+                "commit": commit,
             }
             print(f"{m.id} {result:8} {m.what}" + ("" if ok else f"  [{failed_test(tail)}]"))
             sys.stdout.flush()
             args.out.parent.mkdir(parents=True, exist_ok=True)
-            args.out.write_text(json.dumps(_report(results, args.ref), indent=2) + "\n")
+            args.out.write_text(json.dumps(_report(results, commit), indent=2) + "\n")
     survived = [r["id"] for r in results.values() if r["result"] == "survived"]
     print(f"{len(results) - len(survived)} killed, {len(survived)} survived: {survived}")
     return 0
 
 
-def _report(results: dict[str, dict[str, object]], ref: str) -> dict[str, object]:
+def _report(results: dict[str, dict[str, object]], commit: str) -> dict[str, object]:
     order = {m.id: i for i, m in enumerate(MUTANTS)}
     rows = sorted(results.values(), key=lambda r: order.get(str(r["id"]), len(order)))
     return {
-        "ref": subprocess.run(
-            ["git", "-C", str(ROOT), "rev-parse", ref], capture_output=True, text=True
-        ).stdout.strip(),
+        "commit": commit,  # of the last run; each row has its own
         "killed": sum(r["result"] == "killed" for r in rows),
         "survived": sum(r["result"] == "survived" for r in rows),
         "mutants": rows,
