@@ -844,3 +844,99 @@ def run_cohort(
         "load_average": [round(x, 2) for x in load],
         "metrics": figures,
     }
+
+
+# --------------------------------------------------------------------------- README tables
+
+
+def _num(x: Any) -> str:
+    if x is None:
+        return "-"
+    if isinstance(x, str):
+        return x
+    x = float(x)
+    if not math.isfinite(x):
+        return str(x)
+    return f"{x:.3g}" if abs(x) < 100 else f"{x:.0f}"
+
+
+def markdown(doc: dict[str, Any]) -> str:
+    """The README table of a cohort document: the verdicts first if any disagree."""
+    figs = {k: v for k, v in doc["metrics"].items() if "verdict" in v}
+    tested = {k: v for k, v in figs.items() if v["verdict"] in ("agree", "disagree")}
+    bad = [k for k, v in tested.items() if v["verdict"] == "disagree"]
+    lines = []
+    if bad:
+        lines.append(
+            f"**We disagree with the paper on {len(bad)} of {len(tested)} tested figures** "
+            f"({', '.join(f'`{b}`' for b in bad)})."
+        )
+    else:
+        lines.append(f"We agree with the paper on all {len(tested)} tested figures.")
+    lines += [
+        "",
+        f"`rehab bench fidelity --station {doc['station']} --cohort {doc['patients']} --json` "
+        f"(preset `{doc['preset']}`, {doc['patients']} patients, {doc['trials']} trials, "
+        f"{doc['workers']} workers, {doc['wall_s']} s wall, load average "
+        f"{', '.join(str(x) for x in doc['load_average'])} at the end):",
+        "",
+        "| figure | ours, movement: mean (sd) [95 % CI] | ours, whole trial: mean [95 % CI] "
+        "| paper | test | difference [95 % CI] | verdict |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for name, f in figs.items():
+        w = f.get("whole_trial", {})
+        ours = f"{_num(f.get('value'))} ({_num(f.get('sd'))}) [{_num(f.get('ci_low'))}, "
+        ours += f"{_num(f.get('ci_high'))}]"
+        whole = (
+            f"{_num(w.get('value'))} [{_num(w.get('ci_low'))}, {_num(w.get('ci_high'))}]"
+            if "value" in w
+            else "-"
+        )
+        paper = _num(f.get("paper"))
+        if f.get("paper_sd") is not None:
+            paper += f" ({_num(f['paper_sd'])}), n = {_num(f.get('paper_n'))}"
+        test = str(f.get("test", "-"))
+        if test == "welch":
+            test = f"Welch p = {f['p']:.2g}"
+        for key in ("share_converged_within_5", "share_below_10mm", "share_below_1_25_cm"):
+            if key in f:
+                test += f"; our share {_num(f[key])} [{_num(f['share_ci_low'])}, "
+                test += f"{_num(f['share_ci_high'])}]"
+        if "share_of_patients_agreeing" in f:
+            test += f"; patients agreeing {_num(f['share_of_patients_agreeing'])}"
+        diff = "-"
+        if "difference_ci_low" in f:
+            diff = f"{_num(f['difference'])} [{_num(f['difference_ci_low'])}, "
+            diff += f"{_num(f['difference_ci_high'])}]"
+        elif "difference" in f:
+            diff = _num(f["difference"])
+        lines.append(
+            f"| `{name}` {f.get('unit', '')} | {ours} | {whole} | {paper} | {test} | {diff} "
+            f"| {f['verdict']} |"
+        )
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m sim.fidelity.cohort table FILE.json``: the README table of a cohort run."""
+    import argparse
+    import json
+
+    parser = argparse.ArgumentParser(prog="python -m sim.fidelity.cohort")
+    parser.add_argument("command", choices=["table"])
+    parser.add_argument("file", help="the JSON of `rehab bench fidelity --cohort N --json`")
+    args = parser.parse_args(argv)
+    try:
+        with open(args.file, encoding="utf-8") as fh:
+            doc = json.load(fh)
+    except (OSError, ValueError) as exc:
+        parser.error(f"cannot read {args.file}: {exc}")
+    if "metrics" not in doc or "station" not in doc:
+        parser.error(f"{args.file} is not a cohort document (no station / metrics)")
+    print(markdown(doc))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -121,6 +121,11 @@ def test_planar_hybrid_cohort_of_three_through_the_cli(capsys: pytest.CaptureFix
     assert fig["paper"] == 0.148 and fig["paper_n"] == 9
     assert 0.0 <= fig["share_of_patients_agreeing"] <= 1.0
     json.dumps(doc)  # the CLI prints it
+    # the README table: where any tested figure disagrees, its first line says so
+    table = cohort.markdown(doc).splitlines()
+    verdicts = [m["verdict"] for m in doc["metrics"].values() if "verdict" in m]
+    assert table[0].startswith("**We disagree") == ("disagree" in verdicts)
+    assert sum(1 for line in table if line.startswith("| `")) == len(verdicts)
 
 
 def test_exo3d_fes_cohort_of_three() -> None:
