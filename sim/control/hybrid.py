@@ -19,7 +19,10 @@ normal ``n`` (:meth:`sim.paths.PlanarPath.nearest`), the selection matrices
 
 The baseline (``controller="pi"``) replaces the fuzzy position controller by a
 conventional PI on ``tau_N`` with the same gains as the force loop, and turns
-the tuner off.
+the tuner off. ``controller="pid"`` adds a derivative term on ``tau_N``
+(``HybridGains.kd_position``), the PI with damping of the fair-baseline
+comparison (:mod:`sim.analysis.baselines`). Both baselines use
+``HybridGains.k_s_baseline`` for ``K_s`` when it is set (> 0), else ``k_s``.
 """
 
 from __future__ import annotations
@@ -73,6 +76,12 @@ class HybridGains:
         Nominal friction used for compensation, eq. (4).
     friction_speed_band : float
         Joint speed over which the Coulomb compensation ramps in, rad/s.
+    k_s_baseline : float
+        ``K_s`` of the PI / PID baselines when > 0 (0: ``k_s``), N/m; lets a
+        baseline's stiffness be set by a stated rule without touching the
+        fuzzy controller's inputs.
+    kd_position : float
+        Derivative gain of the PID baseline's position loop on ``tau_N``, s.
     friction_along_path : bool
         Compensate friction for the end point's motion along the planned path
         (the tangential part of the measured velocity, through ``J^-1``) rather
@@ -93,6 +102,8 @@ class HybridGains:
     friction_tau_c: float = 0.8
     friction_speed_band: float = 0.005
     friction_along_path: bool = True
+    k_s_baseline: float = 0.0
+    kd_position: float = 0.0
 
     def __post_init__(self) -> None:
         for name, value in self.__dict__.items():
@@ -123,8 +134,9 @@ class HybridController:
         The planned path (4000 arc-length segments).
     robot : FiveBarParams
         Link lengths for the Jacobian of eq. (6).
-    controller : {"fuzzy", "pi"}
-        Fuzzy position controller + fuzzy PI tuner, or conventional PI in both.
+    controller : {"fuzzy", "pi", "pid"}
+        Fuzzy position controller + fuzzy PI tuner, or conventional PI in both,
+        or a PID position loop (PI force loop).
     gains : HybridGains, optional
     period_s : float
         Control period, s (paper 001: 50 Hz).
@@ -134,15 +146,15 @@ class HybridController:
         self,
         path: PlanarPath,
         robot: FiveBarParams,
-        controller: Literal["fuzzy", "pi"] = "fuzzy",
+        controller: Literal["fuzzy", "pi", "pid"] = "fuzzy",
         gains: HybridGains | None = None,
         period_s: float = 0.02,
     ) -> None:
         if not period_s > 0:
             raise ValueError(f"period_s must be > 0, got {period_s!r}")
         self.period_s = float(period_s)
-        if controller not in ("fuzzy", "pi"):
-            raise ValueError(f"controller must be 'fuzzy' or 'pi', got {controller!r}")
+        if controller not in ("fuzzy", "pi", "pid"):
+            raise ValueError(f"controller must be 'fuzzy', 'pi' or 'pid', got {controller!r}")
         self.path = path
         self.robot = robot
         self.controller = controller
@@ -208,7 +220,8 @@ class HybridController:
         nx, ny = float(near.normal[0]), float(near.normal[1])
 
         # normal direction: eq. (5) then J^T
-        fn = -g.k_s * near.lateral  # dF_N = K_s dX_N along n
+        k_s = g.k_s if self.controller == "fuzzy" or g.k_s_baseline <= 0 else g.k_s_baseline
+        fn = -k_s * near.lateral  # dF_N = K_s dX_N along n
         tau_n = (j11 * nx * fn + j21 * ny * fn, j12 * nx * fn + j22 * ny * fn)
         tau_p = [0.0, 0.0]
         for k in range(2):
@@ -220,6 +233,8 @@ class HybridController:
             else:
                 self._pos_integral[k] += g.ki * tau_n[k] * self.period_s
                 tau_p[k] = g.kp * tau_n[k] + self._pos_integral[k]
+                if self.controller == "pid":
+                    tau_p[k] += g.kd_position * change / self.period_s
 
         # selection matrix I - S_T on the position controller's output: the
         # joint-wise fuzzy torques, seen at the end point (J^-T tau_P), keep only

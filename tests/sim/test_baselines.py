@@ -116,3 +116,62 @@ def test_all_five_laws_learn_on_the_true_plant(station: PlanarFesStation) -> Non
         assert series[-1] < series[0], name
     # the relaxed norm-optimal learns more slowly than the full one on this plant
     assert rms["robust_norm_optimal"][2] > rms["norm_optimal"][2]
+
+
+# ----------------------------------------------------------------- planar_hybrid
+def test_the_rule_matches_the_fuzzy_controllers_small_error_slopes() -> None:
+    from sim.analysis.baselines import fuzzy_small_error_gains, matched_gains
+    from sim.control.hybrid import HybridGains
+
+    g = HybridGains()
+    fz = fuzzy_small_error_gains(g)
+    # the rule table's slopes at the origin (Fig. 3(b): ZE row and column step by one label)
+    assert fz["du_de"] == pytest.approx(1.0) and fz["du_dec"] == pytest.approx(1.0)
+    assert fz["stiffness_n_per_m"] == pytest.approx(4.0 * 2.4 * 250.0)
+    assert fz["damping_n_s_per_m"] == pytest.approx(4.0 * 2.8 * 250.0 * 0.02)
+    m = matched_gains(g)
+    assert m["pi"].kp == 0.6 and m["pi"].ki / m["pi"].kp == pytest.approx(0.1)
+    assert m["pi"].kp * m["pi"].k_s_baseline == pytest.approx(fz["stiffness_n_per_m"])
+    assert m["pid"].kd_position * m["pid"].k_s_baseline == pytest.approx(fz["damping_n_s_per_m"])
+    # the fuzzy controller's own inputs are untouched by the rule
+    assert m["pi"].k_s == g.k_s and m["pi"].position_error_scale == g.position_error_scale
+
+
+def test_pid_controller_adds_damping_on_the_normal_error() -> None:
+    from sim.control.hybrid import HybridController, HybridGains
+    from sim.paths import planar_path
+    from sim.plants.five_bar import FiveBarParams, inverse_kinematics
+
+    robot = FiveBarParams()
+    path = planar_path("straight", "cw")
+    g = HybridGains(k_s_baseline=4000.0, kd_position=0.014, friction_b_f=0.0, friction_tau_c=0.0)
+    th = inverse_kinematics(path.start + 0.002 * path.normals[0], robot)
+    out = {}
+    for name in ("pi", "pid"):
+        ctl = HybridController(path, robot, name, g)  # type: ignore[arg-type]
+        ctl.step(inverse_kinematics(path.start, robot), (0.0, 0.0), (0.0, 0.0), 0.0)
+        out[name] = ctl.step(th, (0.0, 0.0), (0.0, 0.0), 0.0, force_loop=False).tau
+    assert not np.allclose(out["pi"], out["pid"])  # the derivative of the 2 mm step
+    with pytest.raises(ValueError):
+        HybridController(path, robot, "pd")  # type: ignore[arg-type]
+
+
+def test_fair_comparison_and_its_sensitivity_to_k_s() -> None:
+    from sim.analysis.baselines import K_S_FACTORS, compare
+
+    res = compare(trials=2, modes=("passive",))
+    rows = res["modes"]["passive"]
+    fuzzy = rows["fuzzy"]["mean_path_error_cm"]
+    # the calibrated K_s (250 N/m) makes the PI 16x softer than the fuzzy controller:
+    # its error ratio is large; at the rule's K_s the ratio falls near 1
+    assert rows["pi_calibrated"]["ratio_to_fuzzy"] > 5.0
+    assert 0.5 < rows["pi_rule"]["ratio_to_fuzzy"] < 2.0
+    assert rows["pid_rule"]["mean_path_error_cm"] < rows["pi_rule"]["mean_path_error_cm"]
+    scan = rows["pi_k_s_scan"]
+    assert [s["k_s_n_per_m"] for s in scan] == pytest.approx(
+        [res["k_s_rule_n_per_m"] * f for f in K_S_FACTORS]
+    )
+    errs = [s["mean_path_error_cm"] for s in scan]
+    assert errs == sorted(errs, reverse=True)  # stiffer PI, smaller passive error
+    assert errs[0] / errs[-1] > 5.0  # the ratio hinges on K_s
+    assert fuzzy > 0
