@@ -34,12 +34,14 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[2]
 
 #: the fast tests: the e-stop route with a real session endpoint, the session process's
-#: guard and control handler in-process, latched trials, and this suite's own additions
+#: guard and control handler in-process, this suite's own additions, latched trials (the
+#: slowest, and the only ones that can see a mutant of sim/ alone), stopping at the first
+#: failure (a mutant killed by test_estop_mutants.py passed the two route-level files)
 FAST = [
     "tests/backend/test_estop_path.py",
     "tests/backend/test_guard.py",
-    "tests/sim/test_latched_trials.py",
     "tests/backend/test_estop_mutants.py",
+    "tests/sim/test_latched_trials.py",
     "-k",
     "not postgres",
 ]
@@ -466,12 +468,19 @@ def main(argv: list[str] | None = None) -> int:
         ).stdout
         if not all(p.startswith(str(copy)) for p in probe.split()):
             raise SystemExit(f"the copy is not what is imported: {probe}")
-        groups = [FAST, PROCESSES] if any(m.processes for m in chosen) else [FAST]
-        for group in groups:  # the unmutated copy passes, or nothing here means anything
-            ok, tail = pytest(copy, group, args.timeout)
-            if not ok:
-                print(f"the unmutated copy fails {group}:\n{tail}", file=sys.stderr)
-                return 1
+        baseline: dict[str, bool] = {}
+
+        def passes_unmutated(name: str, group: list[str]) -> bool:
+            """The unmutated copy passes ``group`` (run once, when first needed)."""
+            if name not in baseline:
+                ok, tail = pytest(copy, group, args.timeout)
+                if not ok:
+                    print(f"the unmutated copy fails {group}:\n{tail}", file=sys.stderr)
+                baseline[name] = ok
+            return baseline[name]
+
+        if not passes_unmutated("fast", FAST):
+            return 1
         for m in chosen:
             started = time.monotonic()
             original = apply(copy, m)
@@ -479,6 +488,10 @@ def main(argv: list[str] | None = None) -> int:
                 ok, tail = pytest(copy, FAST, args.timeout)
                 ran = ["fast"]
                 if ok and m.processes:
+                    (copy / m.file).write_text(original)
+                    if not passes_unmutated("processes", PROCESSES):
+                        return 1
+                    apply(copy, m)
                     ok, tail = pytest(copy, PROCESSES, args.timeout)
                     ran.append("processes")
             finally:
