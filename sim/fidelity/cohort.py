@@ -894,6 +894,8 @@ def markdown(doc: dict[str, Any]) -> str:
             else "-"
         )
         paper = _num(f.get("paper"))
+        if any(k.startswith("share_") and k.endswith("ci_low") for k in f):
+            paper = f"share {paper} (all subjects)"
         if f.get("paper_sd") is not None:
             paper += f" ({_num(f['paper_sd'])}), n = {_num(f.get('paper_n'))}"
         test = str(f.get("test", "-"))
