@@ -125,6 +125,9 @@ def test_therapist_runs_a_preset_session_end_to_end(
     # the 3-D view through the token's own proxy: viser connects and draws
     view = screen.frame_locator("[data-testid=display-frame]")
     view.locator("canvas").first.wait_for(state="visible", timeout=90_000)
+    # viser's developer panel (scene tree, dev settings, the socket URL) is collapsed
+    screen.wait_for_selector("[data-testid=display-frame][data-panel=collapsed]")
+    view.get_by_text("Dev Settings").first.wait_for(state="hidden", timeout=10_000)
     _step(screen, tmp_path, "patient_display", checked)
     page.get_by_test_id("control-resume").click()
     _status(page, "running")

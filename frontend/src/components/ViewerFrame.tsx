@@ -1,14 +1,20 @@
+import { useRef } from "react";
 import type { SessionRead } from "../api/client";
+import { useCollapsedViserPanel } from "./viserPanel";
 
 const VIEWABLE = new Set(["running", "paused", "estopped"]);
 
 export default function ViewerFrame({ session }: { session: SessionRead }) {
   const url = session.viewer_url;
-  if (url && VIEWABLE.has(session.status)) {
+  const frame = useRef<HTMLIFrameElement>(null);
+  const shown = !!url && VIEWABLE.has(session.status);
+  useCollapsedViserPanel(frame, shown ? (url ?? "") : "");
+  if (url && shown) {
     return (
       <div className="viewer">
         {/* Keyed on the URL: a restarted session process gets a fresh viewer. */}
         <iframe
+          ref={frame}
           key={url}
           src={url}
           title={`3-D view of session ${session.id}`}

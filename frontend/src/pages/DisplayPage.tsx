@@ -1,10 +1,11 @@
 // The patient's own screen: full screen, no login (a display token in the URL), no
 // controls. The task view (the session's 3-D view), the score, and a large countdown
 // while resting between trials.
-import { useEffect, useState } from "react";
+import { useEffect, useRef, useState } from "react";
 import { useTranslation } from "react-i18next";
 import { useParams, useSearchParams } from "react-router-dom";
 import { useDisplay } from "../api/queries";
+import { useCollapsedViserPanel } from "../components/viserPanel";
 import { fmtNum, parseId } from "../format";
 
 function useNow(ms: number): number {
@@ -23,6 +24,8 @@ export default function DisplayPage() {
   const token = params.get("token") ?? "";
   const state = useDisplay(id, token);
   const now = useNow(250);
+  const frame = useRef<HTMLIFrameElement>(null);
+  useCollapsedViserPanel(frame, state.data?.view_url ?? "");
 
   if (!token || state.isError) {
     return (
@@ -49,7 +52,7 @@ export default function DisplayPage() {
       <h1 className="sr-only">{t("display.title")}</h1>
       <div className="display-view">
         {d.view_url ? (
-          <iframe key={d.view_url} src={d.view_url} title={t("display.viewTitle")} data-testid="display-frame" />
+          <iframe ref={frame} key={d.view_url} src={d.view_url} title={t("display.viewTitle")} data-testid="display-frame" />
         ) : (
           <p className="display-idle" data-testid="display-idle">
             {d.status === "queued" || d.status === "starting"
@@ -70,12 +73,12 @@ export default function DisplayPage() {
         <p className="display-trial" data-testid="display-trial">
           {t("display.trial", { done: d.trials_done, total: d.trials_total })}
         </p>
-        <p className="display-score">
-          <span>{t("display.score")}</span>
-          <strong data-testid="display-score">
-            {d.score_percent != null ? `${fmtNum(d.score_percent, 0)} %` : "—"}
-          </strong>
-        </p>
+        {d.score_percent != null && (
+          <p className="display-score">
+            <span>{t("display.score")}</span>
+            <strong data-testid="display-score">{`${fmtNum(d.score_percent, 0)} %`}</strong>
+          </p>
+        )}
         {d.last_error != null && (
           <p className="display-error">
             {t("display.lastError")} {fmtNum(d.last_error, 3)} {d.error_unit}
