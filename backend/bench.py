@@ -424,6 +424,10 @@ def run_bench(args: argparse.Namespace) -> int:
         from backend.bench_population import run_population
 
         return run_population(args)
+    if args.suite == "sensitivity":
+        from backend.bench_sensitivity import run_sensitivity
+
+        return run_sensitivity(args)
     from sim.patient import ArmAnthropometrics
     from sim.protocol import Exo3dFesProtocol
     from sim.stations import make_station

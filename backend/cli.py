@@ -386,12 +386,13 @@ def build_parser() -> argparse.ArgumentParser:
         "suite",
         nargs="?",
         default="platform",
-        choices=["platform", "fidelity", "faults", "population", "sim", "api"],
+        choices=["platform", "fidelity", "faults", "population", "sim", "api", "sensitivity"],
         help="platform: speed and e-stop latency; fidelity: a station vs its paper; "
         "faults: how fast a session stops itself when its server, worker or bus goes; "
         "population: every station on N virtual patients, events by kind; "
         "sim: what a simulated trial costs beside MuJoCo's own stepping; "
-        "api: authenticated read throughput and latency against a bare endpoint",
+        "api: authenticated read throughput and latency against a bare endpoint; "
+        "sensitivity: Morris screening of a station's figures over its unpublished parameters",
     )
     b.add_argument("--station", default=None, help="with `fidelity`: the station kind")
     b.add_argument(
