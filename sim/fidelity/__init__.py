@@ -5,6 +5,11 @@
 ``{"NAME": {"value": ..., "unit": ..., "sd": ..., "paper": ...}}`` (a number and its unit;
 ``sd`` and ``paper``, the published figure, where they apply; see docs/CONTRIBUTING.md).
 A station registers itself by adding its module name to ``STATIONS``.
+
+:mod:`sim.fidelity.cohort` runs every published figure of a station on N virtual
+patients by the paper's own definition (``rehab bench fidelity --station KIND
+--cohort N --json``), with the test fixed before the run and an agree / disagree
+verdict per figure.
 """
 
 from __future__ import annotations
