@@ -433,6 +433,9 @@ def build_parser() -> argparse.ArgumentParser:
     from backend.reports.cli import add_parsers as add_report_parsers
 
     add_report_parsers(sub)  # demo, report
+    from backend.studies.cli import add_parsers as add_study_parsers
+
+    add_study_parsers(sub)  # study run
     return p
 
 
