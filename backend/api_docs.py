@@ -6,7 +6,8 @@
   this changes only when the function is renamed (a test fails on a duplicate).
 - :func:`problems` documents the error statuses a route can give; ``backend.errors``
   gives each of them the problem-document schema (``Problem``, 422 ``ValidationProblem``)
-  in ``application/problem+json``. No route sends ETags today, so none documents 304.
+  in ``application/problem+json``. The routes of immutable records that answer 304 to
+  ``If-None-Match`` add ``backend.http_cache.NOT_MODIFIED``.
 """
 
 from __future__ import annotations

@@ -48,9 +48,21 @@ def cache_dir() -> Path:
     return path
 
 
-def _cache_path(trial: Trial) -> Path:
+def _cache_key(trial: Trial) -> str:
+    """What a recording follows from: the trial, its stored samples, the viser version."""
     digest = hashlib.sha256(trial.samples).hexdigest()[:16]
-    return cache_dir() / f"trial-{trial.id}-{digest}-viser{viser.__version__}.viser"
+    return f"trial-{trial.id}-{digest}-viser{viser.__version__}"
+
+
+def _cache_path(trial: Trial) -> Path:
+    return cache_dir() / f"{_cache_key(trial)}.viser"
+
+
+def recording_etag(trial: Trial) -> str:
+    """The recording's strong ETag, known without building it (nor reading the cache)."""
+    from backend.http_cache import strong_etag
+
+    return strong_etag("replay", _cache_key(trial))
 
 
 def _reference(samples: dict[str, FloatArray], i: int) -> FloatArray | None:

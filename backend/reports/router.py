@@ -11,7 +11,7 @@ import json
 from datetime import date
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Path, Query
+from fastapi import APIRouter, Path, Query, Request
 from fastapi.responses import HTMLResponse, Response
 
 from backend.api_docs import CHANGE, ONE_OBJECT
@@ -19,6 +19,7 @@ from backend.audit import service as audit
 from backend.auth.models import User
 from backend.deps import AccessDep, CurrentUser, SessionDep
 from backend.errors import Conflict, unprocessable
+from backend.http_cache import IMMUTABLE, NOT_MODIFIED, cached, none_match, not_modified
 from backend.patients import service as patients
 from backend.patients.deps import PatientDep
 from backend.reports import csv_export, fhir, pdf, replay, research, service
@@ -329,16 +330,23 @@ def replay_page(row: SessionRowDep, index: TrialIndex, db: SessionDep) -> HTMLRe
 @router.get(
     "/sessions/{session_id}/trials/{index}/replay/recording.viser",
     response_class=Response,
-    responses={**{200: {"content": {"application/octet-stream": {}}}}, **CHANGE},
+    responses={**{200: {"content": {"application/octet-stream": {}}}}, **CHANGE, **NOT_MODIFIED},
 )
-def replay_recording(row: SessionRowDep, index: TrialIndex, db: SessionDep) -> Response:
-    """The trial's viser recording, built from its stored samples (cached)."""
+def replay_recording(
+    row: SessionRowDep, index: TrialIndex, db: SessionDep, request: Request
+) -> Response:
+    """The trial's viser recording, built from its stored samples (cached).
+
+    A stored trial never changes: a strong `ETag` (from the trial and its samples) and
+    `Cache-Control: private, max-age=86400`; `If-None-Match` with that tag answers 304
+    without building or reading the recording.
+    """
+    trial = sessions.get_trial_or_raise(db=db, session_id=row.id, index=index)
+    etag = replay.recording_etag(trial)
+    if none_match(request, etag):
+        return not_modified(etag, IMMUTABLE)
     data, _ = _recording(db, row, index)
-    return Response(
-        content=data,
-        media_type="application/octet-stream",
-        headers={"Cache-Control": "private, max-age=3600"},
-    )
+    return cached(request, etag, data, "application/octet-stream")
 
 
 @router.get(
