@@ -29,7 +29,15 @@ def test_fig12_plots_live_and_on_the_trial_page(
     browser: Any,
     tmp_path: Path,
 ) -> None:
-    protocol = {"trials": "1", "trajectory": "circle", "mode": "active", "load_n": "10"}
+    # one slow circle (~18 s at 5 cm/s): the live panel gives way to the summary when
+    # the session is over, so the session outlasts the live checks
+    protocol = {
+        "trials": "1",
+        "trajectory": "circle",
+        "mode": "active",
+        "load_n": "10",
+        "speed_m_s": "0.05",
+    }
     page = start_live_session(browser, server.base_url, "E2E-FIG12", protocol, "planar_hybrid")
 
     # live: all four plots fill as the frames arrive
@@ -53,7 +61,7 @@ def test_fig12_plots_live_and_on_the_trial_page(
         )
     page.get_by_test_id("live-fig12").screenshot(path=str(tmp_path / "fig12_live.png"))
 
-    # the one circle (~9 s at 10 cm/s) finishes; its stored trial shows the same four plots
+    # the circle finishes; its stored trial shows the same four plots
     page.wait_for_function(
         "() => document.querySelector('[data-testid=session-status]')?.textContent === 'completed'",
         timeout=120_000,

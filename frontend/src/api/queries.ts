@@ -131,6 +131,17 @@ export function useProtocols() {
   return useQuery({ queryKey: keys.protocols, queryFn: api.protocols, staleTime: 5 * 60_000 });
 }
 
+/** The trials of several sessions (one query per session), e.g. for progress over sessions. */
+export function useSessionsTrials(ids: number[]) {
+  return useQueries({
+    queries: ids.map((id) => ({
+      queryKey: keys.trials(id),
+      queryFn: () => api.sessionTrials(id),
+      staleTime: 60_000,
+    })),
+  });
+}
+
 /** The IANA time zone of site `siteId` (undefined until known). */
 export function useSiteZone(siteId: number | undefined): string | undefined {
   const sites = useQuery({ queryKey: ["sites"], queryFn: api.sites, staleTime: 10 * 60_000 });

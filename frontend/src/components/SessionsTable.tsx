@@ -3,7 +3,13 @@ import type { SessionRead } from "../api/client";
 import { fmtDateTime } from "../format";
 import { StatusBadge } from "./StatusBadge";
 
-export default function SessionsTable({ sessions }: { sessions: SessionRead[] }) {
+export default function SessionsTable({
+  sessions,
+  timeZone,
+}: {
+  sessions: SessionRead[];
+  timeZone?: string;
+}) {
   if (sessions.length === 0) return <p className="muted">No sessions yet.</p>;
   return (
     <table className="table" data-testid="session-table">
@@ -31,7 +37,7 @@ export default function SessionsTable({ sessions }: { sessions: SessionRead[] })
             <td>
               {s.trials_done} / {s.trials_total}
             </td>
-            <td>{fmtDateTime(s.created_at)}</td>
+            <td>{fmtDateTime(s.created_at, timeZone)}</td>
           </tr>
         ))}
       </tbody>

@@ -50,6 +50,8 @@ export default function TrialTable({
       <h2 id="trials-title">{t("trials.title", { done: sorted.length, total })}</h2>
       {sorted.length === 0 ? (
         <p className="muted">{t("trials.none")}</p>
+      ) : protocols.isPending ? (
+        <p className="page-status">{t("trials.loading")}</p>
       ) : (
         <>
           <details className="fold column-chooser" data-testid="column-chooser">

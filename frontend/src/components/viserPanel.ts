@@ -1,7 +1,8 @@
 // viser 1.1.1 cannot remove its control panel (scene tree, dev settings, the websocket
 // URL), only collapse it. The embedded views are on this origin (proxied), so whenever
-// the page shows its panel (the server may place it again after connecting) we press
-// viser's own collapse control, for the first half minute.
+// the page shows its panel we press viser's own collapse control, until it has stayed
+// collapsed for 10 s (the server may place it again after connecting); after that the
+// user may open it.
 import { useEffect, type RefObject } from "react";
 
 const COLLAPSE = '[aria-label="Collapse panel area"], [aria-label="Minimize panel"]';
@@ -12,9 +13,8 @@ export function useCollapsedViserPanel(ref: RefObject<HTMLIFrameElement | null>,
     const frame = ref.current;
     if (!frame) return;
     frame.dataset.panel = "open";
-    let tries = 0;
+    let quiet = 0; // checks in a row with the panel collapsed
     const id = window.setInterval(() => {
-      tries += 1;
       let doc: Document | null = null;
       try {
         doc = frame.contentDocument;
@@ -25,10 +25,12 @@ export function useCollapsedViserPanel(ref: RefObject<HTMLIFrameElement | null>,
       if (button) {
         button.click();
         frame.dataset.panel = "collapsing";
-      } else if (frame.dataset.panel === "collapsing") {
+        quiet = 0;
+      } else if (frame.dataset.panel !== "open") {
         frame.dataset.panel = "collapsed";
+        quiet += 1;
+        if (quiet >= 20) window.clearInterval(id);
       }
-      if (tries > 60) window.clearInterval(id);
     }, 500);
     return () => window.clearInterval(id);
   }, [ref, key]);

@@ -1,6 +1,8 @@
+import { useTranslation } from "react-i18next";
 import { Link, useParams } from "react-router-dom";
-import { isActive, useMe, usePatient, usePatientSessions } from "../api/queries";
+import { isActive, useMe, usePatient, usePatientSessions, useSiteZone } from "../api/queries";
 import ExportsPanel from "../components/ExportsPanel";
+import ProgressPanel from "../components/ProgressPanel";
 import SessionsTable from "../components/SessionsTable";
 import ClinicalPanel from "../components/clinical/ClinicalPanel";
 import StartSessionForm from "../components/StartSessionForm";
@@ -13,6 +15,8 @@ export default function PatientPage() {
   const sessions = usePatientSessions(id);
   const role = useMe().data?.role;
   const canWrite = role === "admin" || role === "therapist";
+  const { t } = useTranslation();
+  const zone = useSiteZone(patient.data?.site_id);
 
   if (!Number.isFinite(id)) return <p className="error">Invalid patient id.</p>;
   if (patient.isPending) return <p className="page-status">Loading patient…</p>;
@@ -89,7 +93,7 @@ export default function PatientPage() {
           </div>
           <div>
             <dt>Registered</dt>
-            <dd>{fmtDateTime(p.created_at)}</dd>
+            <dd>{fmtDateTime(p.created_at, zone)}</dd>
           </div>
         </dl>
         {p.notes ? (
@@ -97,24 +101,44 @@ export default function PatientPage() {
             {p.notes}
           </p>
         ) : null}
-        {p.archived_at ? <p className="hint">Archived {fmtDateTime(p.archived_at)}</p> : null}
+        {p.archived_at ? <p className="hint">Archived {fmtDateTime(p.archived_at, zone)}</p> : null}
       </section>
-      <ClinicalPanel patient={p} />
-      <ExportsPanel patientId={p.id} />
-      <section className="card" aria-labelledby="sessions-title">
-        <h2 id="sessions-title">Sessions</h2>
-        {sessions.isError && (
-          <p role="alert" className="error">
-            Could not load sessions: {sessions.error.message}
-          </p>
-        )}
-        {sessions.data && <SessionsTable sessions={sessions.data.data} />}
-      </section>
-      <UnassistedTrackingPanel
-        patientId={p.id}
-        sessionsActive={sessions.data?.data.some((s) => isActive(s)) ?? false}
-      />
-      {canWrite && !p.archived_at && <StartSessionForm patientId={p.id} />}
+      <nav aria-label={t("patient.sections")} className="section-nav card">
+        <a href="#section-progress">{t("patient.progress")}</a>
+        <a href="#section-sessions">{t("patient.sessions")}</a>
+        {canWrite && !p.archived_at && <a href="#section-start">{t("patient.start")}</a>}
+        <a href="#section-assessments">{t("patient.assessments")}</a>
+        <a href="#section-exports">{t("patient.exports")}</a>
+      </nav>
+      <div id="section-progress">
+        <ProgressPanel patientId={p.id} sessions={sessions.data?.data ?? []} />
+      </div>
+      <div id="section-sessions" className="stack">
+        <section className="card" aria-labelledby="sessions-title">
+          <h2 id="sessions-title">{t("patient.sessionsTitle")}</h2>
+          {sessions.isError && (
+            <p role="alert" className="error">
+              {t("patient.sessionsError", { message: sessions.error.message })}
+            </p>
+          )}
+          {sessions.data && <SessionsTable sessions={sessions.data.data} timeZone={zone} />}
+        </section>
+        <UnassistedTrackingPanel
+          patientId={p.id}
+          sessionsActive={sessions.data?.data.some((s) => isActive(s)) ?? false}
+        />
+      </div>
+      {canWrite && !p.archived_at && (
+        <div id="section-start">
+          <StartSessionForm patientId={p.id} />
+        </div>
+      )}
+      <div id="section-assessments">
+        <ClinicalPanel patient={p} />
+      </div>
+      <div id="section-exports">
+        <ExportsPanel patientId={p.id} />
+      </div>
     </div>
   );
 }
