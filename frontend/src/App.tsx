@@ -9,6 +9,7 @@ import AdminPage from "./pages/AdminPage";
 import AuditPage from "./pages/AuditPage";
 import TrialPage from "./pages/TrialPage";
 import DisplayPage from "./pages/DisplayPage";
+import StudiesPage from "./pages/StudiesPage";
 
 function NotFound() {
   return (
@@ -35,6 +36,7 @@ export default function App() {
         <Route path="assessments/:id" element={<AssessmentPage />} />
         <Route path="admin" element={<AdminPage />} />
         <Route path="audit" element={<AuditPage />} />
+        <Route path="studies" element={<StudiesPage />} />
         <Route path="sessions/:id/trials/:index" element={<TrialPage />} />
         <Route path="index.html" element={<Navigate to="/" replace />} />
         <Route path="*" element={<NotFound />} />

@@ -12,6 +12,7 @@ function TopBar({ email, role }: { email: string; role: string }) {
         <NavLink to="/patients">Patients</NavLink>
         {role === "admin" && <NavLink to="/admin" data-testid="nav-admin">Users &amp; sites</NavLink>}
         {role === "admin" && <NavLink to="/audit" data-testid="nav-audit">Audit</NavLink>}
+        {(role === "researcher" || role === "admin") && <NavLink to="/studies" data-testid="nav-studies">Studies</NavLink>}
       </nav>
       <div className="user" aria-label="Signed-in user">
         <span data-testid="user-email">{email}</span>

@@ -1,0 +1,329 @@
+import { useMemo, useState } from "react";
+import { useMe, useProtocols } from "../api/queries";
+import {
+  studyUrls,
+  useControlStudy,
+  useCreateStudy,
+  useStudies,
+  useStudy,
+  useStudyResults,
+  type Comparison,
+  type OutcomeSummary,
+  type StudyCreate,
+  type StudyRead,
+} from "../api/studies";
+
+const BUILTIN = ["unassisted_error", "fmaue", "arat"];
+const COLOURS = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b"];
+
+interface ArmDraft {
+  name: string;
+  kind: string;
+  protocol: string; // JSON text
+}
+
+const fmt = (x: number | null | undefined, digits = 3) =>
+  x === null || x === undefined ? "–" : Number(x.toPrecision(digits)).toString();
+
+/** Researchers (and admins): define a virtual trial, watch it run, read its results. */
+export default function StudiesPage() {
+  const me = useMe();
+  const studies = useStudies();
+  const [selected, setSelected] = useState<number | null>(null);
+  if (me.data && me.data.role !== "researcher" && me.data.role !== "admin") {
+    return (
+      <section className="card">
+        <h1>Studies</h1>
+        <p>Only researchers run in-silico studies.</p>
+      </section>
+    );
+  }
+  const items = studies.data?.items ?? [];
+  return (
+    <section className="stack">
+      <h1>In-silico studies</h1>
+      <StudyForm onCreated={(s) => setSelected(s.id)} />
+      <section className="card">
+        <h2>Studies</h2>
+        <table data-testid="study-list">
+          <thead>
+            <tr><th>Id</th><th>Name</th><th>Status</th><th>Sessions</th></tr>
+          </thead>
+          <tbody>
+            {items.map((s) => (
+              <tr key={s.id}>
+                <td>{s.id}</td>
+                <td>
+                  <button type="button" className="link" onClick={() => setSelected(s.id)}>{s.name}</button>
+                </td>
+                <td>{s.status}</td>
+                <td>{s.progress.sessions_done} / {s.progress.sessions_total}</td>
+              </tr>
+            ))}
+          </tbody>
+        </table>
+      </section>
+      {selected !== null && <StudyView id={selected} />}
+    </section>
+  );
+}
+
+function StudyForm({ onCreated }: { onCreated: (s: StudyRead) => void }) {
+  const protocols = useProtocols();
+  const create = useCreateStudy();
+  const kinds = protocols.data?.data ?? [];
+  const [name, setName] = useState("");
+  const [preset, setPreset] = useState<"chronic_stroke" | "unimpaired">("chronic_stroke");
+  const [seed, setSeed] = useState(1);
+  const [nPatients, setNPatients] = useState(6);
+  const [sessions, setSessions] = useState(2);
+  const [arms, setArms] = useState<ArmDraft[]>([
+    { name: "A", kind: "exo3d_fes", protocol: '{"trials": 2, "unassisted_tracking": true}' },
+    { name: "B", kind: "exo3d_fes", protocol: '{"trials": 2, "unassisted_tracking": true, "algorithm": "newton"}' },
+  ]);
+  const [outcomes, setOutcomes] = useState<string[]>(["unassisted_error", "fmaue"]);
+  const [jsonError, setJsonError] = useState<string | null>(null);
+
+  // outcomes every arm's kind offers: its declared metrics, plus the built-in ones
+  const offered = useMemo(() => {
+    let common = null as Set<string> | null;
+    for (const arm of arms) {
+      const k = kinds.find((x) => x.kind === arm.kind);
+      if (!k) continue;
+      const names = new Set(k.metrics.map((m) => m.name));
+      if (k.unassisted_tasks.length) names.add("unassisted_error");
+      if (names.has("voluntary_capacity")) { names.add("fmaue"); names.add("arat"); }
+      const prev: Set<string> | null = common;
+      common = prev === null ? names : new Set([...prev].filter((x: string) => names.has(x)));
+    }
+    const all = [...(common ?? new Set<string>())];
+    return [...BUILTIN.filter((b) => all.includes(b)), ...all.filter((x) => !BUILTIN.includes(x)).sort()];
+  }, [arms, kinds]);
+
+  const setArm = (i: number, patch: Partial<ArmDraft>) =>
+    setArms((a) => a.map((x, j) => (j === i ? { ...x, ...patch } : x)));
+
+  const submit = (e: React.FormEvent) => {
+    e.preventDefault();
+    setJsonError(null);
+    const parsed: StudyCreate["arms"] = [];
+    for (const arm of arms) {
+      try {
+        parsed.push({ name: arm.name, kind: arm.kind, protocol: JSON.parse(arm.protocol || "{}") });
+      } catch {
+        setJsonError(`arm ${arm.name}: the protocol is not valid JSON`);
+        return;
+      }
+    }
+    create.mutate(
+      {
+        name,
+        population: { preset, seed, overrides: {} },
+        n_patients: nPatients,
+        arms: parsed,
+        sessions_per_patient: sessions,
+        outcomes,
+      },
+      { onSuccess: onCreated },
+    );
+  };
+
+  return (
+    <form className="card stack" onSubmit={submit} data-testid="study-form">
+      <h2>New study</h2>
+      <div className="row">
+        <label>Name <input value={name} onChange={(e) => setName(e.target.value)} required data-testid="study-name" /></label>
+        <label>Population
+          <select value={preset} onChange={(e) => setPreset(e.target.value as typeof preset)}>
+            <option value="chronic_stroke">chronic stroke</option>
+            <option value="unimpaired">unimpaired</option>
+          </select>
+        </label>
+        <label>Seed <input type="number" min={0} value={seed} onChange={(e) => setSeed(Number(e.target.value))} data-testid="study-seed" /></label>
+        <label>Patients <input type="number" min={2} value={nPatients} onChange={(e) => setNPatients(Number(e.target.value))} data-testid="study-patients" /></label>
+        <label>Sessions per patient <input type="number" min={1} value={sessions} onChange={(e) => setSessions(Number(e.target.value))} data-testid="study-sessions" /></label>
+      </div>
+      <fieldset>
+        <legend>Arms (the first is the reference)</legend>
+        {arms.map((arm, i) => (
+          <div className="row" key={i} data-testid={`study-arm-${i}`}>
+            <label>Name <input value={arm.name} onChange={(e) => setArm(i, { name: e.target.value })} /></label>
+            <label>Station
+              <select
+                value={arm.kind}
+                onChange={(e) => {
+                  const k = kinds.find((x) => x.kind === e.target.value);
+                  setArm(i, { kind: e.target.value, protocol: JSON.stringify(k?.defaults ?? {}) });
+                }}
+              >
+                {kinds.map((k) => <option key={k.kind} value={k.kind}>{k.title}</option>)}
+              </select>
+            </label>
+            <label className="grow">Protocol (JSON; fields as in the session form)
+              <textarea rows={2} value={arm.protocol} onChange={(e) => setArm(i, { protocol: e.target.value })} />
+            </label>
+            {arms.length > 1 && (
+              <button type="button" onClick={() => setArms((a) => a.filter((_, j) => j !== i))}>Remove</button>
+            )}
+          </div>
+        ))}
+        <button
+          type="button"
+          onClick={() => setArms((a) => [...a, { name: String.fromCharCode(65 + a.length), kind: a[0]?.kind ?? "exo3d_fes", protocol: a[0]?.protocol ?? "{}" }])}
+          disabled={arms.length >= 6}
+        >
+          Add arm
+        </button>
+      </fieldset>
+      <fieldset>
+        <legend>Outcome measures</legend>
+        {offered.map((o) => (
+          <label key={o} className="inline">
+            <input
+              type="checkbox"
+              checked={outcomes.includes(o)}
+              onChange={(e) => setOutcomes((x) => (e.target.checked ? [...x, o] : x.filter((y) => y !== o)))}
+            />{" "}
+            {o}
+          </label>
+        ))}
+      </fieldset>
+      {jsonError && <p role="alert" className="error">{jsonError}</p>}
+      {create.error && <p role="alert" className="error">{create.error.message}</p>}
+      <div><button type="submit" disabled={create.isPending} data-testid="study-create">Start study</button></div>
+    </form>
+  );
+}
+
+function StudyView({ id }: { id: number }) {
+  const study = useStudy(id);
+  const control = useControlStudy(id);
+  const s = study.data;
+  const results = useStudyResults(id, s?.status);
+  if (!s) return <section className="card">Loading study {id}…</section>;
+  const p = s.progress;
+  const pct = p.sessions_total ? (100 * p.sessions_done) / p.sessions_total : 0;
+  const outcomes = s.outcomes;
+  const arms = s.arms.map((a) => a.name);
+  return (
+    <section className="card stack" data-testid="study-view">
+      <h2>{s.name} <small>({s.status})</small></h2>
+      <div>
+        <progress max={p.sessions_total} value={p.sessions_done} aria-label="sessions done" />{" "}
+        <span data-testid="study-progress">{p.sessions_done} / {p.sessions_total} sessions</span>
+        {p.rate_sessions_per_s ? ` · ${fmt(p.rate_sessions_per_s * 60)} sessions/min` : ""}
+        {p.eta_s && s.status === "running" ? ` · about ${Math.ceil(p.eta_s / 60)} min left` : ""}
+        {p.sessions_failed ? ` · ${p.sessions_failed} not completed` : ""}
+        <span className="sr-only">{Math.round(pct)} %</span>
+      </div>
+      <div className="row">
+        {s.status === "running" && <button type="button" onClick={() => control.mutate("pause")}>Pause</button>}
+        {s.status === "paused" && <button type="button" onClick={() => control.mutate("resume")}>Resume</button>}
+        {(s.status === "running" || s.status === "paused") && (
+          <button type="button" onClick={() => control.mutate("cancel")}>Cancel</button>
+        )}
+        <a href={studyUrls.resultsCsv(id)}>Results CSV</a>
+        <a href={studyUrls.dictionaryCsv(id)}>Data dictionary</a>
+      </div>
+      {control.error && <p role="alert" className="error">{control.error.message}</p>}
+      {results.data && (
+        <>
+          {outcomes.map((o) => (
+            <OutcomeChart
+              key={o}
+              outcome={o}
+              arms={arms}
+              rows={results.data.summaries.filter((r) => r.outcome === o)}
+            />
+          ))}
+          <ForestPlot rows={results.data.comparisons} />
+        </>
+      )}
+    </section>
+  );
+}
+
+/** Mean per arm over sessions (0 = baseline) with its 95 % CI band. */
+function OutcomeChart({ outcome, arms, rows }: { outcome: string; arms: string[]; rows: OutcomeSummary[] }) {
+  const W = 420, H = 200, L = 50, B = 30, T = 20;
+  const have = rows.filter((r) => r.mean !== null);
+  if (!have.length) return null;
+  const lo = Math.min(...have.map((r) => r.ci_low ?? r.mean ?? 0));
+  const hi = Math.max(...have.map((r) => r.ci_high ?? r.mean ?? 0));
+  const kMax = Math.max(1, ...rows.map((r) => r.session));
+  const x = (k: number) => L + ((W - L - 10) * k) / kMax;
+  const y = (v: number) => T + (H - T - B) * (1 - (hi === lo ? 0.5 : (v - lo) / (hi - lo)));
+  const unit = rows[0]?.unit ?? "";
+  return (
+    <figure data-testid={`study-chart-${outcome}`}>
+      <figcaption>{outcome} {unit && `(${unit})`}: mean and 95 % CI per arm</figcaption>
+      <svg width={W} height={H} role="img" aria-label={`${outcome} over sessions`}>
+        <line x1={L} y1={H - B} x2={W - 10} y2={H - B} stroke="#888" />
+        <line x1={L} y1={T} x2={L} y2={H - B} stroke="#888" />
+        <text x={4} y={T + 4} fontSize={10}>{fmt(hi)}</text>
+        <text x={4} y={H - B} fontSize={10}>{fmt(lo)}</text>
+        {Array.from({ length: kMax + 1 }, (_, k) => (
+          <text key={k} x={x(k) - 3} y={H - 12} fontSize={10}>{k === 0 ? "base" : k}</text>
+        ))}
+        {arms.map((arm, i) => {
+          const pts = rows.filter((r) => r.arm === arm && r.mean !== null).sort((a, b) => a.session - b.session);
+          const band = pts.filter((r) => r.ci_low !== null && r.ci_high !== null);
+          const colour = COLOURS[i % COLOURS.length];
+          const poly = [
+            ...band.map((r) => `${x(r.session)},${y(r.ci_high as number)}`),
+            ...[...band].reverse().map((r) => `${x(r.session)},${y(r.ci_low as number)}`),
+          ].join(" ");
+          return (
+            <g key={arm} data-testid={`ci-band-${outcome}-${arm}`}>
+              {band.length > 1 && <polygon points={poly} fill={colour} opacity={0.15} />}
+              <polyline points={pts.map((r) => `${x(r.session)},${y(r.mean as number)}`).join(" ")} fill="none" stroke={colour} strokeWidth={2} />
+              <text x={W - 90} y={T + 12 * i} fontSize={10} fill={colour}>{arm}</text>
+            </g>
+          );
+        })}
+      </svg>
+    </figure>
+  );
+}
+
+/** Differences between arms (each against the reference), with 95 % CI and Welch's p. */
+function ForestPlot({ rows }: { rows: Comparison[] }) {
+  const shown = rows.filter((r) => r.difference !== null);
+  if (!shown.length) return null;
+  const W = 420, row = 22, L = 10;
+  return (
+    <figure data-testid="study-forest">
+      <figcaption>Differences between arms (95 % CI; {shown[0]?.test})</figcaption>
+      <table>
+        <thead>
+          <tr><th>Outcome</th><th>Measure</th><th>Arm − reference</th><th>Difference</th><th>95 % CI</th><th>p</th><th /></tr>
+        </thead>
+        <tbody>
+          {shown.map((r, i) => {
+            const lo = r.ci_low ?? (r.difference as number);
+            const hi = r.ci_high ?? (r.difference as number);
+            const span = Math.max(Math.abs(lo), Math.abs(hi), 1e-12);
+            const sx = (v: number) => L + ((W / 2 - L) * (v / span + 1)) / 1;
+            return (
+              <tr key={i} data-testid="study-difference">
+                <td>{r.outcome}</td>
+                <td>{r.measure.replace(/_/g, " ")}</td>
+                <td>{r.arm} − {r.reference}</td>
+                <td>{fmt(r.difference)} {r.unit}</td>
+                <td>[{fmt(r.ci_low)}, {fmt(r.ci_high)}]</td>
+                <td>{fmt(r.p_value, 2)}</td>
+                <td>
+                  <svg width={W / 2 + 2 * L} height={row} aria-hidden="true">
+                    <line x1={sx(0)} y1={0} x2={sx(0)} y2={row} stroke="#888" strokeDasharray="2 2" />
+                    <line x1={sx(lo)} y1={row / 2} x2={sx(hi)} y2={row / 2} stroke="#333" />
+                    <rect x={sx(r.difference as number) - 3} y={row / 2 - 3} width={6} height={6} fill="#333" />
+                  </svg>
+                </td>
+              </tr>
+            );
+          })}
+        </tbody>
+      </table>
+    </figure>
+  );
+}
