@@ -428,6 +428,10 @@ def run_bench(args: argparse.Namespace) -> int:
         from backend.bench_sensitivity import run_sensitivity
 
         return run_sensitivity(args)
+    if args.suite == "study":
+        from backend.bench_study import run_study_bench
+
+        return run_study_bench(args)
     from sim.patient import ArmAnthropometrics
     from sim.protocol import Exo3dFesProtocol
     from sim.stations import make_station

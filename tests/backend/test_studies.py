@@ -273,3 +273,96 @@ def test_cli_study_run_gives_clear_messages_and_creates_the_study(
     sid = json.loads(capsys.readouterr().out)["study_id"]
     got = app_client.get(f"/api/studies/{sid}", headers=clinic.a.researcher).json()
     assert got["n_patients"] == 6 and got["progress"]["sessions_active"] == 6
+
+
+def _finish(db: Any, session_id: int, values: list[tuple[str, str, float, float]]) -> None:
+    """Complete a queued session as a worker would, with trials (label, block, rms, capacity)."""
+    from datetime import UTC, datetime
+
+    from backend.sessions import lifecycle
+    from backend.sessions.models import Trial
+
+    now = datetime.now(UTC)
+    assert lifecycle.transition(db=db, session_id=session_id, event="claim", values={})
+    assert lifecycle.transition(db=db, session_id=session_id, event="ready")
+    for i, (label, block, rms, capacity) in enumerate(values):
+        db.add(
+            Trial(
+                session_id=session_id,
+                index=i,
+                label=label,
+                block=block,
+                rms_error=rms,
+                error_unit="rad",
+                joint_rms_error={},
+                metrics={"voluntary_capacity": capacity, "hand_rms_error_m": rms / 10},
+                duration_s=1.0,
+                started_at=now,
+                ended_at=now,
+                sample_schema={},
+                samples=b"",
+            )
+        )
+    db.commit()
+    assert lifecycle.transition(db=db, session_id=session_id, event="complete")
+
+
+def test_the_chain_and_the_outcome_table_from_stored_trials(
+    app_client: TestClient, clinic: Clinic
+) -> None:
+    """Session k + 1 is created only when k completes (once, however many writers ask);
+    baseline = session 1's start tests and first trial, session k = its end tests and last
+    trial; the study completes when every chain is over."""
+    from sqlalchemy import select
+
+    from backend.db import get_sessionmaker
+    from backend.studies.models import Study, StudySession
+
+    body = study_body(n_patients=2, outcomes=["unassisted_error", "fmaue", "hand_rms_error_m"])
+    sid = app_client.post("/api/studies", json=body, headers=clinic.a.researcher).json()["id"]
+    with get_sessionmaker()() as db:
+        study = db.get(Study, sid)
+        assert study is not None
+        links = list(db.scalars(select(StudySession).where(StudySession.study_id == sid)))
+        assert [link.number for link in links] == [1, 1]
+        assert service.advance(db=db, study_id=sid) == []  # nothing completed yet
+        for j, link in enumerate(links):
+            _finish(
+                db,
+                link.session_id,
+                [
+                    ("unassisted", "start", 0.4 + j, 0.5),
+                    ("assisted", "assisted", 0.3, 0.55),
+                    ("unassisted", "end", 0.2 + j, 0.6),
+                ],
+            )
+        started = service.advance(db=db, study_id=sid)
+        assert len(started) == 2 and service.advance(db=db, study_id=sid) == []  # once only
+        for j, session_id in enumerate(started):
+            _finish(
+                db,
+                session_id,
+                [
+                    ("unassisted", "start", 0.2 + j, 0.6),
+                    ("assisted", "assisted", 0.25, 0.62),
+                    ("unassisted", "end", 0.1 + j, 0.7),
+                ],
+            )
+        assert service.advance(db=db, study_id=sid) == []
+        db.refresh(study)
+        assert study.status == "completed"
+        rows = results.table(db=db, study=study)
+    got = {(r.patient_number, r.session, r.outcome): r.value for r in rows}
+    assert got[(1, 0, "unassisted_error")] == pytest.approx(0.4)  # session 1's start tests
+    assert got[(1, 1, "unassisted_error")] == pytest.approx(0.2)  # its end tests
+    assert got[(2, 2, "unassisted_error")] == pytest.approx(1.1)
+    assert got[(1, 0, "hand_rms_error_m")] == pytest.approx(0.03)  # first assisted trial
+    fma = [got[(1, k, "fmaue")] for k in (0, 1, 2)]
+    # 4 + 60 c^1.2 with c = 0.5, 0.6, 0.7 (+-1 point of seeded noise)
+    for value, c in zip(fma, (0.5, 0.6, 0.7), strict=True):
+        assert abs(value - (4 + 60 * c**1.2)) <= 1.5
+    assert len(rows) == 2 * 3 * 3
+    out = app_client.get(f"/api/studies/{sid}/results", headers=clinic.a.researcher).json()
+    assert out["complete"] and len(out["comparisons"]) == 3 * 2
+    d = app_client.get(f"/api/studies/{sid}/data-dictionary.csv", headers=clinic.a.researcher)
+    assert d.status_code == 200 and "unassisted_error" in d.text and "baseline" in d.text
