@@ -140,3 +140,24 @@ def test_exo3d_fes_cohort_of_three() -> None:
     fig = doc["metrics"]["table2_best_rms_shoulder_rad_front"]
     assert fig["paper_n"] == 6 and math.isclose(fig["paper"], 0.2415)
     assert fig["value"] <= doc["metrics"]["table2_first6_rms_shoulder_rad_front"]["value"]
+
+
+def test_the_guide_force_loop_switch_is_off_by_default_and_changes_the_trial() -> None:
+    import numpy as np
+
+    from sim.patient import ArmAnthropometrics
+    from sim.protocol import PlanarHybridProtocol
+    from sim.station import run_trial
+    from sim.stations.planar_hybrid import PlanarHybridStation
+
+    def trial(loop_on: bool) -> dict[str, np.ndarray]:
+        protocol = PlanarHybridProtocol(trials=1, mode="robot_alone", trajectory="left_oblique")
+        station = PlanarHybridStation(protocol, ArmAnthropometrics(), seed=1)
+        assert station.guide_force_loop is False
+        station.guide_force_loop = loop_on
+        return run_trial(station, 0)[0].samples
+
+    off, off_again, on = trial(False), trial(False), trial(True)
+    n = min(off["x"].shape[0], on["x"].shape[0])
+    assert np.array_equal(off["x"], off_again["x"])  # deterministic: the switch is the change
+    assert not np.allclose(off["x"][:n], on["x"][:n], rtol=0.0, atol=1e-9)
