@@ -50,9 +50,15 @@ def _status(page: Any, status: str, timeout: float = 60_000) -> None:
     )
 
 
-def _step(page: Any, tmp_path: Path, name: str, checked: dict[str, list[Any]]) -> None:
-    """Screenshot the page (decoded, not blank) and run axe-core on it."""
-    page.evaluate("() => window.scrollTo(0, 0)")
+def _step(
+    page: Any, tmp_path: Path, name: str, checked: dict[str, list[Any]], at: str = ""
+) -> None:
+    """Screenshot the page (decoded, not blank; scrolled to test id ``at`` or the top)
+    and run axe-core on it."""
+    if at:
+        page.get_by_test_id(at).scroll_into_view_if_needed()
+    else:
+        page.evaluate("() => window.scrollTo(0, 0)")
     shot = page.screenshot(path=str(tmp_path / f"{len(checked) + 1:02d}_{name}.png"))
     assert not_blank(shot, min_colours=8), name
     checked[name] = axe_violations(page)
@@ -80,6 +86,17 @@ def test_therapist_runs_a_preset_session_end_to_end(
     page.get_by_test_id("session-start").wait_for()
     _step(page, tmp_path, "patient", checked)
 
+    # planar_fes's task list is a list editor (one row per task), not a JSON text box
+    page.get_by_test_id("session-kind").select_option("planar_fes")
+    page.get_by_test_id("session-preset").select_option("lines_slow_20_40")
+    tasks = page.get_by_test_id("protocol-tasks-item")
+    assert tasks.count() == 2
+    page.get_by_test_id("protocol-tasks-add").click()
+    assert tasks.count() == 3
+    page.get_by_role("button", name="Remove task 3").click()
+    assert tasks.count() == 2
+    assert page.locator("#protocol-tasks-1-angle_deg").input_value() == "40"
+
     # 3. a preset of the planar_hybrid station; only clinical fields are in view
     page.get_by_test_id("session-kind").select_option("planar_hybrid")
     preset = page.get_by_test_id("session-preset")
@@ -94,6 +111,7 @@ def test_therapist_runs_a_preset_session_end_to_end(
     page.get_by_test_id("protocol-trials").fill("3")  # clinical fields: a short session
     page.get_by_test_id("protocol-rest_s").fill("6")  # rests long enough to see the countdown
     assert page.get_by_test_id("session-preset").input_value() == "__custom__"
+    _step(page, tmp_path, "start_form", checked, at="session-start")
     page.get_by_test_id("session-start").click()
     _status(page, "running")
     page.get_by_test_id("estop").wait_for()
@@ -191,6 +209,14 @@ def test_therapist_runs_a_preset_session_end_to_end(
     page.goto(session_url)
     page.get_by_test_id("session-summary").wait_for()
     page.get_by_role("link", name="← Patient").click()
+    # the start form remembers this patient's last protocol
+    page.get_by_test_id("session-preset").wait_for()
+    assert page.get_by_test_id("session-kind").input_value() == "planar_hybrid"
+    assert page.get_by_test_id("session-preset").input_value() == "__last__"
+    assert page.get_by_test_id("protocol-trials").input_value() == "3"
+    assert page.get_by_test_id("protocol-rest_s").input_value() == "6"
+    page.get_by_test_id("adherence").wait_for()
+    assert "1 of 1 finished sessions completed" in page.get_by_test_id("adherence").inner_text()
     pdf_href = page.get_by_test_id("report-pdf").get_attribute("href")
     assert pdf_href
     answer = page.request.get(server.base_url + pdf_href)
@@ -199,4 +225,4 @@ def test_therapist_runs_a_preset_session_end_to_end(
 
     bad = {name: v for name, v in checked.items() if v}
     assert not bad, bad
-    assert len(checked) >= 7
+    assert len(checked) >= 9

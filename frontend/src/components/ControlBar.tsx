@@ -1,3 +1,4 @@
+import { useTranslation } from "react-i18next";
 import type { ControlCommand, SessionStatus } from "../api/client";
 import { useControl } from "../api/queries";
 import { ErrorMessages } from "./ErrorMessages";
@@ -9,18 +10,13 @@ const FITS: Record<Exclude<ControlCommand, "estop">, readonly SessionStatus[]> =
   reset: ["estopped"],
 };
 
-const LABELS: Record<Exclude<ControlCommand, "estop">, string> = {
-  pause: "Pause",
-  resume: "Resume",
-  stop: "Stop",
-  reset: "Reset E-stop",
-};
 
 export default function ControlBar({ sessionId, status }: { sessionId: number; status: SessionStatus }) {
+  const { t } = useTranslation();
   const control = useControl(sessionId);
   const commands = Object.keys(FITS) as (keyof typeof FITS)[];
   return (
-    <section className="controls" aria-label="Session controls">
+    <section className="controls" aria-label={t("controls.label")}>
       <div className="actions">
         {commands.map((cmd) => (
           <button
@@ -31,7 +27,7 @@ export default function ControlBar({ sessionId, status }: { sessionId: number; s
             disabled={control.isPending || !FITS[cmd].includes(status)}
             onClick={() => control.mutate(cmd)}
           >
-            {LABELS[cmd]}
+            {t(`controls.${cmd}`)}
           </button>
         ))}
       </div>

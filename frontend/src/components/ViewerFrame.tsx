@@ -1,10 +1,12 @@
 import { useRef } from "react";
+import { useTranslation } from "react-i18next";
 import type { SessionRead } from "../api/client";
 import { useCollapsedViserPanel } from "./viserPanel";
 
 const VIEWABLE = new Set(["running", "paused", "estopped"]);
 
 export default function ViewerFrame({ session }: { session: SessionRead }) {
+  const { t } = useTranslation();
   const url = session.viewer_url;
   const frame = useRef<HTMLIFrameElement>(null);
   const shown = !!url && VIEWABLE.has(session.status);
@@ -17,7 +19,7 @@ export default function ViewerFrame({ session }: { session: SessionRead }) {
           ref={frame}
           key={url}
           src={url}
-          title={`3-D view of session ${session.id}`}
+          title={t("viewer.title", { id: session.id })}
           data-testid="viewer-frame"
         />
       </div>
@@ -27,10 +29,10 @@ export default function ViewerFrame({ session }: { session: SessionRead }) {
     <div className="viewer viewer-empty" data-testid="viewer-placeholder">
       <p>
         {session.status === "queued"
-          ? "Waiting for a station… the 3-D view appears when the session starts."
+          ? t("viewer.waiting")
           : VIEWABLE.has(session.status)
-            ? "3-D view is starting…"
-            : "The 3-D view is only available while the session is running."}
+            ? t("viewer.starting")
+            : t("viewer.over")}
       </p>
     </div>
   );
