@@ -129,6 +129,27 @@ def export_dictionary(study_id: StudyId, db: SessionDep, access: AccessDep) -> R
     return _attachment(text, f"study-{study.id}-data-dictionary.csv")
 
 
+PDF: dict[int | str, dict[str, Any]] = {
+    200: {"content": {"application/pdf": {}}, "description": "PDF"}
+}
+
+
+@router.get("/{study_id}/report.pdf", response_class=Response, responses={**ONE_OBJECT, **PDF})
+def study_report(study_id: StudyId, db: SessionDep, access: AccessDep) -> Response:
+    """The study report: outcome over sessions per arm with 95 % CI bands, the summary
+    tables, and a forest plot of the differences between arms."""
+    from backend.studies.pdf import build_study_pdf
+
+    study = _study(db, access, study_id)
+    data = build_study_pdf(study, study_results.results(db=db, study=study))
+    _audit_export(db, access, study, "report.pdf")
+    return Response(
+        content=data,
+        media_type="application/pdf",
+        headers={"Content-Disposition": f'attachment; filename="study-{study.id}.pdf"'},
+    )
+
+
 def _attachment(text: str, name: str) -> Response:
     return Response(
         content=text,

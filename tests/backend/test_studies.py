@@ -366,3 +366,5 @@ def test_the_chain_and_the_outcome_table_from_stored_trials(
     assert out["complete"] and len(out["comparisons"]) == 3 * 2
     d = app_client.get(f"/api/studies/{sid}/data-dictionary.csv", headers=clinic.a.researcher)
     assert d.status_code == 200 and "unassisted_error" in d.text and "baseline" in d.text
+    pdf = app_client.get(f"/api/studies/{sid}/report.pdf", headers=clinic.a.researcher)
+    assert pdf.status_code == 200 and pdf.content.startswith(b"%PDF")
