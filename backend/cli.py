@@ -386,13 +386,23 @@ def build_parser() -> argparse.ArgumentParser:
         "suite",
         nargs="?",
         default="platform",
-        choices=["platform", "fidelity", "faults", "population", "sim", "api", "sensitivity"],
+        choices=[
+            "platform",
+            "fidelity",
+            "faults",
+            "population",
+            "sim",
+            "api",
+            "sensitivity",
+            "study",
+        ],
         help="platform: speed and e-stop latency; fidelity: a station vs its paper; "
         "faults: how fast a session stops itself when its server, worker or bus goes; "
         "population: every station on N virtual patients, events by kind; "
         "sim: what a simulated trial costs beside MuJoCo's own stepping; "
         "api: authenticated read throughput and latency against a bare endpoint; "
-        "sensitivity: Morris screening of a station's figures over its unpublished parameters",
+        "sensitivity: Morris screening of a station's figures over its unpublished parameters; "
+        "study: an in-silico study on 1 and 2 workers, a live e-stop meanwhile",
     )
     b.add_argument("--station", default=None, help="with `fidelity`: the station kind")
     b.add_argument(
@@ -413,6 +423,9 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         default=18,
         help="with `sim`: sessions of the patient programme (30 trials each)",
+    )
+    b.add_argument(
+        "--study-sessions", type=int, default=6, help="with `study`: sessions per patient"
     )
     b.add_argument("--skip-scaled", action="store_true")
     b.add_argument(
