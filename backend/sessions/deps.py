@@ -2,14 +2,19 @@
 
 from __future__ import annotations
 
+from functools import lru_cache
 from typing import Annotated
 
 import anyio
 import anyio.to_thread
 from fastapi import Depends, Path, Request
-from sqlalchemy import select
+from sqlalchemy import Engine, Select, create_engine, select
+from sqlalchemy.exc import OperationalError
 from sqlalchemy.orm import Session
 
+from backend.auth import cache as token_cache
+from backend.auth.service import hash_token
+from backend.config import get_settings
 from backend.db import get_sessionmaker
 from backend.deps import (
     Access,
@@ -32,13 +37,17 @@ from backend.sessions.schemas import SessionRead
 SessionIdPath = Annotated[int, Path(ge=1, le=2**31 - 1)]
 
 
-def session_with_site(*, db: Session, session_id: int) -> tuple[RehabSession, int | None]:
-    """The session and its patient's site (sessions follow it), in one query; 404 if none."""
-    found = db.execute(
+def _with_site(session_id: int) -> Select[RehabSession, int]:
+    return (
         select(RehabSession, Patient.site_id)
         .join(Patient, Patient.id == RehabSession.patient_id)
         .where(RehabSession.id == session_id)
-    ).first()
+    )
+
+
+def session_with_site(*, db: Session, session_id: int) -> tuple[RehabSession, int | None]:
+    """The session and its patient's site (sessions follow it), in one query; 404 if none."""
+    found = db.execute(_with_site(session_id)).first()
     if found is None:
         raise NotFound(f"session {session_id} not found")
     return found[0], found[1]
@@ -93,7 +102,57 @@ async def session_state(
     )
 
 
+@lru_cache(maxsize=2)
+def _reads_engine(url: str) -> Engine | None:
+    """PostgreSQL: a small pool for the permitted state reads alone, in autocommit (they
+    only read) and without the pool's pre-ping round trip: a connection found dead is
+    dropped and the read tried once more. SQLite: None (nothing to ping)."""
+    if url.startswith("sqlite"):
+        return None
+    return create_engine(
+        url,
+        pool_size=STATE_READERS,
+        max_overflow=0,
+        pool_pre_ping=False,
+        isolation_level="AUTOCOMMIT",
+    )
+
+
+def _permitted_state(
+    session_id: int, request: Request, token: str, via_cookie: bool
+) -> SessionRead | None:
+    """The read of a session the (cached) login may read; None leaves everything else
+    (a login not in the cache, a session absent or out of reach: audited) to the
+    ordinary path."""
+    engine = _reads_engine(get_settings().sqlalchemy_url)
+    login = token_cache.cache.get(hash_token(token)) if engine is not None else None
+    if engine is None or login is None:
+        return None
+    check_csrf(request, login, via_cookie)
+    for attempt in (1, 2):
+        try:
+            with Session(engine) as db:
+                found = db.execute(_with_site(session_id)).first()
+                if found is None:
+                    return None
+                row, site_id = found
+                access = get_access(login.user, db)
+                if not access.allowed("read", site_id):
+                    return None
+                read = service.session_read(row)
+                live = row.status in lifecycle.ACTIVE_STATUSES
+                estop.remember(row, site_id, read if live else None)
+                return read
+        except OperationalError as exc:
+            if attempt == 2 or not exc.connection_invalidated:
+                raise
+    return None
+
+
 def _session_state(session_id: int, request: Request, token: str, via_cookie: bool) -> SessionRead:
+    fast = _permitted_state(session_id, request, token, via_cookie)
+    if fast is not None:
+        return fast
     with get_sessionmaker()() as db:
         # reads only: no transaction, so no ROLLBACK round trip when the connection goes
         # back to the pool (and the driver keeps its prepared statements)

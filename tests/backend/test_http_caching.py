@@ -160,6 +160,17 @@ def test_a_running_session_state_is_never_cached(world: dict[str, Any]) -> None:
     assert c.get(f"/api/sessions/{world['running']}", headers=h).json()["trials_done"] == 2
 
 
+def test_the_session_state_read_refuses_like_the_other_routes(world: dict[str, Any]) -> None:
+    c = world["client"]
+    url = f"/api/sessions/{world['running']}"
+    assert c.get(url, headers=world["other_site"]).status_code == 404  # out of reach
+    assert c.get("/api/sessions/999999", headers=world["admin"]).status_code == 404
+    assert c.get(url).status_code == 401
+    assert c.post("/api/auth/logout", headers=world["other_site"]).status_code in (200, 204)
+    assert c.get(url, headers=world["other_site"]).status_code == 401  # revoked at logout
+    assert c.get(url, headers=world["admin"]).json()["id"] == world["running"]
+
+
 def test_replay_recording_has_an_etag_and_a_304_skips_the_build(
     world: dict[str, Any], monkeypatch: pytest.MonkeyPatch
 ) -> None:
