@@ -93,11 +93,13 @@ def queued_sessions(*, db: Session) -> list[int]:
 
 
 def pending_in_queue() -> set[int]:
-    """Sessions the queue holds now (waiting for a worker)."""
+    """Sessions the queue holds now (waiting for a worker, or scheduled to be retried)."""
     from backend.worker import tasks  # noqa: F401  (the task must be known to read it)
     from backend.worker.queue import huey
 
-    return {int(t.args[0]) for t in huey.pending() if t.args}
+    # a task waiting in the schedule (a study session retried when its worker's study
+    # slots were full) is not lost either
+    return {int(t.args[0]) for t in [*huey.pending(), *huey.scheduled()] if t.args}
 
 
 class Reaper(threading.Thread):
