@@ -51,6 +51,19 @@ def _completed_batch_session(c: Any, patient_id: int, kind: str, protocol: dict[
     return sid
 
 
+def _scrub_advances(scrub: Any, page: Any) -> tuple[float, float]:
+    """The scrub bar's position before and once it has moved on (fails if it does not)."""
+    read = "e => Number(e.value ?? e.getAttribute('aria-valuenow'))"
+    first = float(scrub.evaluate(read))
+    for _ in range(60):
+        page.wait_for_timeout(250)
+        now = float(scrub.evaluate(read))
+        if now > first:
+            return first, now
+        first = min(first, now)  # a loop back to the start: measure from there
+    raise AssertionError(f"the replay's scrub position stays at {first}")
+
+
 def test_downloaded_replay_plays_offline_with_a_scrub_bar(tmp_path: Path) -> None:
     page_file = tmp_path / "replay.html"
     page_file.write_text(_replay_html())
@@ -64,7 +77,8 @@ def test_downloaded_replay_plays_offline_with_a_scrub_bar(tmp_path: Path) -> Non
         # viser's playback bar: a range input (the scrub bar) whose value advances
         scrub = page.locator("input[type=range], [role=slider]").first
         scrub.wait_for(state="attached")
-        page.wait_for_timeout(2500)
+        before, after = _scrub_advances(scrub, page)
+        assert after > before
         shot = page.screenshot(timeout=90_000, path=str(tmp_path / "replay.png"))
         assert not_blank(shot)  # the arm is drawn (decoded pixels), not a blank page
 
@@ -85,8 +99,10 @@ def test_trial_replay_plays_in_the_dashboard(server: Server, tmp_path: Path) -> 
         page.get_by_test_id("replay-play").click()
         frame = page.frame_locator("[data-testid=replay-frame]")
         frame.locator("canvas").first.wait_for(state="visible")
-        frame.locator("input[type=range], [role=slider]").first.wait_for(state="attached")
-        page.wait_for_timeout(2500)
+        scrub = frame.locator("input[type=range], [role=slider]").first
+        scrub.wait_for(state="attached")
+        before, after = _scrub_advances(scrub, page)
+        assert after > before
         shot = page.get_by_test_id("replay-frame").screenshot(
             timeout=90_000, path=str(tmp_path / "replay-panel.png")
         )
@@ -139,16 +155,18 @@ def test_patient_page_downloads_the_progress_report_and_shows_unassisted_errors(
         assert all(b is not None and 400 < b["width"] <= 728.5 for b in boxes), boxes
         assert boxes[0] is not None and boxes[1] is not None
         assert abs(boxes[0]["y"] - boxes[1]["y"]) < 1 and boxes[1]["x"] > boxes[0]["x"]
-        # the session's RMS-per-trial chart leaves out the identification trial
+        # the finished session's summary plots the error over the assisted trials only
+        # (not the identification trial, nor the unassisted tests around them)
         labels = [t["label"] for t in trials]
         assert "identification" in labels
+        blocks = [t["block"] for t in trials]
         page.goto(f"{server.base_url}/sessions/{sid}")
-        rms = page.get_by_test_id("rms-chart")
+        rms = page.get_by_test_id("summary-error-chart")
         rms.wait_for()
         page.wait_for_function(
-            "n => Number(document.querySelector('[data-testid=rms-chart]')"
+            "n => Number(document.querySelector('[data-testid=summary-error-chart]')"
             "?.getAttribute('data-points')) === n",
-            arg=len(labels) - labels.count("identification"),
+            arg=blocks.count("assisted"),
         )
         page.goto(f"{server.base_url}/patients/{pid}")
         panel.wait_for()
