@@ -86,7 +86,8 @@ def start_live_session(
     browser: Any, base_url: str, code: str, protocol: dict[str, str], kind: str | None = None
 ) -> Any:
     """A new page: log in, create patient ``code``, start a live session of ``kind`` (the
-    form's default when None) with the ``protocol`` fields set, and wait until it runs.
+    form's default when None) from the station's defaults (not a clinical preset) with
+    the ``protocol`` fields set, and wait until it runs.
 
     Field values go in as typed into the form (``select_option`` for a choice list)."""
     page = browser.new_page()
@@ -96,6 +97,7 @@ def start_live_session(
     if kind is not None:
         page.get_by_test_id("session-kind").select_option(kind)
     page.get_by_test_id("session-pacing").select_option("live")
+    page.get_by_test_id("session-preset").select_option("__defaults__")  # not a preset
     open_folds(page)
     for name, value in protocol.items():
         field = page.get_by_test_id(f"protocol-{name}")

@@ -22,6 +22,7 @@ def test_live_session_view_chart_and_estop(server: Server, browser: Any, tmp_pat
     assert "E2E-001" in page.get_by_test_id("patient-code-heading").inner_text()
 
     page.get_by_test_id("session-pacing").select_option("live")
+    page.get_by_test_id("session-preset").select_option("__defaults__")
     open_folds(page)
     page.get_by_test_id("protocol-trials").fill("3")
     page.get_by_test_id("protocol-movement_s").fill("20")

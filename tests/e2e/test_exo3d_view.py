@@ -22,7 +22,8 @@ def _colour_pixels(png: bytes) -> dict[str, int]:
     from PIL import Image
 
     rgb = np.asarray(Image.open(io.BytesIO(png)).convert("RGB"), dtype=np.int32)
-    rgb = rgb[:, : int(0.55 * rgb.shape[1])]  # the 3-D canvas; viser's panel is on the right
+    # the 3-D canvas: viser's panel is collapsed to a strip on the right
+    rgb = rgb[:, : int(0.92 * rgb.shape[1])]
     r, g, b = rgb[..., 0], rgb[..., 1], rgb[..., 2]
     sphere = (b > 170) & (r < 150) & (b - r > 70) & (b - g > 30)  # blue reference sphere
     # the hand's green-to-red error colour (the arm is skin-coloured, the exo grey)
@@ -52,7 +53,10 @@ def test_live_exo3d_view_shows_sphere_coloured_hand_and_score(
             f"() => Number(document.querySelector('[data-testid=live-exo3d-error-{joint}]')"
             "?.getAttribute('data-points')) > 10"
         )
-    # after the first trial (4 s) the score is shown (scene label and side panel)
+    # after the first trial (4 s) the score is shown (scene label and side panel): the
+    # panel is collapsed by the dashboard, and opened here by hand as a therapist would
+    page.wait_for_selector("[data-testid=viewer-frame][data-panel-watch=done]", timeout=60_000)
+    frame.locator('[aria-label="Expand column"]').first.click()
     score = frame.get_by_text(re.compile(r"Score \d+ %")).first
     score.wait_for(state="attached", timeout=90_000)
     assert 0 <= int(re.findall(r"\d+", score.text_content() or "")[0]) <= 100

@@ -184,6 +184,7 @@ function ProtocolInput({
 
 const LAST = "__last__";
 const CUSTOM = "__custom__";
+const DEFAULTS = "__defaults__";
 
 function ProtocolFields({
   info,
@@ -205,7 +206,9 @@ function ProtocolFields({
   const overridesFor = (choice: string): Record<string, unknown> =>
     choice === LAST && last
       ? last.protocol
-      : (presets.find((p) => p.name === choice)?.protocol ?? {});
+      : choice === DEFAULTS
+        ? {}
+        : (presets.find((p) => p.name === choice)?.protocol ?? {});
   const [choice, setChoice] = useState(initialChoice);
   const [values, setValues] = useState<Values>(() => valuesFor(info, fields, overridesFor(initialChoice)));
   const [localErrors, setLocalErrors] = useState<Record<string, string>>({});
@@ -267,6 +270,7 @@ function ProtocolFields({
               {p.title}
             </option>
           ))}
+          <option value={DEFAULTS}>{t("start.defaults")}</option>
           <option value={CUSTOM}>{t("start.custom")}</option>
         </select>
       </div>

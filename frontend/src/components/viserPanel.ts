@@ -13,6 +13,7 @@ export function useCollapsedViserPanel(ref: RefObject<HTMLIFrameElement | null>,
     const frame = ref.current;
     if (!frame) return;
     frame.dataset.panel = "open";
+    frame.dataset.panelWatch = "on";
     let quiet = 0; // checks in a row with the panel collapsed
     const id = window.setInterval(() => {
       let doc: Document | null = null;
@@ -29,7 +30,10 @@ export function useCollapsedViserPanel(ref: RefObject<HTMLIFrameElement | null>,
       } else if (frame.dataset.panel !== "open") {
         frame.dataset.panel = "collapsed";
         quiet += 1;
-        if (quiet >= 20) window.clearInterval(id);
+        if (quiet >= 20) {
+          frame.dataset.panelWatch = "done"; // the user may open it from now on
+          window.clearInterval(id);
+        }
       }
     }, 500);
     return () => window.clearInterval(id);
