@@ -7,20 +7,20 @@ from backend.display import service
 KEY = "k" * 40
 
 
-def test_token_opens_its_session_until_it_expires():
+def test_token_opens_its_session_until_it_expires() -> None:
     t = service.issue(7, now=1_000_000, secret=KEY)
     assert t.expires_at == 1_000_000 + service.TTL_S == 1_000_900
     assert service.verify(t.token, 7, now=1_000_000 + 899, secret=KEY)
     assert not service.verify(t.token, 7, now=1_000_000 + 901, secret=KEY)
 
 
-def test_token_is_scoped_to_one_session_and_one_key():
+def test_token_is_scoped_to_one_session_and_one_key() -> None:
     t = service.issue(7, now=1_000_000, secret=KEY)
     assert not service.verify(t.token, 8, now=1_000_001, secret=KEY)
     assert not service.verify(t.token, 7, now=1_000_001, secret="other" * 8)
 
 
-def test_tampered_or_malformed_tokens_are_refused():
+def test_tampered_or_malformed_tokens_are_refused() -> None:
     t = service.issue(7, now=1_000_000, secret=KEY)
     head, sig = t.token.split(".")
     later = f"{int(head) + 3600}.{sig}"  # expiry moved: signature no longer matches

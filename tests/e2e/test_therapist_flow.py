@@ -25,7 +25,7 @@ from tests.e2e.conftest import (
 
 pytestmark = pytest.mark.e2e
 
-SIZE = {"width": 1400, "height": 900}
+SIZE: Any = {"width": 1400, "height": 900}  # Playwright's ViewportSize
 
 
 @pytest.fixture(scope="module")

@@ -5,11 +5,11 @@ from __future__ import annotations
 import pytest
 
 from sim.kinds import get_kind, kinds
-from sim.presets import CLINICAL_FIELDS, PRESETS, SIMULATION_FIELDS, presets_for
+from sim.presets import CLINICAL_FIELDS, PRESETS, SIMULATION_FIELDS, Preset, presets_for
 
 
 @pytest.mark.parametrize("preset", PRESETS, ids=lambda p: f"{p.kind}:{p.name}")
-def test_preset_is_a_valid_protocol_of_its_kind(preset):
+def test_preset_is_a_valid_protocol_of_its_kind(preset: Preset) -> None:
     kind = get_kind(preset.kind)
     valid = kind.validate(dict(preset.protocol))
     dumped = valid.model_dump(mode="json")
@@ -17,7 +17,7 @@ def test_preset_is_a_valid_protocol_of_its_kind(preset):
         assert dumped[key] == value, key
 
 
-def test_every_builtin_kind_has_presets_and_clinical_fields_of_its_protocol():
+def test_every_builtin_kind_has_presets_and_clinical_fields_of_its_protocol() -> None:
     for name, kind in kinds().items():
         if name not in CLINICAL_FIELDS:
             continue
@@ -31,10 +31,10 @@ def test_every_builtin_kind_has_presets_and_clinical_fields_of_its_protocol():
             assert set(p.protocol) <= set(CLINICAL_FIELDS[name]), p.name
 
 
-def test_preset_names_unique_per_kind():
+def test_preset_names_unique_per_kind() -> None:
     seen = [(p.kind, p.name) for p in PRESETS]
     assert len(seen) == len(set(seen))
 
 
-def test_presets_for_unknown_kind_is_empty():
+def test_presets_for_unknown_kind_is_empty() -> None:
     assert presets_for("no_such_kind") == []
