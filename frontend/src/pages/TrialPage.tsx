@@ -141,6 +141,7 @@ function SampleCharts({ samples }: { samples: TrialSamples }) {
 }
 
 function TrialBody({ sessionId, index }: { sessionId: number; index: number }) {
+  const { t } = useTranslation();
   const session = useSession(sessionId);
   const trials = useTrials(sessionId);
   const samples = useTrialSamples(sessionId, index);
@@ -151,11 +152,11 @@ function TrialBody({ sessionId, index }: { sessionId: number; index: number }) {
     (useProtocols().data?.data.find((p) => p.kind === session.data?.kind)?.metrics ?? []).map((m) => [m.name, m]),
   );
 
-  if (trials.isPending || session.isPending) return <p className="page-status">Loading trial…</p>;
+  if (trials.isPending || session.isPending) return <p className="page-status">{t("trial.loading")}</p>;
   if (!trial) {
     return (
       <p role="alert" className="error">
-        Session {sessionId} has no trial {index + 1}.
+        {t("trial.missing", { id: sessionId, n: index + 1 })}
       </p>
     );
   }
@@ -172,13 +173,13 @@ function TrialBody({ sessionId, index }: { sessionId: number; index: number }) {
         <table className="table compact" data-testid="trial-metrics">
           <tbody>
             <tr>
-              <th scope="row">RMS error</th>
+              <th scope="row">{t("trial.rms")}</th>
               <td className="num">
                 {fmtNum(trial.rms_error, 4)} {trial.error_unit}
               </td>
             </tr>
             <tr>
-              <th scope="row">Duration</th>
+              <th scope="row">{t("trial.duration")}</th>
               <td className="num">{fmtNum(trial.duration_s, 2)} s</td>
             </tr>
             {metrics.map(([k, v]) => {
@@ -198,22 +199,25 @@ function TrialBody({ sessionId, index }: { sessionId: number; index: number }) {
         </table>
         {trial.timing && (
           <p className="muted" data-testid="trial-timing">
-            Control timing: tick lateness p50 {fmtNum(trial.timing.lateness_p50_ms, 1)} ms, p99{" "}
-            {fmtNum(trial.timing.lateness_p99_ms, 1)} ms, max {fmtNum(trial.timing.lateness_max_ms, 1)}{" "}
-            ms; {fmtNum(trial.timing.missed_deadlines, 0)} missed deadlines of{" "}
-            {fmtNum(trial.timing.ticks, 0)} ticks.
+            {t("trial.timing", {
+              p50: fmtNum(trial.timing.lateness_p50_ms, 1),
+              p99: fmtNum(trial.timing.lateness_p99_ms, 1),
+              max: fmtNum(trial.timing.lateness_max_ms, 1),
+              missed: fmtNum(trial.timing.missed_deadlines, 0),
+              ticks: fmtNum(trial.timing.ticks, 0),
+            })}
           </p>
         )}
       </section>
       {samples.isError && (
         <p role="alert" className="error">
-          Could not load the samples: {samples.error.message}
+          {t("trial.samplesError", { message: samples.error.message })}
         </p>
       )}
       {samples.data && <LeadCharts samples={samples.data} />}
       {samples.data && Extra && (
         <section className="card" aria-labelledby="station-plots">
-          <h2 id="station-plots">Station plots</h2>
+          <h2 id="station-plots">{t("trial.stationPlots")}</h2>
           <Extra samples={samples.data} />
         </section>
       )}
