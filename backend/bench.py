@@ -416,10 +416,6 @@ def run_bench(args: argparse.Namespace) -> int:
         from backend.bench_api import run_api
 
         return run_api(args)
-    if args.suite == "api":
-        from backend.bench_api import run_api
-
-        return run_api(args)
     if args.suite == "population":
         from backend.bench_population import run_population
 

@@ -25,8 +25,12 @@ OPEN_TO_ALL = {
     ("GET", "/api/instruments"),
     ("GET", "/api/patients"),
     ("GET", "/api/sites"),
+    ("GET", "/api/presets"),
+    ("GET", "/api/studies"),  # the studies of one's own site (none of site B's)
 }
 ADMIN_ONLY_PREFIXES = ("/api/users", "/api/audit")
+#: answered by a short-lived display token for one session, not by the login
+DISPLAY_TOKEN_ROUTES = {("GET", "/api/display/{session_id}")}
 
 
 @pytest.fixture
@@ -68,6 +72,7 @@ def valid_body(method: str, path: str, target: SiteData) -> dict[str, Any] | Non
             "site_id": target.site_id,
         },
         ("PATCH", "/api/users/{user_id}"): {"role": "admin"},
+        ("POST", "/api/studies/{study_id}/control"): {"command": "pause"},
     }
     if method in ("GET", "DELETE", "HEAD"):
         return None
@@ -83,6 +88,8 @@ def route_url(path: str, target: SiteData) -> str:
         "user_id": target.users["therapist"],
         "index": 0,
         "path": "",
+        "study_id": 2**31 - 2,  # no such study (a study of site B answers the same 404)
+        "token": "not-a-token",
     }
     return re.sub(r"{(\w+)(?::\w+)?}", lambda m: str(values[m.group(1)]), path)
 
@@ -136,6 +143,13 @@ def test_a_user_of_site_a_gets_404_for_every_object_of_site_b(
         assert not _leaks(r.text, clinic.b), (method, path, r.text)
         if (method, path) in OPEN_TO_ALL:
             continue
+        if (method, path) in DISPLAY_TOKEN_ROUTES:
+            assert r.status_code == 401, (method, path, r.status_code)  # the login is no token
+            continue
+        if method == "POST" and path == "/api/studies":
+            # at one's own site, with an empty body (roles: tests/backend/test_studies.py)
+            assert r.status_code in (403, 422), r.text
+            continue
         if path.startswith(ADMIN_ONLY_PREFIXES) or path.startswith("/api/sites"):
             assert r.status_code == 403, (method, path, r.status_code)
         elif method == "POST" and path == "/api/patients":
@@ -161,7 +175,31 @@ def test_a_user_of_site_a_gets_404_for_every_object_of_site_b(
 
 def test_the_routes_the_matrix_walks_include_every_websocket(app_client: TestClient) -> None:
     sockets = {p for r, p in walk_routes(app_client.app) if isinstance(r, APIWebSocketRoute)}
-    assert sockets == {"/api/sessions/{session_id}/live", "/viser/{session_id}"}
+    assert sockets == {
+        "/api/sessions/{session_id}/live",
+        "/viser/{session_id}",
+        "/display-view/{session_id}/{token}",  # the patient display: its token, tested below
+    }
+
+
+def test_the_patient_display_opens_only_with_its_own_sessions_token(
+    app_client: TestClient, clinic: Clinic
+) -> None:
+    sid_a, sid_b = clinic.a.session["id"], clinic.b.session["id"]
+    r = app_client.post(f"/api/sessions/{sid_b}/display-token", headers=clinic.a.therapist)
+    assert r.status_code == 404  # another site's session: as if it did not exist
+    r = app_client.post(f"/api/sessions/{sid_a}/display-token", headers=clinic.a.therapist)
+    assert r.status_code in (200, 201), r.text
+    token = r.json()["token"]
+    app_client.cookies.clear()
+    assert app_client.get(f"/api/display/{sid_a}", params={"token": token}).status_code == 200
+    assert app_client.get(f"/api/display/{sid_b}", params={"token": token}).status_code == 401
+    assert app_client.get(f"/api/display/{sid_a}", params={"token": token + "x"}).status_code == 401
+    with (
+        pytest.raises(WebSocketDisconnect),
+        app_client.websocket_connect(f"/display-view/{sid_b}/{token}") as sock,
+    ):
+        sock.receive_text()
 
 
 @pytest.mark.parametrize("who", ["researcher_a", "researcher_ab"])
