@@ -17,9 +17,10 @@ from typing import Annotated
 
 import httpx
 import websockets
-from fastapi import APIRouter, Path, Query, Request, WebSocket
+from fastapi import APIRouter, Depends, Path, Request, WebSocket
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import Response
+from fastapi.security import APIKeyQuery
 from pydantic import BaseModel, Field
 from starlette.websockets import WebSocketDisconnect
 
@@ -34,6 +35,13 @@ from backend.sessions.models import RehabSession, Trial
 from backend.viewer.router import VISER_SUBPROTOCOL
 
 router = APIRouter(tags=["display"])
+#: the display's security scheme: the short-lived token of one session, in the query
+display_token_scheme = APIKeyQuery(
+    name="token",
+    auto_error=False,
+    scheme_name="displayToken",
+    description="from POST /api/sessions/{id}/display-token: one session's display, 15 min",
+)
 _VIEW = "/display-view"
 _HOP_HEADERS = {"content-encoding", "content-length", "transfer-encoding", "connection"}
 _VIEWABLE = {"running", "paused", "estopped"}
@@ -100,10 +108,10 @@ def _expiry(token: str) -> datetime:
     responses=problems(401, 404, 503),
 )
 def read_display(
-    session_id: SessionId, token: Annotated[str, Query(max_length=200)] = ""
+    session_id: SessionId, token: Annotated[str | None, Depends(display_token_scheme)] = None
 ) -> DisplayState:
     """The patient display's state: progress, the last score, the rest countdown."""
-    if not service.verify(token, session_id):
+    if token is None or len(token) > 200 or not service.verify(token, session_id):
         raise NotAuthenticated("display token invalid or expired")
     with get_sessionmaker()() as db:
         row = db.get(RehabSession, session_id)

@@ -76,7 +76,10 @@ def test_every_error_status_is_documented_as_a_problem_document(schema: dict[str
                 assert content["application/problem+json"]["schema"] == expected
         if (method, path) in PUBLIC:
             continue
-        assert {"401", "403", "503"} <= set(responses), (method, path, sorted(responses))
+        # a login can be refused (403: role, site, CSRF); a display token only fails (401)
+        token_only = op.get("security") == [{"displayToken": []}]
+        needed = {"401", "503"} if token_only else {"401", "403", "503"}
+        assert needed <= set(responses), (method, path, sorted(responses))
         if "{" in path:
             assert "404" in responses, (method, path)
         if "requestBody" in op or op.get("parameters"):
@@ -86,7 +89,11 @@ def test_every_error_status_is_documented_as_a_problem_document(schema: dict[str
     login = schema["paths"]["/api/auth/login"]["post"]["responses"]
     assert {"401", "422", "429", "503"} <= set(login)
     assert "503" in schema["paths"]["/api/ready"]["get"]["responses"]
-    assert "304" not in str(schema)  # no route sends ETags: nothing to revalidate
+    # 304 only where an ETag is sent: the immutable reads (backend/http_cache.py)
+    revalidated = {(m, p) for m, p, op in _operations(schema) if "304" in op["responses"]}
+    assert revalidated and all(m == "GET" for m, _ in revalidated), revalidated
+    assert ("GET", "/api/sessions/{session_id}/trials/{index}/samples") in revalidated
+    assert ("GET", "/api/sessions/{session_id}") not in revalidated  # live state: never cached
 
 
 def test_main_request_bodies_have_valid_examples(schema: dict[str, Any]) -> None:
