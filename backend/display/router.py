@@ -10,19 +10,15 @@
 
 from __future__ import annotations
 
-import asyncio
-import contextlib
 from datetime import UTC, datetime, timedelta
 from typing import Annotated
 
 import httpx
-import websockets
 from fastapi import APIRouter, Depends, Path, Request, WebSocket
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import Response
 from fastapi.security import APIKeyQuery
 from pydantic import BaseModel, Field
-from starlette.websockets import WebSocketDisconnect
 
 from backend.api_docs import ONE_OBJECT, problems
 from backend.audit import service as audit
@@ -32,7 +28,7 @@ from backend.display import service
 from backend.errors import BadGateway, NotAuthenticated, NotFound
 from backend.sessions.deps import SessionRowDep
 from backend.sessions.models import RehabSession, Trial
-from backend.viewer.router import VISER_SUBPROTOCOL
+from backend.viewer.router import pass_through
 
 router = APIRouter(tags=["display"])
 #: the display's security scheme: the short-lived token of one session, in the query
@@ -195,43 +191,4 @@ async def display_view_socket(websocket: WebSocket, session_id: int, token: str)
     if address is None:
         await websocket.close(code=4404, reason="no live view")
         return
-    try:
-        upstream = await websockets.connect(
-            f"ws://{address}/",
-            subprotocols=[websockets.Subprotocol(VISER_SUBPROTOCOL)],
-            max_size=None,
-            compression=None,
-            open_timeout=10,
-        )
-    except (OSError, websockets.WebSocketException):
-        await websocket.close(code=1011, reason="viewer unreachable")
-        return
-    await websocket.accept(subprotocol=VISER_SUBPROTOCOL)
-
-    async def to_upstream() -> None:
-        while True:
-            msg = await websocket.receive()
-            if msg["type"] == "websocket.disconnect":
-                return
-            if msg.get("bytes") is not None:
-                await upstream.send(msg["bytes"])
-            elif msg.get("text") is not None:
-                await upstream.send(msg["text"])
-
-    async def to_client() -> None:
-        async for data in upstream:
-            if isinstance(data, bytes):
-                await websocket.send_bytes(data)
-            else:
-                await websocket.send_text(data)
-
-    tasks = [asyncio.create_task(to_upstream()), asyncio.create_task(to_client())]
-    try:
-        await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
-    finally:
-        for t in tasks:
-            t.cancel()
-        with contextlib.suppress(Exception):
-            await upstream.close()
-        with contextlib.suppress(RuntimeError, WebSocketDisconnect):
-            await websocket.close()
+    await pass_through(websocket, address)

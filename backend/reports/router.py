@@ -260,18 +260,9 @@ def patient_research_zip(
     patient: PatientDep, db: SessionDep, access: AccessDep, user: CurrentUser
 ) -> Response:
     """The research archive of the patient (dates shifted per patient for a researcher)."""
-    sel = research.select_patients(db, [patient], pseudonymised=access.pseudonymised)
-    data = research.archive(db, sel)
-    _audit(
-        db=db,
-        user=user,
-        object_type="patient",
-        object_id=patient.id,
-        site_id=patient.site_id,
-        fmt="research.zip",
-        pseudonymised=access.pseudonymised,
+    return _research_export(
+        patient, db, access, user, research.archive, "research.zip", "application/zip"
     )
-    return _attachment(data, "application/zip", f"research-{_safe_code(patient.code)}.zip")
 
 
 @router.get(
@@ -291,20 +282,41 @@ def patient_timeseries_mat(
     patient: PatientDep, db: SessionDep, access: AccessDep, user: CurrentUser
 ) -> Response:
     """Every stored trial time series of the patient as a MATLAB .mat file."""
+    return _research_export(
+        patient,
+        db,
+        access,
+        user,
+        research.timeseries_mat,
+        "timeseries.mat",
+        "application/x-matlab-data",
+    )
+
+
+def _research_export(
+    patient: Any,
+    db: SessionDep,
+    access: Any,
+    user: Any,
+    build: Any,
+    fmt: str,
+    media_type: str,
+) -> Response:
+    """One patient's research file (``fmt`` names it and its audit row), built by
+    ``build(db, selection)``; dates shifted per patient for a researcher."""
     sel = research.select_patients(db, [patient], pseudonymised=access.pseudonymised)
-    data = research.timeseries_mat(db, sel)
+    data = build(db, sel)
     _audit(
         db=db,
         user=user,
         object_type="patient",
         object_id=patient.id,
         site_id=patient.site_id,
-        fmt="timeseries.mat",
+        fmt=fmt,
         pseudonymised=access.pseudonymised,
     )
-    return _attachment(
-        data, "application/x-matlab-data", f"timeseries-{_safe_code(patient.code)}.mat"
-    )
+    stem, _, ext = fmt.partition(".")
+    return _attachment(data, media_type, f"{stem}-{_safe_code(patient.code)}.{ext}")
 
 
 def _recording(db: SessionDep, row: Any, index: int) -> tuple[bytes, Any]:

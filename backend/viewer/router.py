@@ -74,6 +74,12 @@ async def viewer_socket(websocket: WebSocket, session_id: int) -> None:
     address = await session_socket_target(websocket, session_id, _viewer_address, "no live view")
     if address is None:
         return
+    await pass_through(websocket, address)
+
+
+async def pass_through(websocket: WebSocket, address: str) -> None:
+    """Connect to the viser server at ``address``, accept ``websocket`` and pass messages
+    both ways until either side closes (the check at the handshake is the caller's)."""
     try:
         upstream = await websockets.connect(
             f"ws://{address}/",

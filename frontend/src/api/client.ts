@@ -155,7 +155,8 @@ interface FetchResult<T> {
   response: Response;
 }
 
-function unwrap<T>(result: FetchResult<T>): T {
+/** The data of an openapi-fetch result, or an ApiError (the one place that decides). */
+export function unwrap<T>(result: FetchResult<T>): T {
   if (!result.response.ok || result.error !== undefined) {
     throw new ApiError(result.response.status, result.error);
   }

@@ -1,7 +1,7 @@
 // In-silico studies (issue 16): TanStack Query hooks over the same openapi-fetch client
 // (and its CSRF / login middleware) as ./queries.ts.
 import { useMutation, useQuery, useQueryClient } from "@tanstack/react-query";
-import { ApiError, client, type Schemas } from "./client";
+import { client, unwrap, type Schemas } from "./client";
 
 export type StudyCreate = Schemas["StudyCreate"];
 export type StudyRead = Schemas["StudyRead"];
@@ -12,19 +12,6 @@ export type OutcomeSummary = Schemas["OutcomeSummary"];
 export type Comparison = Schemas["Comparison"];
 
 const POLL_MS = 2000;
-
-interface FetchResult<T> {
-  data?: T;
-  error?: unknown;
-  response: Response;
-}
-
-function unwrap<T>(result: FetchResult<T>): T {
-  if (!result.response.ok || result.error !== undefined) {
-    throw new ApiError(result.response.status, result.error);
-  }
-  return result.data as T;
-}
 
 export const studyKeys = {
   all: ["studies"] as const,
