@@ -223,9 +223,9 @@ class SessionRun(SessionSink):
             self.viewer = viser.ViserServer(
                 host=self.settings.viser_bind_host, port=0, verbose=False
             )
-            self.viewer.gui.configure_theme(show_share_button=False, show_logo=False)
-            # viser 1.1.1 cannot remove its developer panel, only minimise it
-            self.viewer.gui.main_panel.minimize()
+            self.viewer.gui.configure_theme(
+                control_layout="collapsible", show_share_button=False, show_logo=False
+            )
             frame_camera(self.viewer, self.station.body_poses())
             self.streamer = SceneStreamer(self.viewer, self.station, self.station.model)
             return f"{self.settings.advertised_host}:{self.viewer.get_port()}"

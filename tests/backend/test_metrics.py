@@ -77,7 +77,11 @@ def test_metrics_parse_and_show_latency_by_route_template_and_sessions_by_status
     statuses = {s.labels["status"] for s in found["rehab_sessions"]}
     assert {"queued", "running", "completed", "estopped"} <= statuses
     assert all(s.value == 0 for s in found["rehab_sessions"])  # a fresh database
-    assert [s.value for s in found["rehab_queue_depth"]] == [0]
+    # the queue is the process's too (earlier tests may have left tasks in it): the
+    # gauge says what the queue holds at the scrape
+    from backend.worker.queue import huey
+
+    assert [s.value for s in found["rehab_queue_depth"]] == [float(huey.pending_count())]
 
 
 def test_the_request_id_goes_in_and_out_and_onto_the_log_records(
