@@ -254,7 +254,7 @@ def test_a_scaled_estop_goes_to_the_endpoint_first_and_to_redis_if_it_cannot() -
     from tests.conftest import redis_available, require
 
     require("redis", redis_available(), "nothing listens on 127.0.0.1:6379")
-    url = "redis://127.0.0.1:6379/13"
+    url = "redis://127.0.0.1:6379/11"  # this test's own keys only, deleted at the end
     secret = bus.new_secret()
     endpoint = bus.SessionEndpoint(9001, url, "127.0.0.1", secret)
     proc = FakeProcess(endpoint)
@@ -270,6 +270,11 @@ def test_a_scaled_estop_goes_to_the_endpoint_first_and_to_redis_if_it_cannot() -
         assert ack["via"] == "redis" and len(proc.received) == 2
     finally:
         endpoint.close()
+        import redis
+
+        client = redis.Redis.from_url(url)
+        client.delete(*client.keys("rehab:session:9001:*") or ["-"])
+        client.close()
 
 
 def _closed_port() -> int:
