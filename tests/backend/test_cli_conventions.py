@@ -170,12 +170,17 @@ def test_bench_claims_an_empty_redis_database_and_never_flushes_a_foreign_one() 
         claimed = claim_redis_db(client)
         claimed.set("bench-data", "1")
         release_redis_db(claimed)
-        assert client.dbsize() == 0
+        # flushed, and still marked as the benchmark's: a session process that closes
+        # after the flush may write a key, and the next run must still know the database
+        assert client.keys("*") == [CLAIM_KEY.encode()]
         # a claim left by an interrupted run is the benchmark's own again
         client.set(CLAIM_KEY, "1")
         client.set("old-bench-data", "1")
         release_redis_db(claim_redis_db(client))
-        assert client.dbsize() == 0
+        assert client.keys("*") == [CLAIM_KEY.encode()]
+        client.set("closing-session-key", "1")  # written after the flush
+        release_redis_db(claim_redis_db(client))  # the next run takes it
+        assert client.keys("*") == [CLAIM_KEY.encode()]
     finally:
         client.delete("someone-else")
         client.close()
