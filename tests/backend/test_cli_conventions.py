@@ -158,8 +158,9 @@ def test_bench_claims_an_empty_redis_database_and_never_flushes_a_foreign_one() 
     from backend.bench import CLAIM_KEY, claim_redis_db, release_redis_db
 
     client = redis.Redis.from_url("redis://127.0.0.1:6379/13")
-    if client.dbsize() and client.get(CLAIM_KEY) is None:
-        pytest.skip("Redis database 13 holds someone's data; this test does not touch it")
+    foreign = bool(client.dbsize()) and client.get(CLAIM_KEY) is None
+    # never flush someone's data; under REHAB_TEST_REQUIRE=all this fails instead of skipping
+    require("redis", not foreign, "Redis database 13 holds data this test did not write")
     client.flushdb()  # the benchmark's own (claimed or empty)
     try:
         client.set("someone-else", "precious")
