@@ -243,18 +243,17 @@ def patient_fhir(
     )
 
 
+def _file_responses(media_type: str, description: str) -> dict[int | str, dict[str, Any]]:
+    """A file download's 200 and the errors of a one-object route."""
+    return {200: {"content": {media_type: {}}, "description": description}, **ONE_OBJECT}
+
+
 @router.get(
     "/patients/{patient_id}/research.zip",
     response_class=Response,
-    responses={
-        **{
-            200: {
-                "content": {"application/zip": {}},
-                "description": "tidy CSVs and their data dictionary (REDCap layout)",
-            }
-        },
-        **ONE_OBJECT,
-    },
+    responses=_file_responses(
+        "application/zip", "tidy CSVs and their data dictionary (REDCap layout)"
+    ),
 )
 def patient_research_zip(
     patient: PatientDep, db: SessionDep, access: AccessDep, user: CurrentUser
@@ -268,15 +267,9 @@ def patient_research_zip(
 @router.get(
     "/patients/{patient_id}/timeseries.mat",
     response_class=Response,
-    responses={
-        **{
-            200: {
-                "content": {"application/x-matlab-data": {}},
-                "description": "every trial's samples, MATLAB v5 (a cell array of structs)",
-            }
-        },
-        **ONE_OBJECT,
-    },
+    responses=_file_responses(
+        "application/x-matlab-data", "every trial's samples, MATLAB v5 (a cell array of structs)"
+    ),
 )
 def patient_timeseries_mat(
     patient: PatientDep, db: SessionDep, access: AccessDep, user: CurrentUser
