@@ -13,7 +13,7 @@ import StudiesPage from "./pages/StudiesPage";
 
 function NotFound() {
   return (
-    <section>
+    <section data-testid="not-found">
       <h1>Page not found</h1>
       <p>
         <Link to="/patients">Back to the patient list</Link>
