@@ -34,7 +34,9 @@ class Settings(BaseSettings):
     port: int = 8000
     token_ttl_s: int = Field(default=12 * 3600, gt=0)
     cookie_secure: bool = False
-    worker_threads: int = Field(default=2, ge=1, le=64, description="sessions per worker at once")
+    #: the live-session capacity of a quiet 2-core machine (``rehab bench``: 4 live exo3d_fes
+    #: sessions with viewers keep p99 tick lateness under 10 % of the period, 6 do not)
+    worker_threads: int = Field(default=4, ge=1, le=64, description="sessions per worker at once")
     study_sessions_per_worker: int = Field(default=1, ge=1, le=64, description="study sessions")
     start_worker: bool = Field(default=True, description="`rehab serve` starts a worker child")
     lease_s: float = Field(default=10.0, gt=0, description="session lease; renewed every ~1 s")
