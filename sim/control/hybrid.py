@@ -12,7 +12,8 @@ normal ``n`` (:meth:`sim.paths.PlanarPath.nearest`), the selection matrices
 * tangential direction (force): the force error ``dF_T = S_T (F_d - F)`` gives
   ``tau_T = J^T dF_T``; a conventional PI (``K_P = 0.6``, ``K_I = 0.06``) with
   the fuzzy PI tuner (eq. 8) turns it into ``tau_F``; the desired force itself
-  is fed forward through ``J^T``;
+  is fed forward through ``J^T`` (a departure from eq. (8), which is PI on the
+  force error alone: ``HybridGains.force_feedforward`` False removes it);
 * friction compensation adds eq. (4) with the nominal ``b_f``, ``tau_c`` (the
   Coulomb sign smoothed over a small speed band) for the joint speeds of the
   end point's motion along the path (see ``HybridGains.friction_along_path``).
@@ -88,6 +89,12 @@ class HybridGains:
         than for the measured joint speeds. Near a joint's reversal the normal
         part (the position loop's small corrections) would flip the Coulomb term
         back and forth every period (chatter). False: eq. (4) on the encoders.
+    force_feedforward : bool
+        Feed the desired tangential force forward through ``J^T`` beside the PI
+        on the force error (True, the default). Paper 001's eq. (8) is the PI on
+        the force error alone: False is that form. With the force loop off
+        (``step(force_loop=False)``) the feedforward is the only tangential
+        command, so False leaves the tangential direction undriven there.
     """
 
     k_s: float = 250.0
@@ -102,6 +109,7 @@ class HybridGains:
     friction_tau_c: float = 0.8
     friction_speed_band: float = 0.005
     friction_along_path: bool = True
+    force_feedforward: bool = True
     k_s_baseline: float = 0.0
     kd_position: float = 0.0
 
@@ -203,7 +211,8 @@ class HybridController:
             Desired force along the direction of travel, N (negative resists).
         force_loop : bool
             False feeds the desired force forward without the PI/tuner loop
-            (used when nothing holds the clamp, e.g. the robot alone).
+            (used when nothing holds the clamp, e.g. the robot alone); with
+            ``gains.force_feedforward`` False nothing drives the tangent then.
         """
         r = self.robot
         g = self.gains
@@ -246,10 +255,12 @@ class HybridController:
             f_pn = fpx * nx + fpy * ny
             tau_p = [(j11 * nx + j21 * ny) * f_pn, (j12 * nx + j22 * ny) * f_pn]
 
-        # tangential direction: feedforward + PI (+ fuzzy tuner) on the force error
+        # tangential direction: feedforward (unless switched off) + PI (+ fuzzy tuner)
+        # on the force error
         f_t = force[0] * tx + force[1] * ty
         f_n = force[0] * nx + force[1] * ny
-        ffx, ffy = desired_t_n * tx, desired_t_n * ty
+        ff = desired_t_n if g.force_feedforward else 0.0
+        ffx, ffy = ff * tx, ff * ty
         tau = [
             tau_p[0] + j11 * ffx + j21 * ffy,
             tau_p[1] + j12 * ffx + j22 * ffy,

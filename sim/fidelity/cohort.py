@@ -31,6 +31,7 @@ Figures with no published number (a sweep shown only as curves) carry
 
 from __future__ import annotations
 
+import itertools
 import math
 import multiprocessing
 import os
@@ -213,11 +214,54 @@ def _planar_fes_patient(job: tuple[int, str, int]) -> dict[str, Any]:
     return result
 
 
+def _speed_adjustments(speed: np.ndarray, period_s: float) -> tuple[float, float]:
+    """Adjustments of a speed record: local extrema per second and their mean swing (cm/s).
+
+    An adjustment is a turn of the speed (a sign change of its first difference);
+    its amplitude the absolute speed change between consecutive turns.
+    """
+    if speed.size < 3:
+        return 0.0, 0.0
+    sign = np.sign(np.diff(speed))
+    moving = np.flatnonzero(sign != 0.0)
+    s_nz = sign[moving]
+    turns = moving[1:][s_nz[1:] != s_nz[:-1]]  # d[j] turns: the extremum is speed[j]
+    rate = float(turns.size / (speed.size * period_s))
+    if turns.size < 2:
+        return rate, 0.0
+    return rate, float(np.mean(np.abs(np.diff(speed[turns]))))
+
+
+def _y_reversal_distance(path: Any, progress: np.ndarray) -> np.ndarray:
+    """Arc-length distance (m) of each sample's path point to the nearest y-reversal.
+
+    A y-reversal is a node where the path tangent's y component changes sign
+    (paper 001 Fig. 12's arrows: where the subject changes direction left-right in
+    the robot's y axis). ``inf`` everywhere when the path has none.
+    """
+    ty = path.tangents[:, 1]
+    nodes = np.flatnonzero(np.sign(ty[1:]) != np.sign(ty[:-1])) + 1
+    if nodes.size == 0:
+        return np.full(progress.shape, np.inf)
+    rev = nodes * path.segment_length
+    gap = np.abs(progress[:, None] - rev[None, :])
+    if path.closed:
+        gap = np.minimum(gap, path.length - gap)
+    return np.asarray(gap.min(axis=1), dtype=np.float64)
+
+
+#: arc length either side of a y-reversal counted as "at the reversal", m (Fig. 12 figure)
+REVERSAL_WINDOW_M = 0.03
+
+
 def _planar_hybrid_patient(job: tuple[int, str, int]) -> dict[str, Any]:
+    from dataclasses import replace
+
+    from sim.control.hybrid import HybridGains
     from sim.population import draw
     from sim.protocol import PlanarHybridProtocol
     from sim.runner import BatchSink, run_session
-    from sim.stations.planar_hybrid import PlanarHybridStation
+    from sim.stations.planar_hybrid import CONTROL_PERIOD_S, PlanarHybridStation
 
     k, preset, trials = job
     patient = draw(preset, k)
@@ -225,19 +269,35 @@ def _planar_hybrid_patient(job: tuple[int, str, int]) -> dict[str, Any]:
     for key, condition in HYBRID_CONDITIONS.items():
         fields = dict(condition)
         loop_on = bool(fields.pop("guide_force_loop", False))
+        feedforward = bool(fields.pop("force_feedforward", True))
         protocol = PlanarHybridProtocol(trials=trials, **fields)
+        gains = None if feedforward else replace(HybridGains(), force_feedforward=False)
         st = PlanarHybridStation(
-            protocol, patient.arm(), seed=k, context={"virtual_patient": patient.record()}
+            protocol,
+            patient.arm(),
+            seed=k,
+            gains=gains,
+            context={"virtual_patient": patient.record()},
         )
         st.guide_force_loop = loop_on
         sink = BatchSink(on_trip="finish")
         rows: dict[str, list[float]] = {
-            "whole": [],
-            "movement": [],
-            "max_whole": [],
-            "max_movement": [],
-            "force_t": [],
-            "completed": [],
+            name: []
+            for name in (
+                "whole",
+                "movement",
+                "max_whole",
+                "max_movement",
+                "force_t",
+                "completed",
+                "speed_mean",
+                "speed_cv",
+                "speed_error_rms",
+                "adjust_rate",
+                "adjust_amplitude",
+                "normal_force_ratio",
+                "normal_force_peak_at_reversal",
+            )
         }
         for i in range(trials):
             run_session(st, sink, start=i, stop=i + 1)
@@ -253,6 +313,29 @@ def _planar_hybrid_patient(job: tuple[int, str, int]) -> dict[str, Any]:
                 late = r.samples["t"] >= 0.5
                 rows["force_t"].append(float(np.mean(r.samples["force_t_n"][late])))
             rows["completed"].append(r.metrics["completed"])
+            if move.sum() < 3:
+                continue
+            # Fig. 10 / 12: the end point's speed over the movement, cm/s
+            speed = 100.0 * r.samples["speed_m_s"][move]
+            rows["speed_mean"].append(float(np.mean(speed)))
+            rows["speed_cv"].append(float(np.std(speed) / max(float(np.mean(speed)), 1e-9)))
+            rate, amplitude = _speed_adjustments(speed, CONTROL_PERIOD_S)
+            rows["adjust_rate"].append(rate)
+            rows["adjust_amplitude"].append(amplitude)
+            if protocol.mode != "active":
+                # the guided target's speed (the target velocity of Fig. 10)
+                tx, ty = r.samples["target_x"], r.samples["target_y"]
+                target = 100.0 * np.hypot(np.gradient(tx), np.gradient(ty)) / CONTROL_PERIOD_S
+                rows["speed_error_rms"].append(_rms(speed - target[move]))
+            elif st.path.closed:
+                # Fig. 12, fourth column: |F_N| at the y-reversals against elsewhere
+                f_n = np.abs(r.samples["force_n_n"][move])
+                near = _y_reversal_distance(st.path, prog[move]) <= REVERSAL_WINDOW_M
+                if near.any() and (~near).any():
+                    rows["normal_force_ratio"].append(
+                        float(np.mean(f_n[near]) / max(float(np.mean(f_n[~near])), 1e-9))
+                    )
+                    rows["normal_force_peak_at_reversal"].append(float(near[np.argmax(f_n)]))
         rows["protective_stops"] = [float(sink.protective_stops)]
         result[key] = rows
     return result
@@ -327,6 +410,33 @@ HYBRID_CONDITIONS: dict[str, dict[str, Any]] = {
         "controller": "fuzzy",
         "trajectory": "left_oblique",
         "guide_force_loop": True,
+    },
+    # departure switch: eq. (8)'s PI on the force error alone, no J^T feedforward of the
+    # desired force (HybridGains.force_feedforward); with no feedforward the guided
+    # modes need the force loop on to move at all
+    **{
+        f"{mode}_{ctl}_paper_form": {
+            "mode": mode,
+            "controller": ctl,
+            "trajectory": "left_oblique",
+            "guide_force_loop": True,
+            "force_feedforward": False,
+        }
+        for mode in ("robot_alone", "passive")
+        for ctl in ("fuzzy", "pi")
+    },
+    "active_left_oblique_no_feedforward": {
+        "mode": "active",
+        "trajectory": "left_oblique",
+        "load_n": 10.0,
+        "force_feedforward": False,
+    },
+    "circle_ccw_no_feedforward": {
+        "mode": "active",
+        "trajectory": "circle",
+        "direction": "ccw",
+        "load_n": 10.0,
+        "force_feedforward": False,
     },
     **{
         f"active_{line}": {"mode": "active", "trajectory": line, "load_n": 10.0}
@@ -665,8 +775,271 @@ def _planar_hybrid_figures(rows: list[dict[str, Any]], trials: int) -> dict[str,
                 sum(sum(1 for c in r[f"{mode}_fuzzy_loop_on"]["completed"] if c == 0) for r in rows)
             ),
         )
+    figs.update(_feedforward_departure(rows, trials, window))
+    figs.update(_velocity_and_normal_force_figures(rows, trials))
     figs["fig7a_kp_sweep"] = _kp_sweep()
+    figs["fig9_force_loop_stable_range_vs_k_e"] = _fig9_station_form()
     return figs
+
+
+def _patient_means(rows: list[dict[str, Any]], key: str, field: str) -> list[float]:
+    """Each patient's mean of ``field`` over the trials of condition ``key`` (NaN if none)."""
+    return [float(np.mean(r[key][field])) if r[key][field] else math.nan for r in rows]
+
+
+def _paired(a: list[float], b: list[float]) -> list[float]:
+    """Per-patient differences ``b - a`` where both are measured."""
+    return [y - x for x, y in zip(a, b, strict=True) if math.isfinite(x) and math.isfinite(y)]
+
+
+def _direction_test(values: list[float], sign: int) -> dict[str, Any]:
+    """The paper's direction: our 95 % CI wholly above 0 (``sign`` 1) or below 0 (-1)."""
+    c = ci95(values)
+    ok = c["ci_low"] > 0.0 if sign > 0 else c["ci_high"] < 0.0
+    side = "above" if sign > 0 else "below"
+    return {"test": f"our 95 % CI wholly {side} 0", "verdict": "agree" if ok else "disagree"}
+
+
+def _feedforward_departure(
+    rows: list[dict[str, Any]], trials: int, window: str
+) -> dict[str, dict[str, Any]]:
+    """The J^T feedforward of the desired force on and off (``HybridGains.force_feedforward``)."""
+    figs: dict[str, dict[str, Any]] = {}
+    paper = (
+        "departure, not a paper figure: paper 001 eq. (8) is PI (+ fuzzy tuner) on the force "
+        "error alone; here the desired tangential force is also fed forward through J^T. "
+        "'paper form': no feedforward, force loop on"
+    )
+    for mode in ("robot_alone", "passive"):
+        for ctl in ("fuzzy", "pi"):
+            base = _patient_means(rows, f"{mode}_{ctl}", "movement")
+            form = _patient_means(rows, f"{mode}_{ctl}_paper_form", "movement")
+            base_w = _patient_means(rows, f"{mode}_{ctl}", "whole")
+            form_w = _patient_means(rows, f"{mode}_{ctl}_paper_form", "whole")
+            figs[f"departure_feedforward_{mode}_{ctl}_cm"] = _figure(
+                {
+                    "paper": paper,
+                    "samples": window,
+                    "trials": f"{trials} left-oblique trials per patient: as run (feedforward, "
+                    "loop off) and in the paper's form (no feedforward, loop on)",
+                    "unit_of_n": "patients: mean path error, paper form minus as run",
+                },
+                "cm",
+                _paired(base, form),
+                _paired(base_w, form_w),
+                None,
+                {"test": "none", "verdict": "no published value"},
+                as_run=ci95(base),
+                paper_form=ci95(form),
+                paper_form_incomplete_trials=int(
+                    sum(
+                        sum(1 for c in r[f"{mode}_{ctl}_paper_form"]["completed"] if c == 0)
+                        for r in rows
+                    )
+                ),
+            )
+    for key, base_key, label in (
+        ("active_left_oblique_no_feedforward", "active_left_oblique", "active_left_oblique"),
+        ("circle_ccw_no_feedforward", "circle_ccw", "circle_ccw"),
+    ):
+        f_on = _patient_means(rows, base_key, "force_t")
+        f_off = _patient_means(rows, key, "force_t")
+        e_on = _patient_means(rows, base_key, "movement")
+        e_off = _patient_means(rows, key, "movement")
+        figs[f"departure_feedforward_{label}_tangential_force_n"] = _figure(
+            {
+                "paper": paper + "; the active trial against a 10 N resistive load",
+                "samples": "mean tangential force from 0.5 s to the end of the trial, N",
+                "trials": f"{trials} trials per patient with the feedforward on and off",
+                "unit_of_n": "patients: the mean force without the feedforward minus with it",
+            },
+            "N",
+            _paired(f_on, f_off),
+            _paired(f_on, f_off),
+            None,
+            {"test": "none", "verdict": "no published value"},
+            with_feedforward=ci95([x for x in f_on if math.isfinite(x)]),
+            without_feedforward=ci95([x for x in f_off if math.isfinite(x)]),
+            path_error_cm_with=ci95(e_on),
+            path_error_cm_without=ci95(e_off),
+            protective_stops_with=int(sum(r[base_key]["protective_stops"][0] for r in rows)),
+            protective_stops_without=int(sum(r[key]["protective_stops"][0] for r in rows)),
+            incomplete_trials_without=int(
+                sum(sum(1 for c in r[key]["completed"] if c == 0) for r in rows)
+            ),
+        )
+    return figs
+
+
+def _velocity_and_normal_force_figures(
+    rows: list[dict[str, Any]], trials: int
+) -> dict[str, dict[str, Any]]:
+    """Paper 001 Fig. 10's velocity rows and Fig. 12's velocity and normal-force columns."""
+    figs: dict[str, dict[str, Any]] = {}
+    speed_samples = (
+        "end-point speed of every 50 Hz period with the path progress strictly between start "
+        "and end, cm/s; an adjustment is a turn of the speed (sign change of its difference), "
+        "its amplitude the speed change between consecutive turns"
+    )
+    for mode in ("robot_alone", "passive"):
+        fz, pi = f"{mode}_fuzzy", f"{mode}_pi"
+        for field, sign, words in (
+            ("adjust_rate", 1, "more frequent"),
+            ("adjust_amplitude", -1, "smaller amplitude"),
+        ):
+            a, b = _patient_means(rows, pi, field), _patient_means(rows, fz, field)
+            diff = _paired(a, b)
+            unit = "1/s" if field == "adjust_rate" else "cm/s"
+            figs[f"fig10_{mode}_speed_{field}_fuzzy_minus_pi"] = _figure(
+                {
+                    "paper": "paper 001 Fig. 10 (second and third rows): 'the velocity profile "
+                    "derived from the fuzzy controller showed more frequent and smaller "
+                    "amplitude adjustments' than PI (one subject, repeated trials; no number)",
+                    "samples": speed_samples,
+                    "trials": f"{trials} left-oblique trials per patient and controller, mean",
+                    "unit_of_n": f"patients: fuzzy minus PI; the paper's '{words}' is the sign",
+                },
+                unit,
+                diff,
+                diff,
+                "> 0" if sign > 0 else "< 0",
+                _direction_test(diff, sign),
+                fuzzy=ci95([x for x in b if math.isfinite(x)]),
+                pi=ci95([x for x in a if math.isfinite(x)]),
+                speed_error_rms_cm_s_fuzzy=ci95(_patient_means(rows, fz, "speed_error_rms")),
+                speed_error_rms_cm_s_pi=ci95(_patient_means(rows, pi, "speed_error_rms")),
+                paper_note="speed_error_rms: RMS of the speed minus the guided target's speed",
+            )
+    for shape in ("circle", "figure_eight"):
+        keys = [f"{shape}_cw", f"{shape}_ccw"]
+        speed = [float(np.mean(r[k_]["speed_mean"])) for r in rows for k_ in keys]
+        figs[f"fig12_{shape}_mean_speed_cm_s"] = _figure(
+            {
+                "paper": "paper 001 Fig. 12 (second column): 'the velocity was relatively "
+                "constant at 10 cm/s' (one subject, told to keep a constant speed)",
+                "samples": speed_samples,
+                "trials": f"{trials} trials each way round per patient, the mean per direction",
+                "unit_of_n": "patient-directions: 10 cm/s inside our 95 % CI",
+            },
+            "cm/s",
+            speed,
+            speed,
+            10.0,
+            value_in_ci(speed, 10.0),
+            speed_cv=ci95([float(np.mean(r[k_]["speed_cv"])) for r in rows for k_ in keys]),
+            paper_note="the active subject's preferred speed is a population parameter, so "
+            "this checks the virtual subject as much as the controller",
+        )
+        ratio = [
+            float(np.mean(r[k_]["normal_force_ratio"]))
+            for r in rows
+            for k_ in keys
+            if r[k_]["normal_force_ratio"]
+        ]
+        peak = [
+            float(np.mean(r[k_]["normal_force_peak_at_reversal"]))
+            for r in rows
+            for k_ in keys
+            if r[k_]["normal_force_peak_at_reversal"]
+        ]
+        excess = [x - 1.0 for x in ratio]
+        figs[f"fig12_{shape}_normal_force_at_reversals_ratio"] = _figure(
+            {
+                "paper": "paper 001 Fig. 12 (fourth column): |F_N| shows the subject 'could "
+                "follow the trajectory well, except when the subject needed to change "
+                "direction in the left-right axis (arrows)': peaks at the y-reversals",
+                "samples": "|force along the path normal| of every movement period; at a "
+                f"reversal: within {REVERSAL_WINDOW_M * 100:.0f} cm of arc of a node where the "
+                "path tangent's y component changes sign; ratio of the mean there to the mean "
+                "elsewhere",
+                "trials": f"{trials} trials each way round per patient, the mean per direction",
+                "unit_of_n": "patient-directions: the ratio's 95 % CI wholly above 1 agrees",
+            },
+            "",
+            ratio,
+            ratio,
+            "> 1",
+            {**_direction_test(excess, 1), "test": "our 95 % CI of the ratio wholly above 1"},
+            share_of_trials_with_largest_peak_at_a_reversal=ci95(peak) if len(peak) > 1 else None,
+        )
+    return figs
+
+
+#: contact stiffnesses of the Fig. 9 station form, N/m (K_P sweep: where the range is measured)
+FIG9_K_E = (30.0, 100.0, 300.0, 1000.0, 3000.0)
+FIG9_KP_K_E = (150.0, 600.0, 2400.0)
+
+
+def _fig9_station_form() -> dict[str, Any]:
+    """Paper 001 Fig. 9 in station form: where the station's 50 Hz force loop diverges vs K_E."""
+    from sim.analysis.sampled_stability import (
+        BOUNDARY_TOLERANCE,
+        analysis_stable,
+        max_stable_kp,
+        simulate_station_contact,
+        simulated_stable,
+        stability_boundary,
+        station_spectral_radius,
+    )
+
+    grid = [
+        {
+            "k_e_n_per_m": k_e,
+            "spectral_radius_sampled": station_spectral_radius(k_e, compensation=False),
+            "stable_sampled": analysis_stable(k_e),
+            "stable_simulated": simulated_stable(k_e),
+            "stable_simulated_as_run": not simulate_station_contact(k_e).diverged,
+        }
+        for k_e in FIG9_K_E
+    ]
+    predicted = stability_boundary(analysis_stable, 10.0, 1e4)
+    simulated = stability_boundary(simulated_stable, 10.0, 1e4, rel_tol=0.03, n_scan=9)
+    kp_rows = [
+        {
+            "k_e_n_per_m": k_e,
+            "max_kp_sampled": max_stable_kp(k_e, analysis_stable),
+            "max_kp_simulated": max_stable_kp(k_e, simulated_stable, rel_tol=0.04, n_scan=9),
+        }
+        for k_e in FIG9_KP_K_E
+    ]
+    shrinks = all(
+        a[key] > b[key]
+        for a, b in itertools.pairwise(kp_rows)
+        for key in ("max_kp_sampled", "max_kp_simulated")
+    )
+    gap = abs(predicted - simulated) / simulated if math.isfinite(simulated) else math.inf
+    return {
+        "definition": {
+            "paper": "paper 001 Fig. 9: describing-function analysis; 'as the contact stiffness "
+            "(K_E) increased, the range of stability would be reduced' (curves, no number)",
+            "samples": "station form: the MuJoCo five-bar robot with the station's controller "
+            "(PI force loop, K_I/K_P = 0.1, 50 Hz) pushing 10 N on a contact spring K_E along "
+            "the path tangent for 8 s; diverged when the force error's envelope grows. "
+            "Predicted: the sampled (ZOH) linear analysis, sim.analysis.sampled_stability",
+            "trials": f"one deterministic run per K_E of {list(FIG9_K_E)} and per bisection "
+            f"step; the largest stable K_P at K_E = {list(FIG9_KP_K_E)} N/m",
+            "unit_of_n": "none: the paper's direction (the stable K_P range shrinks as K_E "
+            "grows) tested on both the prediction and the simulation",
+        },
+        "value": simulated,
+        "unit": "N/m",
+        "sd": 0.0,
+        "ci_low": simulated,
+        "ci_high": simulated,
+        "n": 1,
+        "whole_trial": {"n": 1},
+        "paper": "range shrinks with K_E",
+        "test": "largest stable K_P strictly falls over the K_E sweep, sampled and simulated",
+        "verdict": "agree" if shrinks else "disagree",
+        "boundary_k_e_sampled": predicted,
+        "boundary_k_e_simulated": simulated,
+        "boundary_relative_gap": gap,
+        "boundary_within_tolerance": gap <= BOUNDARY_TOLERANCE,
+        "tolerance": BOUNDARY_TOLERANCE,
+        "grid": grid,
+        "kp_sweep": kp_rows,
+        "paper_note": "value: K_E (N/m) where the simulated loop at K_P = 0.6 turns unstable",
+    }
 
 
 def _finite(x: float) -> float | None:

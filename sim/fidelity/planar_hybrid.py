@@ -9,8 +9,9 @@ Repeated trials (``TRIALS`` each, every trial on its own seed):
   path error of any trial and the worst tangential force error after 0.5 s;
 * the identification of the PI baseline's K_s (a scan of the passive PI error);
 * the one-joint force loop's step response with and without the fuzzy tuner
-  (Fig. 7(b)), under Gaussian disturbance (Fig. 8), and the describing function
-  check (Fig. 9);
+  (Fig. 7(b)), under Gaussian disturbance (Fig. 8); the force loop's stability with
+  sampling (Fig. 9, ``stable_sampled``) beside the old continuous describing-function
+  check (``stable_continuous_describing_function``, which cannot fail);
 * the cost of one hybrid-controller period and the batch real-time factor.
 """
 
@@ -130,6 +131,60 @@ def _k_s_scan(trials: int) -> dict[str, Any]:
         ),
         scan=rows,
     )
+
+
+#: contact stiffnesses (N/m, along the path tangent) of the sampled stability check
+STABILITY_K_E = (30.0, 100.0, 300.0, 1000.0, 3000.0)
+
+
+def _stability() -> dict[str, dict[str, Any]]:
+    """Fig. 9: the force loop's stability with sampling, beside the old continuous check.
+
+    ``stable_sampled``: the station's PI force loop (K_P 0.6, K_I 0.06) closed at
+    50 Hz through a zero-order hold, linearised at the start of the straight path
+    (:mod:`sim.analysis.sampled_stability`), stable when its spectral radius is
+    below 1, per contact stiffness of :data:`STABILITY_K_E`; with the ``K_E`` where
+    it turns unstable. ``stable_continuous_describing_function``: the continuous-time
+    describing-function check (:func:`sim.analysis.force_loop.describing_function`),
+    in which ``K_E`` cancels, so it cannot fail; kept, named for what it is.
+    """
+    from sim.analysis.sampled_stability import (
+        analysis_stable,
+        stability_boundary,
+        station_loop,
+        station_spectral_radius,
+    )
+
+    loop = station_loop()
+    radius = {
+        str(k_e): station_spectral_radius(k_e, loop, compensation=False) for k_e in STABILITY_K_E
+    }
+    sampled = {k: bool(r < 1.0) for k, r in radius.items()}
+    df = describing_function()
+    continuous = df["stable"]
+    assert isinstance(continuous, dict)
+    return {
+        "stable_sampled": _metric(
+            sum(1 for v in sampled.values() if v) / len(sampled),
+            "",
+            paper=None,
+            paper_note="Fig. 9: 'as the contact stiffness (K_E) increased, the range of "
+            "stability would be reduced'; value: the share of the K_E grid (N/m) where the "
+            "sampled station loop (PI, 50 Hz, ZOH) is stable",
+            by_k_e=sampled,
+            spectral_radius={k: round(r, 5) for k, r in radius.items()},
+            boundary_k_e_n_per_m=round(stability_boundary(analysis_stable, 10.0, 1e4), 1),
+        ),
+        "stable_continuous_describing_function": _metric(
+            sum(1 for v in continuous.values() if v) / len(continuous),
+            "",
+            paper=1.0,
+            paper_note="Fig. 9: stable for 0.01-10 Hz, 0.1-100 N; continuous-time check of "
+            "the one-joint model, in which K_E cancels: it cannot fail (kept for comparison, "
+            "see stable_sampled)",
+            contact_stiffnesses=list(continuous),
+        ),
+    }
 
 
 def _controller_tick_us() -> float:
@@ -256,16 +311,7 @@ def run(trials: int = TRIALS) -> dict[str, dict[str, Any]]:
             paper=None,
             paper_note="Fig. 8: the fuzzy logic reduces the error (RMS over 15-30 s, 2 Nm sd)",
         )
-    df = describing_function()
-    stable = df["stable"]
-    assert isinstance(stable, dict)
-    metrics["describing_function_stable_fraction"] = _metric(
-        sum(1 for v in stable.values() if v) / len(stable),
-        "",
-        paper=1.0,
-        paper_note="Fig. 9: stable for 0.01-10 Hz, 0.1-100 N",
-        contact_stiffnesses=list(stable),
-    )
+    metrics.update(_stability())
     metrics["pi_k_s_identified_n_per_m"] = _k_s_scan(trials)
     metrics["controller_tick_us"] = _metric(
         _controller_tick_us(), "us", paper=None, paper_note="period 20 ms (50 Hz)"

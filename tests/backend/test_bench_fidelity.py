@@ -51,6 +51,13 @@ def test_planar_hybrid_bench_prints_every_metric_beside_the_paper(
     fits = {row["k_s_n_per_m"]: row["within_paper_sd"] for row in ident["scan"]}
     assert fits[ident["value"]] is True
     assert fits[min(fits)] is False and fits[max(fits)] is False
+    # Fig. 9: the sampled loop turns unstable as K_E grows; the continuous check cannot
+    sampled = metrics["stable_sampled"]
+    assert "describing_function_stable_fraction" not in metrics
+    assert sampled["by_k_e"]["30.0"] is True and sampled["by_k_e"]["3000.0"] is False
+    assert 30.0 < sampled["boundary_k_e_n_per_m"] < 3000.0
+    assert 0.0 < sampled["value"] < 1.0
+    assert metrics["stable_continuous_describing_function"]["value"] == 1.0
 
 
 #: The names issue #5 asks of the planar_fes bench (per condition where suffixed).

@@ -116,7 +116,33 @@ def test_planar_hybrid_cohort_of_three_through_the_cli(capsys: pytest.CaptureFix
         f"fig10_{m}_{c}_path_error_cm" for m in ("robot_alone", "passive") for c in ("fuzzy", "pi")
     }
     names |= {"fig12_circle_max_path_error_cm", "fig12_figure_eight_tangential_force_n"}
+    names |= {
+        f"fig10_{m}_speed_{f}_fuzzy_minus_pi"
+        for m in ("robot_alone", "passive")
+        for f in ("adjust_rate", "adjust_amplitude")
+    }
+    names |= {
+        f"fig12_{s}_{f}"
+        for s in ("circle", "figure_eight")
+        for f in ("mean_speed_cm_s", "normal_force_at_reversals_ratio")
+    }
+    names |= {
+        f"departure_feedforward_{m}_{c}_cm"
+        for m in ("robot_alone", "passive")
+        for c in ("fuzzy", "pi")
+    }
+    names |= {"fig9_force_loop_stable_range_vs_k_e"}
     _check_figures(doc, names)
+    m = doc["metrics"]
+    # the feedforward off: the force loop alone holds less of the 10 N load
+    ff = m["departure_feedforward_active_left_oblique_tangential_force_n"]
+    assert ff["without_feedforward"]["value"] > ff["with_feedforward"]["value"]
+    # Fig. 9 in station form: the simulated boundary within the analysis's stated tolerance,
+    # the largest stable K_P falling as K_E grows
+    fig9 = m["fig9_force_loop_stable_range_vs_k_e"]
+    assert fig9["boundary_within_tolerance"] is True and fig9["verdict"] == "agree"
+    grid = {row["k_e_n_per_m"]: row for row in fig9["grid"]}
+    assert grid[30.0]["stable_simulated"] and not grid[3000.0]["stable_simulated"]
     fig = doc["metrics"]["fig10_robot_alone_fuzzy_path_error_cm"]
     assert fig["paper"] == 0.148 and fig["paper_n"] == 9
     assert 0.0 <= fig["share_of_patients_agreeing"] <= 1.0
