@@ -35,14 +35,26 @@ inner iterations or when the error reaches a threshold.
 
 The norm-optimal step on the LTV model is :class:`sim.ilc.NormOptimal`
 (Riccati solution (S10) once per Newton update, O(N) recursions (S8)-(S9) per
-inner iteration). Here those recursions and the model's own simulation, all
-linear in the state, are each one banded triangular solve: every recursion
-:math:`z(t+1) = M(t) z(t) + r(t)` is the block-bidiagonal system
-:math:`z(t+1) - M(t) z(t) = r(t)`, of bandwidth ``2 n - 1`` for ``n`` states, solved
-by LAPACK's ``dtbtrs`` in one call instead of N small products from Python. The
-results equal the sample-by-sample recursions up to rounding (the summation order
-differs): within :data:`EQUALITY_RTOL` of the update's size, which the tests check
-on the station's own linearization.
+inner iteration), here with the same algebra arranged for numpy:
+
+- the Riccati recursion (S10) is the only loop over samples: per sample one product
+  :math:`[A\\; B]^T P [A\\; B]` (it holds :math:`A^T P A`, :math:`B^T P A` and
+  :math:`B^T P B`), the ``m x m`` inverse written out for one or two inputs, and
+  ``np.dot`` (less call overhead than ``@`` on 16 x 18 matrices); the feedforward
+  gains and the closed-loop matrices are computed for all samples at once afterwards;
+- the recursions and the model's own simulation, all linear in the state, are each
+  one banded triangular solve: every recursion :math:`z(t+1) = M(t) z(t) + r(t)` is
+  the block-bidiagonal system :math:`z(t+1) - M(t) z(t) = r(t)`, of bandwidth
+  ``2 n - 1`` for ``n`` states, solved by LAPACK's ``dtbtrs`` in one call instead of
+  N small products from Python. The backward recursion (S9) runs on
+  :math:`\\phi_t = (A_t - B_t K_t)^T`, so it is the transposed solve of the closed
+  loop's band, which (S8) uses too: one band per update for both.
+
+The results equal the sample-by-sample recursions of :class:`sim.ilc.NormOptimal` up
+to rounding (the summation order differs): every gain and the update within
+:data:`EQUALITY_RTOL` of its largest entry, with the same number of inner iterations
+(measured: about 1e-14; ``tests/sim/test_ilc_newton_structured.py`` on the issue's
+size, a 20 s, 40 Hz exo3d_fes trial, and on random LTV models).
 """
 
 from __future__ import annotations
@@ -60,37 +72,47 @@ __all__ = ["EQUALITY_RTOL", "NewtonILC", "NewtonStep"]
 
 FloatArray = npt.NDArray[np.float64]
 
-#: The banded solves equal the sample-by-sample recursions within this much of the
-#: update's largest entry (they differ only in rounding; measured: about 1e-13).
+#: The structured solve equals the sample-by-sample recursions of
+#: :class:`sim.ilc.NormOptimal` within this much of the largest entry of each gain and
+#: of the update (they differ only in rounding; measured: about 1e-14).
 EQUALITY_RTOL = 1e-9
 
 
-def _bidiagonal_band(m: FloatArray, lower: bool) -> FloatArray:
-    """LAPACK band storage of the block-bidiagonal matrix with identity diagonal blocks.
+def _lower_band(m: FloatArray) -> FloatArray:
+    """LAPACK band storage of the block-bidiagonal lower matrix ``I - subdiag(m)``.
 
-    ``m`` is ``(N - 1, n, n)``. Lower (``lower``): block ``(t + 1, t)`` is ``-m[t]``,
-    the forward recursion ``z(t+1) = m[t] z(t) + r``. Upper: block ``(t, t + 1)`` is
-    ``-m[t]``, the backward recursion ``z(t) = m[t] z(t+1) + r``.
+    ``m`` is ``(N, n, n)``; the matrix has ``N + 1`` blocks of ``n`` rows and
+    columns, identity diagonal blocks and ``-m[t]`` in block ``(t + 1, t)``: the
+    forward recursion ``z(t+1) = m[t] z(t) + r(t)``. Band width ``kd = 2 n - 1``.
+    Its first ``N n`` columns are the same system on ``N`` blocks without ``m[N-1]``
+    (band entries below the last row are never read): ``[:, : N n]`` is
+    ``z(t+1) = m[t] z(t) + r`` for ``t < N - 1``, and ``[:, n :]`` is
+    ``z(t+1) = m[t+1] z(t) + r``, whose transpose is the backward recursion
+    ``z(t) = m[t+1]^T z(t+1) + r``.
+
+    Built in LAPACK's (Fortran) order with one strided copy: in the flattened
+    band, entry ``(row n + r - c, column t n + c)`` holding ``M[(t+1) n + r, t n + c]``
+    lies at ``n + 2 n^2 t + (2 n - 1) c + r``, a regular grid over ``(t, c, r)``.
     """
     steps, n, _ = m.shape
     size = (steps + 1) * n
-    kd = 2 * n - 1
-    ab = np.zeros((kd + 1, size))
-    rows, cols = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
-    t = np.arange(steps)[:, None, None]
-    if lower:  # ab[i - j, j] = M[i, j]
-        i, j = (t + 1) * n + rows, t * n + cols
-        ab[0] = 1.0
-        ab[i - j, j] = -m
-    else:  # ab[kd + i - j, j] = M[i, j]
-        i, j = t * n + rows, (t + 1) * n + cols
-        ab[kd] = 1.0
-        ab[kd + i - j, j] = -m
-    return np.asfortranarray(ab)  # LAPACK's order: no copy on every solve
+    ab = np.zeros((2 * n, size), order="F")
+    ab[0] = 1.0
+    flat = ab.reshape(-1, order="F")  # a view (Fortran order throughout)
+    item = flat.itemsize
+    grid = np.lib.stride_tricks.as_strided(
+        flat[n:],
+        shape=(steps, n, n),
+        strides=(2 * n * n * item, (2 * n - 1) * item, item),
+        writeable=True,
+    )
+    np.negative(m.transpose(0, 2, 1), out=grid)  # grid[t, c, r] = -m[t, r, c]
+    return ab
 
 
-def _solve_band(ab: FloatArray, rhs: FloatArray, lower: bool) -> FloatArray:
-    x, info = dtbtrs(ab, rhs, uplo=b"L" if lower else b"U")
+def _solve_band(ab: FloatArray, rhs: FloatArray, transpose: bool = False) -> FloatArray:
+    """Solve ``L z = rhs`` (or ``L^T z = rhs``) for a lower band ``L`` with unit diagonal."""
+    x, info = dtbtrs(ab, rhs, uplo=b"L", trans=b"T" if transpose else b"N")
     if info != 0:  # the diagonal is the identity: never singular
         raise RuntimeError(f"dtbtrs failed (info {info})")
     return np.asarray(x)
@@ -107,7 +129,7 @@ class _RecursiveNormOptimal(NormOptimal):
     MAX_OPERATOR_ENTRIES = 0
 
     def __init__(self, *args: object, **kwargs: object) -> None:
-        self._bands: dict[int, tuple[FloatArray, ...]] = {}
+        self._bands: dict[int, tuple[FloatArray, FloatArray]] = {}
         super().__init__(*args, **kwargs)  # type: ignore[arg-type]
         #: D = 0 (the exo's model: the input acts one period later): no feedthrough terms
         self._feedthrough = bool(np.any(self.model._d))
@@ -115,8 +137,12 @@ class _RecursiveNormOptimal(NormOptimal):
     def _riccati(self, n: int) -> tuple[FloatArray, ...]:
         """(S10) as in :class:`sim.ilc.NormOptimal`, with only the recursion in the loop.
 
-        What does not feed the recursion (the feedforward gains, the closed-loop
-        matrices) is computed for every sample at once afterwards.
+        One step of the loop is two small products: with :math:`G_t = [A_t\\; B_t]`,
+        :math:`G_t^T P G_t` holds :math:`A^T P A`, :math:`B^T P A` and :math:`B^T P B`
+        at once, and the ``m x m`` inverse of a one- or two-input model is written out
+        (its matrix is :math:`R + \\dots`, positive definite). What does not feed the
+        recursion (the feedforward gains, the closed-loop matrices) is computed for
+        every sample at once afterwards.
         """
         cached = self._gains.get(n)
         if cached is not None:
@@ -127,49 +153,66 @@ class _RecursiveNormOptimal(NormOptimal):
         a_all, b_all, c_all, d_all = (
             np.broadcast_to(x, (n, *x.shape[1:])) for x in (mdl._a, mdl._b, mdl._c, mdl._d)
         )
-        fb = np.zeros((n, m, ns))
-        inv_all = np.zeros((n, m, m))
-        pk = np.zeros((ns, ns))
-        lti_out = mdl._c.shape[0] == 1 and mdl._d.shape[0] == 1
-        if lti_out:
-            c0, d0 = mdl._c[0], mdl._d[0]
-            dqd, dqc, cqc = d0.T @ q @ d0 + r, d0.T @ q @ c0, c0.T @ q @ c0
+        # the output terms D^T Q D + R, D^T Q C, C^T Q C: once when C and D are LTI
+        c_t, d_t = mdl._c.transpose(0, 2, 1), mdl._d.transpose(0, 2, 1)
+        dqd_v, dqc_v, cqc_v = d_t @ q @ mdl._d + r, d_t @ q @ mdl._c, c_t @ q @ mdl._c
+        lti_out = dqd_v.shape[0] == 1 and dqc_v.shape[0] == 1 and cqc_v.shape[0] == 1
+        # G_t = [A_t B_t] (ns, ns + m), and the constant terms of G_t^T P G_t + W_t
+        g_all = np.concatenate((a_all, b_all), axis=2)
+        g_l = list(g_all)
+        # 0.5 G_t^T (contiguous): the loop carries 2 P = P' + P'^T, the symmetrized
+        # P' times two, and the exact factor 0.5 is applied inside the product
+        half_gt_l = list(np.ascontiguousarray(0.5 * g_all.transpose(0, 2, 1)))
+        w = np.zeros((max(len(dqd_v), len(dqc_v), len(cqc_v)), ns + m, ns + m))
+        w[:, :ns, :ns] = cqc_v
+        w[:, ns:, :ns] = dqc_v
+        w[:, :ns, ns:] = dqc_v.transpose(0, 2, 1)
+        w[:, ns:, ns:] = dqd_v
+        w_l = [w[0]] * n if lti_out else list(np.broadcast_to(w, (n, *w.shape[1:])))
+        fb_l: list[FloatArray] = [w[0]] * n
+        inv_l: list[FloatArray] = [w[0]] * n
+        dot = np.dot  # less call overhead than matmul on these small matrices
+        pk2 = np.zeros((ns, ns))
         for t in range(n - 1, -1, -1):
-            a, b = a_all[t], b_all[t]
-            if not lti_out:
-                c, d = c_all[t], d_all[t]
-                dqd, dqc, cqc = d.T @ q @ d + r, d.T @ q @ c, c.T @ q @ c
-            bp = b.T @ pk
-            h_ux = dqc + bp @ a
-            inv = np.linalg.inv(dqd + bp @ b)
-            k_t = inv @ h_ux
-            fb[t] = k_t
-            inv_all[t] = inv
-            pk = cqc + a.T @ pk @ a - h_ux.T @ k_t
-            pk = 0.5 * (pk + pk.T)
+            h = dot(half_gt_l[t], dot(pk2, g_l[t]))
+            h += w_l[t]  # [[H_xx, H_ux^T], [H_ux, H_uu]]
+            h_ux = h[ns:, :ns]
+            if m == 2:
+                (s00, s01), (s10, s11) = h[ns:, ns:].tolist()
+                k = 1.0 / (s00 * s11 - s01 * s10)
+                inv = np.array(((s11 * k, -s01 * k), (-s10 * k, s00 * k)))
+            else:
+                inv = np.linalg.inv(h[ns:, ns:])
+            k_t = dot(inv, h_ux)
+            fb_l[t] = k_t
+            inv_l[t] = inv
+            pk = h[:ns, :ns]
+            pk -= dot(h_ux.T, k_t)
+            pk2 = pk + pk.T
+        fb, inv_all = np.array(fb_l), np.array(inv_l)
         bt = b_all.transpose(0, 2, 1)
         dtq = d_all.transpose(0, 2, 1) @ q
         ff = inv_all @ dtq
         fs = inv_all @ bt
-        phi = a_all.transpose(0, 2, 1) - fb.transpose(0, 2, 1) @ bt
         psi = c_all.transpose(0, 2, 1) @ q - fb.transpose(0, 2, 1) @ dtq
         acl = a_all - b_all @ fb
+        phi = acl.transpose(0, 2, 1)  # A^T - K^T B^T
         bcl = np.array(b_all)
         gains = (fb, ff, fs, phi, psi, acl, bcl)
         self._gains[n] = gains
         return gains
 
-    def _band(self, n: int) -> tuple[FloatArray, ...]:
-        """The band matrices of the three recursions for ``n`` samples (cached)."""
+    def _band(self, n: int) -> tuple[FloatArray, FloatArray]:
+        """The band matrices of the closed loop and of the model for ``n`` samples (cached).
+
+        (S8) is the closed loop's band ``[:, : n ns]``, (S9) the transpose of
+        ``[:, ns :]`` (:math:`\\phi_t = A_t^T - K_t^T B_t^T = (A_t - B_t K_t)^T`).
+        """
         cached = self._bands.get(n)
         if cached is None:
-            _, _, _, phi, _, acl, _ = self._riccati(n)
+            acl = self._riccati(n)[5]
             a = np.broadcast_to(self.model._a, (n, *self.model._a.shape[1:]))
-            cached = (
-                _bidiagonal_band(phi[1:], lower=False),  # (S9)
-                _bidiagonal_band(acl[:-1], lower=True),  # (S8)
-                _bidiagonal_band(a[:-1], lower=True),  # the model
-            )
+            cached = (_lower_band(acl), _lower_band(a[:-1]))
             self._bands[n] = cached
         return cached
 
@@ -178,30 +221,30 @@ class _RecursiveNormOptimal(NormOptimal):
         n, _, batch = e.shape
         fb, ff, fs, _, psi, _, bcl = self._riccati(n)
         ns = self.model.n_states
-        back, fwd, _ = self._band(n)
+        band, _ = self._band(n)
         # xi_next(t) = xi(t+1): xi_next(N-1) = 0,
         # xi_next(t) = phi_{t+1} xi_next(t+1) + psi_{t+1} e(t+1)
         rhs = np.zeros((n, ns, batch))
         rhs[:-1] = psi[1:] @ e[1:]
-        xi_next = _solve_band(back, rhs.reshape(n * ns, batch), lower=False).reshape(n, ns, batch)
-        kff = fs @ xi_next
+        xi_next = _solve_band(band[:, ns:], rhs.reshape(n * ns, batch), transpose=True)
+        kff = fs @ xi_next.reshape(n, ns, batch)
         if self._feedthrough:
             kff += ff @ e
         # dx(0) = 0, dx(t+1) = acl_t dx(t) + bcl_t kff(t); du(t) = kff(t) - K_t dx(t)
         rhs = np.zeros((n, ns, batch))
         rhs[1:] = bcl[:-1] @ kff[:-1]
-        dx = _solve_band(fwd, rhs.reshape(n * ns, batch), lower=True).reshape(n, ns, batch)
+        dx = _solve_band(band[:, : n * ns], rhs.reshape(n * ns, batch)).reshape(n, ns, batch)
         return np.asarray(kff - fb @ dx)
 
     def simulate(self, u: FloatArray) -> FloatArray:
         """The model's output for ``u`` (N, m) from x(0) = 0, as ``StateSpace.simulate``."""
         n = u.shape[0]
         mdl = self.model
-        _, _, band = self._band(n)
+        _, band = self._band(n)
         b = np.broadcast_to(mdl._b, (n, *mdl._b.shape[1:]))
         rhs = np.zeros((n, mdl.n_states))
         rhs[1:] = (b[:-1] @ u[:-1, :, None])[:, :, 0]
-        x = _solve_band(band, rhs.reshape(-1, 1), lower=True).reshape(n, mdl.n_states)
+        x = _solve_band(band, rhs.reshape(-1, 1)).reshape(n, mdl.n_states)
         lti_c = mdl._c.shape[0] == 1
         y = x @ mdl._c[0].T if lti_c else (mdl._c @ x[:, :, None])[:, :, 0]
         if self._feedthrough:
