@@ -731,6 +731,12 @@ def _planar_hybrid_figures(rows: list[dict[str, Any]], trials: int) -> dict[str,
             share_below_1_25_cm=test["value"],
             share_ci_low=test["ci_low"],
             share_ci_high=test["ci_high"],
+            # a trial ended by a protective stop counts up to the stop: how many did
+            protective_stops=int(sum(r[k_]["protective_stops"][0] for r in rows for k_ in keys)),
+            incomplete_trials=int(
+                sum(sum(1 for c in r[k_]["completed"] if c == 0) for r in rows for k_ in keys)
+            ),
+            trials_run=trials * len(keys) * len(rows),
         )
         force = [float(np.mean(r[k_]["force_t"])) for r in rows for k_ in keys if r[k_]["force_t"]]
         figs[f"fig12_{shape}_tangential_force_n"] = _figure(
