@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
+from dataclasses import replace
 from typing import Any
 
 import mujoco
@@ -31,9 +32,19 @@ import numpy as np
 from scipy.linalg import expm, solve_discrete_lyapunov
 
 from sim.control.hybrid import HybridController, HybridGains
+from sim.identify_planar import (
+    ArmFit,
+    ExcursionRecording,
+    FrictionFit,
+    arm_truth,
+    excursion_profile,
+    fit_arm,
+    fit_friction,
+    relative_error_percent,
+)
 from sim.kinds import StationKind, quantities
 from sim.paths import PlanarPath, planar_path
-from sim.patient import ArmAnthropometrics
+from sim.patient import ArmAnthropometrics, RecoveryState
 from sim.plants.five_bar import (
     GEAR_RATIO,
     MAX_JOINT_TORQUE_NM,
@@ -42,12 +53,19 @@ from sim.plants.five_bar import (
     SubjectParams,
     build_five_bar,
     forward_kinematics,
+    inverse_kinematics,
     set_pose,
 )
 from sim.population import RobotTruth, from_record
 from sim.protocol import PlanarHybridProtocol
 from sim.runner import run_batch as run_plan
-from sim.safety import MotionLimits, SafetyLimits, SafetySupervisor, check_motion
+from sim.safety import (
+    MotionLimits,
+    SafetyEvent,
+    SafetyLimits,
+    SafetySupervisor,
+    check_motion,
+)
 from sim.samples import SampleBuffer
 from sim.station import BaseStation, FloatArray, Tick, TrialPlan, TrialResult
 
@@ -81,6 +99,22 @@ SPASTIC_DELAY_S = 0.1
 FORCE_SENSOR_NOISE_N = 0.05
 #: Trial-to-trial variation of the robot's joint friction (relative sd, *default*).
 FRICTION_SD = 0.15
+#: Identification excursion (*defaults*): out-and-back cycles along the path, s (a slow
+#: one and a faster one, so the friction fit sees different speeds); longest arc length
+#: along the path, m; amplitude (m) and frequency (Hz, a whole number of cycles) of the
+#: oscillation across the path; joint-space PD gains, Nm/rad and Nm s/rad.
+IDENTIFICATION_CYCLES_S = (8.0, 4.0)
+IDENTIFICATION_S = sum(IDENTIFICATION_CYCLES_S)
+IDENTIFICATION_REACH_M = 0.25
+IDENTIFICATION_CROSS_M = 0.02
+IDENTIFICATION_CROSS_HZ = 5.0 / 12.0
+IDENTIFICATION_KP = 300.0
+IDENTIFICATION_KD = 12.0
+#: Entropy added to the session seeds for the identification test's own random stream.
+IDENTIFICATION_SEED = 7919
+#: A joint torque held at the limit this long raises a ``torque_saturated`` event, s.
+SATURATION_EVENT_S = 0.5
+SATURATED_NM = 0.999 * MAX_JOINT_TORQUE_NM
 
 
 class MovementNoise:
@@ -230,6 +264,10 @@ class PlanarHybridStation(BaseStation):
     #: off; True closes the force loop on it as in active trials (a fidelity switch,
     #: sim.fidelity.cohort measures the departure on and off)
     guide_force_loop: bool = False
+    #: the active subject finds their own nearest path point on their hand (what a person
+    #: sees); True hands them the controller's encoder-based index and its previous
+    #: period's tangent instead (the earlier, hidden departure of issue 15)
+    subject_reads_controller_index: bool = False
 
     def __init__(
         self,
@@ -258,13 +296,33 @@ class PlanarHybridStation(BaseStation):
             if draw is not None
             else SubjectParams()
         )
+        #: the stretch reflex: a population patient's own, else the protocol's (legacy)
+        self.spasticity = draw.spasticity if draw is not None else protocol.spasticity
+        stored_recovery = context.get("recovery")
+        if draw is not None:
+            recovery = (
+                RecoveryState.from_dict(stored_recovery).next_session()
+                if stored_recovery
+                else draw.recovery()
+            )
+            self.voluntary_capacity = recovery.capacity(draw.impairment)
+            # paper 001's subjects move when asked (active mode) even in the "no voluntary
+            # help" preset: participation "none" is the FES stations' instruction
+            effort = 1.0 if draw.participation_mode == "none" else draw.participation
+            #: scales the active subject's speed keeping and push (capacity x participation)
+            self.voluntary_drive = self.voluntary_capacity * effort
+        else:
+            recovery = RecoveryState()
+            self.voluntary_capacity = 1.0
+            self.voluntary_drive = 1.0
+        #: the patient's recovery (sim.patient.RecoveryState), updated after every active
+        #: trial of a population patient
+        self.recovery = recovery
         self.model = build_five_bar(
             self.robot, arm if self.with_arm else None, self.shoulder, self._subject
         )
         self.data = mujoco.MjData(self.model)
         self.path: PlanarPath = planar_path(protocol.trajectory, protocol.direction)
-        base_gains = gains if gains is not None else HybridGains()
-        self.controller = HybridController(self.path, self.robot, protocol.controller, base_gains)
         m = self.model
         self._q = (m.joint("theta1").qposadr[0], m.joint("theta2").qposadr[0])
         self._v = (m.joint("theta1").dofadr[0], m.joint("theta2").dofadr[0])
@@ -276,6 +334,41 @@ class PlanarHybridStation(BaseStation):
             self._arm_v = (m.joint("shoulder").dofadr[0], m.joint("elbow").dofadr[0])
             self._arm_ids = np.array([m.actuator("arm_shoulder").id, m.actuator("arm_elbow").id])
         self._nstep = max(1, round(CONTROL_PERIOD_S / m.opt.timestep))
+        self._delay = max(1, round(SPASTIC_DELAY_S / CONTROL_PERIOD_S))
+        self._arm_v_hist: list[tuple[float, float]] = [(0.0, 0.0)] * self._delay
+        self._seeds = (int(seed), int(protocol.seed))
+        self._events: list[SafetyEvent] = []
+        self._saturation_event_periods = max(1, round(SATURATION_EVENT_S / CONTROL_PERIOD_S))
+
+        # ---- what the controller knows: the session's own identification excursion
+        given = context.get("identification_recording")
+        #: the excursion the friction and arm models were fitted to (replayable)
+        self.identification_recording = (
+            ExcursionRecording.from_dict(given) if given else self.record_identification()
+        )
+        self.friction_fit: FrictionFit | None = fit_friction(self.identification_recording)
+        self.arm_fit: ArmFit | None = fit_arm(self.identification_recording)
+        base_gains = gains if gains is not None else HybridGains()
+        if self.friction_fit is not None:
+            base_gains = replace(
+                base_gains,
+                friction_b_f=self.friction_fit.b_f,
+                friction_tau_c=self.friction_fit.tau_c,
+            )
+        else:
+            self._events.append(
+                SafetyEvent(
+                    "identification_failure",
+                    "friction: too little motion in the identification excursion; "
+                    "nominal friction compensation used",
+                    0.0,
+                )
+            )
+        if self.with_arm and self.arm_fit is None:
+            self._events.append(
+                SafetyEvent("identification_failure", "arm: no end-point model fitted", 0.0)
+            )
+        self.controller = HybridController(self.path, self.robot, protocol.controller, base_gains)
         lo = self.path.points.min(axis=0) - WORKSPACE_MARGIN_M
         hi = self.path.points.max(axis=0) + WORKSPACE_MARGIN_M
         self.limits = MotionLimits(
@@ -293,7 +386,7 @@ class PlanarHybridStation(BaseStation):
             plan=plan(protocol),
         )
         self.protocol: PlanarHybridProtocol = protocol
-        self._seeds = (int(seed), int(protocol.seed))
+        self.identification_metrics = self._identification_metrics()
         speed = protocol.speed_m_s
         self._guided_s = self.path.length / speed + GUIDE_RAMP_S
         if protocol.mode == "active":
@@ -305,7 +398,11 @@ class PlanarHybridStation(BaseStation):
         self._samples = SampleBuffer(self.sample_schema, self._n_max)
         self._done = False
         self._target = self.path.start
-        self._delay = max(1, round(SPASTIC_DELAY_S / CONTROL_PERIOD_S))
+        self._subject_index = 0
+        self._saturated_periods = 0
+        self._saturated_total = 0
+        self._voluntary_n_s = 0.0
+        self._robot_assist_n_s = 0.0
         set_pose(m, self.data, self.path.start, self.robot, self.shoulder, self._arm_or_none)
         self._rng = np.random.default_rng(0)
         self._noise = MovementNoise((SUBJECT_LATERAL_NOISE_N, SUBJECT_TANGENTIAL_NOISE_N))
@@ -316,6 +413,156 @@ class PlanarHybridStation(BaseStation):
     def _arm_or_none(self) -> ArmAnthropometrics | None:
         return self.arm if self.with_arm else None
 
+    # ---------------------------------------------------------- identification
+    def _set_friction(self, rng: np.random.Generator) -> tuple[float, float, float, float]:
+        """Draw the robot's true joint friction for one trial (temperature, lubrication).
+
+        Each motor joint gets the nominal ``b_f``, ``tau_c`` times the patient's
+        robot scale times its own drift ``max(0.5, 1 + friction_sd N(0, 1))``.
+        Returns the viscous and Coulomb friction of both joints, ``(b1, b2, c1, c2)``.
+        """
+        truth = self.robot_truth
+        for adr in self._v:
+            drift = max(0.5, 1.0 + truth.friction_sd * float(rng.standard_normal()))
+            scale = truth.friction_scale * drift
+            self.model.dof_damping[adr] = self.robot.b_f * scale
+            self.model.dof_frictionloss[adr] = self.robot.tau_c * scale
+        b = [float(self.model.dof_damping[a]) for a in self._v]
+        c = [float(self.model.dof_frictionloss[a]) for a in self._v]
+        return b[0], b[1], c[0], c[1]
+
+    def record_identification(self) -> ExcursionRecording:
+        """The identification excursion on the plant (robot and the relaxed arm), recorded.
+
+        The end point is driven on a joint-space PD (:data:`IDENTIFICATION_KP`,
+        :data:`IDENTIFICATION_KD`, torques clipped at the joint limit) along the
+        path to at most :data:`IDENTIFICATION_REACH_M` and back with a cosine
+        speed profile over :data:`IDENTIFICATION_S`, with a
+        :data:`IDENTIFICATION_CROSS_M` oscillation across the path; no force
+        loop, no friction compensation. The friction drifts for the test as for
+        a trial; the arm has its tone, damping and stretch reflex and does not
+        help. Recorded: encoder angles, joint speeds, joint torques, the F/T
+        force (with its noise) and the end point.
+        """
+        rng = np.random.default_rng(np.random.SeedSequence([*self._seeds, IDENTIFICATION_SEED]))
+        self._set_friction(rng)
+        model, d, path = self.model, self.data, self.path
+        set_pose(model, d, path.start, self.robot, self.shoulder, self._arm_or_none)
+        n = round(IDENTIFICATION_S / CONTROL_PERIOD_S) + 1
+        t = np.arange(n, dtype=np.float64) * CONTROL_PERIOD_S
+        u = excursion_profile(t, IDENTIFICATION_CYCLES_S)
+        reach = min(path.length, IDENTIFICATION_REACH_M)
+        cross = IDENTIFICATION_CROSS_M * np.sin(2.0 * math.pi * IDENTIFICATION_CROSS_HZ * t)
+        q_ref = np.empty((n, 2))
+        hint = 0
+        for i in range(n):
+            near = path.nearest(path.point_at(float(u[i]) * reach), hint)
+            hint = near.index
+            q_ref[i] = inverse_kinematics(near.point + cross[i] * near.normal, self.robot)
+        dq_ref = np.asarray(np.gradient(q_ref, CONTROL_PERIOD_S, axis=0), dtype=np.float64)
+        enc = self.robot_truth.quantize
+        rec = {k: np.empty((n, 2)) for k in ("theta", "dtheta", "tau", "force", "end_point")}
+        self._arm_v_hist = [(0.0, 0.0)] * self._delay
+        limit = MAX_JOINT_TORQUE_NM
+        for i in range(n):
+            th = (enc(float(d.qpos[self._q[0]])), enc(float(d.qpos[self._q[1]])))
+            dth = (float(d.qvel[self._v[0]]), float(d.qvel[self._v[1]]))
+            fx, fy = self._wrist_force(rng)
+            kp, kd = IDENTIFICATION_KP, IDENTIFICATION_KD
+            tau = [kp * (q_ref[i, k] - th[k]) + kd * (dq_ref[i, k] - dth[k]) for k in range(2)]
+            tau = [min(max(v, -limit), limit) for v in tau]
+            rec["theta"][i] = th
+            rec["dtheta"][i] = dth
+            rec["tau"][i] = tau
+            rec["force"][i] = (fx, fy)
+            rec["end_point"][i] = forward_kinematics(th[0], th[1], self.robot)
+            d.ctrl[self._motor_ids[0]] = tau[0] / GEAR_RATIO
+            d.ctrl[self._motor_ids[1]] = tau[1] / GEAR_RATIO
+            if self.with_arm:
+                self._passive_arm_torques()
+            mujoco.mj_step(model, d, nstep=self._nstep)
+        d.ctrl[:] = 0.0
+        set_pose(model, d, path.start, self.robot, self.shoulder, self._arm_or_none)
+        return ExcursionRecording(
+            dt=CONTROL_PERIOD_S,
+            l1=self.robot.l1,
+            l4=self.robot.l4,
+            with_arm=self.with_arm,
+            **rec,
+        )
+
+    def _wrist_force(self, rng: np.random.Generator) -> tuple[float, float]:
+        """The F/T sensor's force, robot on hand, in the robot plane, with its noise, N."""
+        d = self.data
+        raw0, raw1, raw2 = d.sensordata[self._force_adr : self._force_adr + 3].tolist()
+        rot0, rot1, rot2, rot3, rot4, rot5 = d.site_xmat[self._ft_site][:6].tolist()
+        noise = rng.standard_normal(2)
+        fx = rot0 * raw0 + rot1 * raw1 + rot2 * raw2 + FORCE_SENSOR_NOISE_N * float(noise[0])
+        fy = rot3 * raw0 + rot4 * raw1 + rot5 * raw2 + FORCE_SENSOR_NOISE_N * float(noise[1])
+        return fx, fy
+
+    def _identification_metrics(self) -> dict[str, float]:
+        """Fit quality and error against the hidden truth (every trial's metrics).
+
+        Friction: relative error (Euclidean over the two joints) of the joints'
+        ``b_f`` and ``tau_c`` against the friction this station's robot had (or,
+        for a replayed recording, would have had) during its test. Arm: Frobenius relative
+        error of the end-point stiffness and damping against the true arm
+        linearised at the fit's centre (:func:`sim.identify_planar.arm_truth`).
+        """
+        metrics: dict[str, float] = {}
+        fit = self.friction_fit
+        b1, b2, c1, c2 = self._test_friction()
+        metrics["id_vaf_friction_percent"] = fit.vaf_percent if fit is not None else 0.0
+        if fit is not None:
+            metrics["id_friction_viscous_error_percent"] = relative_error_percent(
+                fit.joint_b_f, (b1, b2)
+            )
+            metrics["id_friction_coulomb_error_percent"] = relative_error_percent(
+                fit.joint_tau_c, (c1, c2)
+            )
+        if self.with_arm:
+            arm = self.arm_fit
+            metrics["id_vaf_arm_percent"] = arm.vaf_percent if arm is not None else 0.0
+            if arm is not None:
+                k_true, d_true = arm_truth(
+                    arm.center,
+                    self.shoulder,
+                    self.arm.upper_arm_length_m,
+                    self.arm.forearm_length_m,
+                    self._subject.stiffness,
+                    self._subject.damping,
+                )
+                metrics["id_arm_stiffness_error_percent"] = relative_error_percent(
+                    arm.stiffness, k_true
+                )
+                metrics["id_arm_damping_error_percent"] = relative_error_percent(
+                    arm.damping, d_true
+                )
+        metrics["id_failed"] = float(any(e.cause == "identification_failure" for e in self._events))
+        return metrics
+
+    def _test_friction(self) -> tuple[float, float, float, float]:
+        """This station's true friction during its identification test (not run: drawn alike)."""
+        saved = (self.model.dof_damping.copy(), self.model.dof_frictionloss.copy())
+        rng = np.random.default_rng(np.random.SeedSequence([*self._seeds, IDENTIFICATION_SEED]))
+        out = self._set_friction(rng)
+        self.model.dof_damping[:], self.model.dof_frictionloss[:] = saved
+        return out
+
+    @property
+    def identified_models(self) -> dict[str, Any]:
+        """The friction and arm models the controller was given (JSON-able)."""
+        return {
+            "friction": self.friction_fit.as_dict() if self.friction_fit is not None else None,
+            "arm": self.arm_fit.as_dict() if self.arm_fit is not None else None,
+        }
+
+    @property
+    def recovery_state(self) -> dict[str, Any] | None:
+        """A population patient's :class:`~sim.patient.RecoveryState` now (None otherwise)."""
+        return self.recovery.as_dict() if self.virtual_patient is not None else None
+
     # ------------------------------------------------------------------ trials
     def _begin(self, plan: TrialPlan) -> None:
         index = self._index
@@ -325,20 +572,20 @@ class PlanarHybridStation(BaseStation):
         self.controller.reset()
         self._rng = np.random.default_rng(np.random.SeedSequence([*self._seeds, int(index)]))
         # the robot's friction drifts from trial to trial (temperature, lubrication)
-        truth = self.robot_truth
-        for adr in self._v:
-            drift = max(0.5, 1.0 + truth.friction_sd * float(self._rng.standard_normal()))
-            scale = truth.friction_scale * drift
-            self.model.dof_damping[adr] = self.robot.b_f * scale
-            self.model.dof_frictionloss[adr] = self.robot.tau_c * scale
+        self._set_friction(self._rng)
         self._pref_speed = self.protocol.speed_m_s * (
             1.0 + SUBJECT_SPEED_SD * float(self._rng.standard_normal())
         )
         self._noise.reset()
-        self._arm_v_hist: list[tuple[float, float]] = [(0.0, 0.0)] * self._delay
+        self._arm_v_hist = [(0.0, 0.0)] * self._delay
         self._samples.start(self._n_max)
         self._done = False
         self._target = self.path.start
+        self._subject_index = 0
+        self._saturated_periods = 0
+        self._saturated_total = 0
+        self._voluntary_n_s = 0.0
+        self._robot_assist_n_s = 0.0
 
     def _trial_over(self) -> bool:
         return self._done or self._i >= self._n_max
@@ -422,8 +669,32 @@ class PlanarHybridStation(BaseStation):
                 self._tripped = True
             d.ctrl[self._motor_ids[0]] = commands["tau1_nm"] / GEAR_RATIO
             d.ctrl[self._motor_ids[1]] = commands["tau2_nm"] / GEAR_RATIO
+        if self._events:  # construction events (identification failure), with the first tick
+            events = [*self._events, *events]
+            self._events = []
+        if max(abs(commands["tau1_nm"]), abs(commands["tau2_nm"])) >= SATURATED_NM:
+            self._saturated_periods += 1
+            self._saturated_total += 1
+            if self._saturated_periods == self._saturation_event_periods:
+                events.append(
+                    SafetyEvent(
+                        "torque_saturated",
+                        f"a joint torque at the {MAX_JOINT_TORQUE_NM:.0f} Nm limit for "
+                        f"{SATURATION_EVENT_S:.1f} s",
+                        t,
+                    )
+                )
+        else:
+            self._saturated_periods = 0
         if self.with_arm:
-            self._drive_arm(out.index, v_t, noise)
+            if mode == "active":
+                self._robot_assist_n_s += max(0.0, out.force_t_n) * CONTROL_PERIOD_S
+                if self.subject_reads_controller_index:
+                    self._drive_arm(out.index, v_t, noise)
+                else:
+                    self._drive_arm(*self._subject_view(dth), noise)
+            else:
+                self._drive_arm(out.index, v_t, noise)
 
         err_cm = 100.0 * abs(out.lateral_m)
         target = self._target
@@ -475,22 +746,52 @@ class PlanarHybridStation(BaseStation):
             },
         )
 
-    def _drive_arm(self, index: int, v_t: float, noise: FloatArray) -> None:
-        """Voluntary torque and spasticity of the subject's arm for this period."""
+    def _subject_view(self, dth: tuple[float, float]) -> tuple[int, float]:
+        """What the subject sees: their hand's nearest path point and speed along the path.
+
+        The subject's own nearest-point search on the true hand position (the
+        clamp holds the wrist), not the controller's encoder-based index.
+        """
         d = self.data
-        a = float(d.qpos[self._arm_q[0]])
-        e = float(d.qpos[self._arm_q[1]])
-        tau0 = tau1 = 0.0
-        if self.protocol.spasticity > 0.0:
-            # velocity-dependent stretch reflex with a delay (Feng & Mak 2002;
-            # docs/MODELS.md#spastic-reflex)
-            hist = self._arm_v_hist
-            delayed = hist.pop(0)
-            hist.append((float(d.qvel[self._arm_v[0]]), float(d.qvel[self._arm_v[1]])))
-            gain = SPASTIC_GAIN * self.protocol.spasticity
-            tau0 -= gain * math.copysign(max(0.0, abs(delayed[0]) - SPASTIC_THRESHOLD), delayed[0])
-            tau1 -= gain * math.copysign(max(0.0, abs(delayed[1]) - SPASTIC_THRESHOLD), delayed[1])
+        r = self.robot
+        th0, th1 = float(d.qpos[self._q[0]]), float(d.qpos[self._q[1]])
+        hx = r.l1 * math.cos(th0) - r.l4 * math.cos(th1)
+        hy = r.l1 * math.sin(th0) - r.l4 * math.sin(th1)
+        near = self.path.nearest((hx, hy), self._subject_index)
+        self._subject_index = near.index
+        vx = -r.l1 * math.sin(th0) * dth[0] + r.l4 * math.sin(th1) * dth[1]
+        vy = r.l1 * math.cos(th0) * dth[0] - r.l4 * math.cos(th1) * dth[1]
+        tx, ty = float(near.tangent[0]), float(near.tangent[1])
+        return near.index, vx * tx + vy * ty
+
+    def _passive_arm_torques(self) -> tuple[float, float]:
+        """The delayed stretch reflex of the arm's joints for this period, Nm (0 without)."""
+        if self.spasticity <= 0.0:
+            return 0.0, 0.0
+        # velocity-dependent stretch reflex with a delay (Feng & Mak 2002;
+        # docs/MODELS.md#spastic-reflex)
+        d = self.data
+        hist = self._arm_v_hist
+        delayed = hist.pop(0)
+        hist.append((float(d.qvel[self._arm_v[0]]), float(d.qvel[self._arm_v[1]])))
+        gain = SPASTIC_GAIN * self.spasticity
+        tau0 = -gain * math.copysign(max(0.0, abs(delayed[0]) - SPASTIC_THRESHOLD), delayed[0])
+        tau1 = -gain * math.copysign(max(0.0, abs(delayed[1]) - SPASTIC_THRESHOLD), delayed[1])
+        d.ctrl[self._arm_ids[0]] = tau0
+        d.ctrl[self._arm_ids[1]] = tau1
+        return tau0, tau1
+
+    def _drive_arm(self, index: int, v_t: float, noise: FloatArray) -> None:
+        """Voluntary torque and spasticity of the subject's arm for this period.
+
+        The active subject's push (the expected load) and speed keeping are
+        scaled by :attr:`voluntary_drive` (1 without a population patient).
+        """
+        d = self.data
+        tau0, tau1 = self._passive_arm_torques()
         if self.protocol.mode == "active":
+            a = float(d.qpos[self._arm_q[0]])
+            e = float(d.qpos[self._arm_q[1]])
             lu, lf = self.arm.upper_arm_length_m, self.arm.forearm_length_m
             path = self.path
             s = path.arc_length(index)
@@ -504,7 +805,11 @@ class PlanarHybridStation(BaseStation):
             rest = self._subject.rest_angles
             tau0 += self._subject.stiffness * (a - rest[0])
             tau1 += self._subject.stiffness * (e - rest[1])
-            f_t = expect + SUBJECT_SPEED_GAIN * (v - v_t) + along
+            voluntary = expect + SUBJECT_SPEED_GAIN * (v - v_t)
+            if self.voluntary_drive != 1.0:
+                voluntary *= self.voluntary_drive
+            self._voluntary_n_s += abs(voluntary) * CONTROL_PERIOD_S
+            f_t = voluntary + along
             t_vec, n_vec = path.tangents[index], path.normals[index]
             fx = f_t * float(t_vec[0]) + lateral * float(n_vec[0])
             fy = f_t * float(t_vec[1]) + lateral * float(n_vec[1])
@@ -514,6 +819,16 @@ class PlanarHybridStation(BaseStation):
             tau1 += (-lf * s12) * fx + (lf * c12) * fy
         d.ctrl[self._arm_ids[0]] = tau0
         d.ctrl[self._arm_ids[1]] = tau1
+
+    def voluntary_share(self) -> float:
+        """The subject's share of the tangential force over the trial, 0-1.
+
+        Their voluntary push and speed keeping (``|F_vol|`` summed) against the
+        robot's force along the direction of travel when it assists; a resisted
+        trial is all the subject's own work.
+        """
+        vol, robot = self._voluntary_n_s, self._robot_assist_n_s
+        return float(min(1.0, max(0.0, vol / (vol + robot)))) if vol + robot > 0 else 0.0
 
     def _end(self, plan: TrialPlan) -> TrialResult:
         n = self._i
@@ -536,6 +851,15 @@ class PlanarHybridStation(BaseStation):
                 metrics["max_tangential_force_error_n"] = float(np.max(f_err))
                 metrics["p95_tangential_force_error_n"] = float(np.percentile(f_err, 95))
                 metrics["mean_tangential_force_n"] = float(np.mean(cols["force_t_n"][late]))
+        metrics["torque_saturated_s"] = self._saturated_total * CONTROL_PERIOD_S
+        metrics["voluntary_capacity"] = self.voluntary_capacity
+        if self.protocol.mode == "active":
+            share = self.voluntary_share()
+            metrics["voluntary_share"] = share
+            # practice: an active trial a population patient finished changes their recovery
+            if self.virtual_patient is not None and not self._tripped:
+                self.recovery = self.recovery.after_trial(share)
+        metrics.update(self.identification_metrics)
         return TrialResult(
             index=self._index,
             rms_error=rms,
@@ -633,6 +957,66 @@ KIND = StationKind(
             "N",
             "Mean tangential force",
             "active mode, after the first 0.5 s: the load the subject felt",
+        ),
+        (
+            "torque_saturated_s",
+            "s",
+            "Time at the torque limit",
+            "time a motor joint torque was at its 96 Nm limit",
+        ),
+        (
+            "voluntary_capacity",
+            "1",
+            "Voluntary capacity",
+            "the subject's capacity this session (impairment and recovery), 0-1",
+        ),
+        (
+            "voluntary_share",
+            "1",
+            "Voluntary share",
+            "active mode: the subject's share of the tangential force, 0-1",
+        ),
+        (
+            "id_vaf_friction_percent",
+            "%",
+            "Friction fit VAF",
+            "variance of the robot's own joint torque the friction fit accounts for (worse joint)",
+        ),
+        (
+            "id_friction_viscous_error_percent",
+            "%",
+            "Viscous friction identification error",
+            "identified against true viscous friction of both joints during the test, relative",
+        ),
+        (
+            "id_friction_coulomb_error_percent",
+            "%",
+            "Coulomb friction identification error",
+            "identified against true Coulomb friction of both joints during the test, relative",
+        ),
+        (
+            "id_vaf_arm_percent",
+            "%",
+            "Arm fit VAF",
+            "variance of the wrist force the linear arm model accounts for (worse axis)",
+        ),
+        (
+            "id_arm_stiffness_error_percent",
+            "%",
+            "Arm stiffness identification error",
+            "fitted end-point stiffness against the true arm's, linearised, relative",
+        ),
+        (
+            "id_arm_damping_error_percent",
+            "%",
+            "Arm damping identification error",
+            "fitted end-point damping against the true arm's, linearised, relative",
+        ),
+        (
+            "id_failed",
+            "1",
+            "Identification failed",
+            "1 when a fit could not be made (nominal friction kept)",
         ),
     ),
     commands=quantities(
