@@ -25,9 +25,30 @@ def cmd_demo(args: argparse.Namespace) -> int:
     print(f"Demo site {SITE_CODE} ready (passwords shown once, keep them):")
     for email, password in creds.items():
         print(f"  {email:<32} {password}")
+    from backend.reports.outcomes import format_outcomes, site_outcomes
+
+    with get_sessionmaker()() as db:
+        print(format_outcomes(site_outcomes(db=db, site_code=SITE_CODE)))
     print("Open the dashboard (`rehab serve`), log in, pick patient DEMO-01 and press")
     print("'Progress report (PDF)'; or: rehab report DEMO-01 -o DEMO-01.pdf")
     print("=" * 64)
+    return 0
+
+
+def cmd_outcomes(args: argparse.Namespace) -> int:
+    """``rehab outcomes SITE``: the simulated patients' programme outcomes and criteria."""
+    import json
+
+    from backend.db import get_sessionmaker
+    from backend.reports.outcomes import format_outcomes, site_outcomes
+
+    with get_sessionmaker()() as db:
+        try:
+            result = site_outcomes(db=db, site_code=args.site)
+        except LookupError as exc:
+            print(f"rehab outcomes: {exc}", file=sys.stderr)
+            return 2
+    print(json.dumps(result, indent=2) if args.json else format_outcomes(result))
     return 0
 
 
@@ -170,6 +191,14 @@ def add_parsers(sub: Any) -> None:
     d = sub.add_parser("demo", help="build a demo site: accounts, 5 virtual patients, programmes")
     d.add_argument("--patients", type=int, default=5, choices=range(1, 6), metavar="1-5")
     d.set_defaults(func=cmd_demo)
+
+    o = sub.add_parser(
+        "outcomes",
+        help="simulated patients' programme outcomes: unassisted error, stimulation, FMA-UE",
+    )
+    o.add_argument("site", nargs="?", default="DEMO", help="site code (default DEMO)")
+    o.add_argument("--json", action="store_true", help="one JSON document")
+    o.set_defaults(func=cmd_outcomes)
 
     r = sub.add_parser("report", help="a patient's progress report as PDF")
     r.add_argument("patient_code")

@@ -161,13 +161,16 @@ def _progress(out: TextIO, done: int, total: int, what: str, started: float) -> 
 
 
 def _protocol_for(kind: str, p: VirtualPatient, impairment: float, seed: int) -> dict[str, Any]:
-    fields = get_kind(kind).protocol.model_fields
+    declared = get_kind(kind)
+    fields = declared.protocol.model_fields
     proto = {key: v for key, v in DEMO_PROTOCOL.items() if key in fields}
+    if not declared.unassisted_tasks:  # e.g. planar_hybrid: no unassisted tracking tests
+        proto.pop("unassisted_tracking", None)
     if "impairment" in fields:
         proto["impairment"] = round(impairment, 4)
     if "seed" in fields:
         proto["seed"] = seed
-    if "max_pulse_width_us" in fields:
+    if "max_pulse_width_us" in fields and declared.muscles:  # a kind that stimulates
         proto["max_pulse_width_us"] = float(p.max_pulse_width_us)
     return proto
 

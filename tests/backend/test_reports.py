@@ -461,6 +461,35 @@ def test_demo_builds_accounts_a_programme_of_real_trials_and_simulated_assessmen
             == ["baseline"] * 2 + ["discharge"] * 2 + ["interim"] * 2
         )
         assert all(v.assessor == demo.SIMULATED and "[simulated]" in v.notes for v in versions)
+        # rehab outcomes: the programme's change by its stated definitions, recomputed here
+        # from the raw trial rows (mean over the first/last WINDOW sessions of each
+        # session's mean unassisted error) and the FMA-UE change from the versions
+        from backend.reports.outcomes import WINDOW, site_outcomes
+
+        ordered = sorted(sessions, key=lambda s: (s.created_at, s.id))
+
+        def unassisted(sid: int) -> float:
+            rows = db.scalars(
+                select(Trial.rms_error).where(Trial.session_id == sid, Trial.label == "unassisted")
+            ).all()
+            return sum(rows) / len(rows)
+
+        first = sum(unassisted(s.id) for s in ordered[:WINDOW]) / WINDOW
+        last = sum(unassisted(s.id) for s in ordered[-WINDOW:]) / WINDOW
+        result = site_outcomes(db=db, site_code="DEMO")
+        (row,) = result["patients"]
+        assert row["code"] == "DEMO-01" and row["sessions"] == demo.SESSIONS
+        assert row["unassisted_change_pct"] == pytest.approx(100 * (last - first) / first)
+        fma = dict(
+            db.execute(
+                select(AssessmentVersion.phase, AssessmentVersion.total)
+                .join(Assessment, Assessment.id == AssessmentVersion.assessment_id)
+                .where(Assessment.patient_id == patient.id, Assessment.instrument == "fmaue")
+            ).all()
+        )
+        assert row["fma_change"] == fma["discharge"] - fma["baseline"]
+        assert row["prognosis"] == "good" and row["verdict"]
+        assert result["correlation_fma_change_vs_unassisted_fall"]["n"] == 1
         assert (
             db.scalar(
                 select(func.count()).select_from(Patient).where(Patient.site_id == patient.site_id)
