@@ -32,6 +32,7 @@ import numpy.typing as npt
 __all__ = [
     "PARAMETERS",
     "Factor",
+    "evaluate_exo3d_fes",
     "evaluate_planar_fes",
     "evaluate_planar_hybrid",
     "morris",
@@ -81,6 +82,21 @@ PARAMETERS: dict[str, tuple[Factor, ...]] = {
         Factor("id_error_natural_frequency", -0.3, 0.3, False, "identified / true LAD w_n - 1"),
         Factor("pd_kp_nm_per_rad", 5.0, 20.0, True, "PD K_p (paper 003: 10)"),
         Factor("pd_kd_nm_s_per_rad", 1.0, 4.0, True, "PD K_d (paper 003: 2)"),
+    ),
+    # docs/MODELS.md, "Exoskeleton patient" and the exo3d_fes tables: every value a default
+    "exo3d_fes": (
+        Factor("deltoid_peak_torque_nm", 5.0, 15.0, True, "anterior deltoid peak, x0.5-x1.5 of 10"),
+        Factor("triceps_peak_torque_nm", 3.0, 9.0, True, "triceps peak, x0.5-x1.5 of 6"),
+        Factor("identification_error", 0.0, 0.16, False, "muscle model's relative sd, 0-2x 0.08"),
+        Factor("axis_tilt_sd_rad", 0.0, 0.16, False, "deltoid axis tilt sd, 0-2x 0.08"),
+        Factor("torque_sensor_noise_nm", 0.01, 0.1, True, "arm test's torque sensor noise sd"),
+        Factor("support_fraction", 0.6, 1.0, False, "springs' share of the arm's weight (0.8)"),
+        Factor("elbow_tone_nm_per_rad", 0.25, 4.0, True, "resting elbow tone (1 in Table 2 runs)"),
+        Factor("feedback_kp_nm_per_rad", 5.0, 20.0, True, "PD K_p (planar paper 003: 10)"),
+        Factor("feedback_kd_nm_s_per_rad", 1.0, 4.0, True, "PD K_d (planar paper 003: 2)"),
+        Factor("ilc_gain", 0.5, 1.5, False, "phase-lead L (3-D: not given; 1.0)"),
+        Factor("ilc_lead_samples", 4.0, 16.0, False, "phase lead lambda at 40 Hz (8), rounded"),
+        Factor("ilc_cutoff_hz", 0.25, 1.0, True, "zero-phase Q-filter cut-off (0.5 Hz)"),
     ),
 }
 
@@ -278,9 +294,67 @@ def evaluate_planar_fes(values: Mapping[str, float], trials: int = 4) -> dict[st
     }
 
 
+def evaluate_exo3d_fes(values: Mapping[str, float], trials: int = 6) -> dict[str, float]:
+    """exo3d_fes's headline figures (paper 003, Table 2) at ``values``: ``trials`` trials.
+
+    Participant 0 of the fidelity bench (:func:`sim.fidelity.exo3d_fes.participant`),
+    the front trajectory at 80 % reach, 10 s movement with 5 s padding, phase-lead
+    ILC, "no voluntary assistance" on b and e (Table 2's conditions; the
+    station's own draw of the true muscles around the nominal peaks, not a
+    population patient). Figures: eq. (20)'s RMS error of shoulder (b) and elbow
+    (e) in the first trial (before any learning) and the best of ``trials``.
+    """
+    import sim.stations.exo3d_fes as ex
+    from sim.fidelity.exo3d_fes import participant
+    from sim.protocol import Exo3dFesProtocol
+    from sim.station import run_trial
+
+    protocol = Exo3dFesProtocol(
+        trials=trials,
+        task="front",
+        reach_fraction=0.8,
+        movement_s=10.0,
+        padding_s=5.0,
+        algorithm="phase_lead",
+        impairment=1.0,
+        spasticity=0.0,
+        elbow_tone_nm_per_rad=values["elbow_tone_nm_per_rad"],
+        support_fraction=values["support_fraction"],
+        feedback_kp=values["feedback_kp_nm_per_rad"],
+        feedback_kd=values["feedback_kd_nm_s_per_rad"],
+        ilc_gain=values["ilc_gain"],
+        ilc_lead_samples=round(values["ilc_lead_samples"]),
+        rest_s=20.0,
+        seed=0,
+    )
+    b: list[float] = []
+    e: list[float] = []
+    with _patched(
+        ex,
+        DELTOID_PEAK_TORQUE_NM=values["deltoid_peak_torque_nm"],
+        TRICEPS_PEAK_TORQUE_NM=values["triceps_peak_torque_nm"],
+        IDENTIFICATION_ERROR=values["identification_error"],
+        AXIS_TILT_SD_RAD=values["axis_tilt_sd_rad"],
+        TORQUE_SENSOR_NOISE_NM=values["torque_sensor_noise_nm"],
+        ILC_CUTOFF_HZ=values["ilc_cutoff_hz"],
+    ):
+        station = ex.Exo3dFesStation(protocol, participant(0), seed=0)
+        for index in range(trials):
+            result = run_trial(station, index)[0]
+            b.append(float(result.joint_rms_error["b"]))
+            e.append(float(result.joint_rms_error["e"]))
+    return {
+        "first_trial_rms_shoulder_rad": b[0],
+        "first_trial_rms_elbow_rad": e[0],
+        "best_rms_shoulder_rad": min(b),
+        "best_rms_elbow_rad": min(e),
+    }
+
+
 EVALUATORS: dict[str, Callable[..., dict[str, float]]] = {
     "planar_hybrid": evaluate_planar_hybrid,
     "planar_fes": evaluate_planar_fes,
+    "exo3d_fes": evaluate_exo3d_fes,
 }
 
 

@@ -91,6 +91,29 @@ def test_planar_fes_runs_and_ranks(capsys: pytest.CaptureFixture[str]) -> None:
     assert set(res["figures"]) == {"first_trial_rms_mm", "last_trial_rms_mm", "last_over_first"}
 
 
+def test_exo3d_fes_learning_parameters_cannot_move_the_first_trial(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    res = _run("exo3d_fes", 2, capsys)
+    _check_structure(res, "exo3d_fes")
+    figs = res["figures"]
+    assert set(figs) == {
+        "first_trial_rms_shoulder_rad",
+        "first_trial_rms_elbow_rad",
+        "best_rms_shoulder_rad",
+        "best_rms_elbow_rad",
+    }
+    # the ILC's gain, lead and filter act from the second trial on: no effect on the first
+    # trial, an effect on the best one (the plant's parameters move both)
+    for seed in figs["first_trial_rms_shoulder_rad"]["seeds"]:
+        first = seed["factors"]
+        for name in ("ilc_gain", "ilc_lead_samples", "ilc_cutoff_hz"):
+            assert first[name]["mu_star"] == 0.0, name
+        assert first["deltoid_peak_torque_nm"]["mu_star"] > 0.0
+    best = figs["best_rms_shoulder_rad"]["seeds"][0]["factors"]
+    assert best["ilc_gain"]["mu_star"] > 0.0
+
+
 def test_an_unknown_or_missing_station_is_refused(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["bench", "sensitivity", "--station", "nope"]) == 2
     assert "--station must be one of" in capsys.readouterr().err
