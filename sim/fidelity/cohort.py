@@ -341,6 +341,11 @@ def _planar_hybrid_patient(job: tuple[int, str, int]) -> dict[str, Any]:
     return result
 
 
+#: paper 003 Fig. 21: Newton ILC (Q = 30 I, R = I) on "a long off center and a medium off
+#: center trajectory"; read here as the task between front and side at 100 % and 80 % reach
+FIG21_TASKS: dict[str, tuple[str, float]] = {"long": ("between", 1.0), "medium": ("between", 0.8)}
+
+
 def _exo3d_patient(job: tuple[int, str, int, str]) -> dict[str, Any]:
     from sim.population import draw
     from sim.protocol import Exo3dFesProtocol
@@ -350,13 +355,18 @@ def _exo3d_patient(job: tuple[int, str, int, str]) -> dict[str, Any]:
     k, preset, trials, task = job
     patient = draw(preset, k)
     padding, movement = 5.0, 10.0
+    # Table 2: front and side, phase-lead; Fig. 21: "fig21_long" / "fig21_medium", Newton
+    fig21 = FIG21_TASKS.get(task.removeprefix("fig21_")) if task.startswith("fig21_") else None
+    target, reach = fig21 if fig21 is not None else (task, 0.8)
     protocol = Exo3dFesProtocol(
         trials=trials,
-        task=task,  # type: ignore[arg-type]
-        reach_fraction=0.8,
+        task=target,  # type: ignore[arg-type]
+        reach_fraction=reach,
         movement_s=movement,
         padding_s=padding,
-        algorithm="phase_lead",
+        algorithm="newton" if fig21 is not None else "phase_lead",
+        newton_q=30.0,
+        newton_r=1.0,
         impairment=1.0,  # what the controller assumes: no voluntary help
         spasticity=0.0,
         elbow_tone_nm_per_rad=1.0,
@@ -1143,7 +1153,71 @@ def _exo3d_figures(rows: list[dict[str, Any]], trials: int) -> dict[str, dict[st
                     paper_n=6,
                     whole_trial_test=welch(cw["value"], cw["sd"], cw["n"], paper_mean, paper_sd, 6),
                 )
+    figs.update(_fig21_figures(rows, trials))
     figs["events"] = {"value": float(sum(events.values())), "unit": "count", "by_cause": events}
+    return figs
+
+
+def _fig21_figures(rows: list[dict[str, Any]], trials: int) -> dict[str, dict[str, Any]]:
+    """Paper 003 Fig. 21: Newton ILC over the long and medium off-centre trajectories."""
+    figs: dict[str, dict[str, Any]] = {}
+    definition = {
+        "paper": "paper 003 Fig. 21: RMS error (eq. 20) over 10 trials of Newton-method ILC "
+        "(Q = 30 I, R = I), two participants, 'a long off center and a medium off center "
+        "trajectory': 'accurate tracking is achieved within very few trials' (curves only)",
+        "samples": "eq. (20) over the joint's samples at 40 Hz; movement only: the 10 s "
+        "movement (whole_trial: the 5 s padding each side included); off centre read as the "
+        "task between front and side, long = 100 %, medium = 80 % of the reach",
+        "trials": f"{trials} Newton trials per patient and trajectory, from scratch",
+    }
+    for name in FIG21_TASKS:
+        mine = [r for r in rows if r["task"] == f"fig21_{name}"]
+        if not mine:
+            continue
+        for joint, key in (("shoulder", "b"), ("elbow", "e")):
+            ratio = [r[f"{key}_movement"][-1] / r[f"{key}_movement"][0] for r in mine]
+            ratio_w = [r[f"{key}_whole"][-1] / r[f"{key}_whole"][0] for r in mine]
+            figs[f"fig21_newton_{name}_{joint}_last_over_first"] = _figure(
+                {
+                    **definition,
+                    "unit_of_n": "patients: the last trial's RMS over the first's; the paper's "
+                    "'accurate tracking ... within very few trials' read as a fall: our 95 % CI "
+                    "of the ratio wholly below 1",
+                },
+                "",
+                ratio,
+                ratio_w,
+                "< 1",
+                {
+                    **_direction_test([x - 1.0 for x in ratio], -1),
+                    "test": "our 95 % CI of the ratio wholly below 1",
+                },
+                first_trial_rms_rad=ci95([r[f"{key}_movement"][0] for r in mine]),
+                last_trial_rms_rad=ci95([r[f"{key}_movement"][-1] for r in mine]),
+                by_trial=[
+                    float(np.mean([r[f"{key}_movement"][i] for r in mine])) for i in range(trials)
+                ],
+            )
+        conv = [
+            float(max(convergence_trial(r["b_movement"]), convergence_trial(r["e_movement"])))
+            for r in mine
+        ]
+        conv_w = [
+            float(max(convergence_trial(r["b_whole"]), convergence_trial(r["e_whole"])))
+            for r in mine
+        ]
+        figs[f"fig21_newton_{name}_convergence_trial"] = _figure(
+            {
+                **definition,
+                "convergence": CONVERGENCE + "; the later of shoulder and elbow",
+                "unit_of_n": "patients; 'very few trials' has no number: no test",
+            },
+            "trial",
+            conv,
+            conv_w,
+            None,
+            {"test": "none", "verdict": "no published value"},
+        )
     return figs
 
 
@@ -1184,7 +1258,8 @@ def run_cohort(
         raise ValueError(f"unknown population preset {preset!r}; known: {', '.join(PRESETS)}")
     jobs: list[Any]
     if station == "exo3d_fes":
-        jobs = [(k, preset, trials, task) for k in range(n) for task in ("front", "side")]
+        tasks = ("front", "side", *(f"fig21_{name}" for name in FIG21_TASKS))
+        jobs = [(k, preset, trials, task) for k in range(n) for task in tasks]
     else:
         jobs = [(k, preset, trials) for k in range(n)]
     workers = workers or os.cpu_count() or 1

@@ -162,7 +162,18 @@ def test_exo3d_fes_cohort_of_three() -> None:
         for j in ("shoulder", "elbow")
         for t in ("front", "side")
     }
+    names |= {
+        f"fig21_newton_{t}_{j}_last_over_first"
+        for t in ("long", "medium")
+        for j in ("shoulder", "elbow")
+    }
+    names |= {f"fig21_newton_{t}_convergence_trial" for t in ("long", "medium")}
     _check_figures(doc, names)
+    fig21 = doc["metrics"]["fig21_newton_long_shoulder_last_over_first"]
+    assert len(fig21["by_trial"]) == doc["trials"]
+    assert fig21["n"] == fig21["first_trial_rms_rad"]["n"] == doc["patients"]
+    assert fig21["value"] > 0.0 and fig21["test"] == "our 95 % CI of the ratio wholly below 1"
+    assert 1 <= doc["metrics"]["fig21_newton_long_convergence_trial"]["value"] <= doc["trials"]
     fig = doc["metrics"]["table2_best_rms_shoulder_rad_front"]
     assert fig["paper_n"] == 6 and math.isclose(fig["paper"], 0.2415)
     assert fig["value"] <= doc["metrics"]["table2_first6_rms_shoulder_rad_front"]["value"]
