@@ -11,6 +11,12 @@ pseudo-random multilevel sequence). :func:`fit_hammerstein` fits the IRC
 :class:`sim.muscle.HammersteinMuscle` by nonlinear least squares and reports the
 variance accounted for (VAF).
 
+The 3-D arm (station ``exo3d_fes``): :func:`record_arm` holds the relaxed arm at
+:data:`ARM_HOLD_POSES` and moves it along :func:`arm_excitation`, recording the
+robot's torques; :func:`fit_arm` fits the gravity first moments and the elbow tone to
+the holds and the segment masses to the excitation by linear least squares
+(docs/MODELS.md, "Identification of the 3-D arm").
+
 References
 ----------
 F. Le, I. Markovsky, C. T. Freeman, E. Rogers (2010), "Identification of
@@ -21,25 +27,36 @@ electrically stimulated muscle models of stroke patients", Control Eng. Pract.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
+import mujoco
 import numpy as np
 import numpy.typing as npt
 from scipy.optimize import least_squares
-from scipy.signal import butter, sosfiltfilt
+from scipy.signal import butter, savgol_filter, sosfiltfilt
 
 from sim.muscle import MAX_PULSE_WIDTH_US, HammersteinMuscle
+from sim.patient import ArmAnthropometrics
+from sim.plants.arm5 import ArmDynamics, build_arm5, joint_dof_indices, joint_qpos_indices
 
 __all__ = [
+    "ARM_HOLD_POSES",
     "EXCITATIONS",
+    "ArmFit",
+    "ArmRecording",
     "HammersteinFit",
     "IdentificationError",
     "IsometricRecording",
+    "arm_excitation",
+    "arm_inverse_dynamics",
     "excitation",
     "filtered_noise",
+    "fit_arm",
     "fit_hammerstein",
     "identification_error",
     "prms",
+    "record_arm",
     "record_isometric",
     "settling_time_s",
     "staircase",
@@ -370,3 +387,307 @@ def identification_error(
     irc = 100.0 * float(np.sqrt(np.mean(diff**2))) / (truth_scale * truth.peak_torque_nm)
     lad = 100.0 * abs(model.natural_frequency_rad_s / truth.natural_frequency_rad_s - 1.0)
     return IdentificationError(irc, lad, 1000.0 * (model.delay_s - truth.delay_s))
+
+
+# ---------------------------------------------------------------------------
+# The arm's gravity, inertia and tone (exo3d_fes): static holds and a slow excitation
+# ---------------------------------------------------------------------------
+
+#: Poses of the static holds, rad, joints a..e: three shoulder elevations, three elbow
+#: angles, two planes of elevation and an internally rotated humerus (within the ranges
+#: of :data:`sim.plants.arm5.JOINT_RANGES`; a default).
+ARM_HOLD_POSES: tuple[tuple[float, float, float, float, float], ...] = tuple(
+    (a, b, c, 0.0, e)
+    for a, c in ((0.0, 0.0), (0.6, 0.0), (0.3, 0.5))
+    for b in (0.3, 0.9, 1.5)
+    for e in (0.4, 1.1, 1.8)
+)
+#: Centre of the slow excitation, rad (a..e), and each joint's amplitude and the three
+#: frequencies (Hz) of its sum of sines (defaults: peak speeds about 0.6 rad/s).
+ARM_EXCITATION_CENTRE = (0.3, 0.9, 0.0, 0.0, 1.2)
+ARM_EXCITATION_AMPLITUDE_RAD = (0.35, 0.45, 0.3, 0.0, 0.45)
+ARM_EXCITATION_HZ = {
+    0: (0.11, 0.23, 0.37),
+    1: (0.13, 0.29, 0.41),
+    2: (0.17, 0.31, 0.43),
+    4: (0.19, 0.27, 0.47),
+}
+#: Savitzky-Golay window (samples) and order that differentiate the measured angles.
+ARM_SAVGOL_WINDOW = 11
+ARM_SAVGOL_ORDER = 3
+
+
+def arm_excitation(duration_s: float, dt: float, seed: int = 0) -> FloatArray:
+    """The slow excitation the robot moves the relaxed arm along: angles (N, 5), a..e.
+
+    Each moved joint follows a sum of three sines (random phases) around
+    :data:`ARM_EXCITATION_CENTRE`, tapered in and out over 2 s, so the arm starts
+    and ends at rest at the centre pose.
+    """
+    if not duration_s > 4.0 or not dt > 0:
+        raise ValueError("need duration_s > 4 and dt > 0")
+    n = max(2, round(duration_s / dt))
+    t = np.arange(n) * dt
+    taper = np.clip(np.minimum(t, t[-1] - t) / 2.0, 0.0, 1.0)
+    taper = np.sin(0.5 * math.pi * taper) ** 2
+    rng = np.random.default_rng([int(seed), 71])
+    q = np.tile(np.asarray(ARM_EXCITATION_CENTRE, dtype=np.float64), (n, 1))
+    for j, freqs in ARM_EXCITATION_HZ.items():
+        phases = rng.uniform(0.0, 2.0 * math.pi, len(freqs))
+        wave = sum(np.sin(2.0 * math.pi * f * t + p) for f, p in zip(freqs, phases, strict=True))
+        q[:, j] += ARM_EXCITATION_AMPLITUDE_RAD[j] * taper * np.asarray(wave) / len(freqs)
+    return q
+
+
+@dataclass(frozen=True)
+class ArmRecording:
+    """The arm test of one session: the holds and the excitation, angles and robot torques.
+
+    ``hold_q`` / ``hold_torque_nm`` (P, 5): the measured angles and the torque the robot
+    needed to hold each pose still; ``q`` / ``torque_nm`` (N, 5): the measured angles and
+    the robot's torque along the slow excitation, one sample per ``dt``. Joints a..e.
+    """
+
+    hold_q: FloatArray
+    hold_torque_nm: FloatArray
+    q: FloatArray
+    torque_nm: FloatArray
+    dt: float
+
+    def as_dict(self) -> dict[str, object]:
+        return {
+            "hold_q": self.hold_q.tolist(),
+            "hold_torque_nm": self.hold_torque_nm.tolist(),
+            "q": self.q.tolist(),
+            "torque_nm": self.torque_nm.tolist(),
+            "dt": self.dt,
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, object]) -> ArmRecording:
+        arrays = [
+            np.asarray(data[k], dtype=np.float64) for k in ("hold_q", "hold_torque_nm", "q")
+        ] + [np.asarray(data["torque_nm"], dtype=np.float64)]
+        hq, ht, q, tq = arrays
+        if hq.shape != ht.shape or q.shape != tq.shape or hq.ndim != 2 or q.ndim != 2:
+            raise ValueError("an arm recording needs matching (P, 5) holds and (N, 5) series")
+        if hq.shape[1] != 5 or q.shape[1] != 5:
+            raise ValueError("an arm recording has the five joints a..e")
+        return cls(hq, ht, q, tq, float(data["dt"]))  # type: ignore[arg-type]
+
+
+@dataclass(frozen=True)
+class ArmFit:
+    """The arm identified from an :class:`ArmRecording` (the controllers' arm model).
+
+    ``masses_kg``: upper arm, forearm, hand, in the controllers' model form (COMs and
+    gyration at the tables' fractions of the measured lengths);
+    ``first_moments_kgm``: the gravity parameters (see
+    :meth:`sim.plants.arm5.ArmDynamics.first_moments`); the relaxed elbow tone
+    ``tone_nm_per_rad (rest - e)``; the variance of the hold and excitation torques
+    the model accounts for; ``gravity_identified`` is False when the springs carried
+    (nearly) all the weight during the holds, so the first moments came from the
+    excitation alone.
+    """
+
+    masses_kg: tuple[float, float, float]
+    first_moments_kgm: tuple[float, float]
+    tone_nm_per_rad: float
+    tone_rest_rad: float
+    hold_vaf_percent: float
+    excitation_vaf_percent: float
+    gravity_identified: bool
+
+    def as_dict(self) -> dict[str, object]:
+        return {
+            "masses_kg": list(self.masses_kg),
+            "first_moments_kgm": list(self.first_moments_kgm),
+            "tone_nm_per_rad": self.tone_nm_per_rad,
+            "tone_rest_rad": self.tone_rest_rad,
+            "hold_vaf_percent": self.hold_vaf_percent,
+            "excitation_vaf_percent": self.excitation_vaf_percent,
+            "gravity_identified": self.gravity_identified,
+        }
+
+
+def arm_inverse_dynamics(
+    model: mujoco.MjModel, q: npt.ArrayLike, qd: npt.ArrayLike, qdd: npt.ArrayLike
+) -> FloatArray:
+    """Joint torques (N, 5), a..e, that move ``model`` along ``q, qd, qdd`` (MuJoCo inverse).
+
+    The generalized force beyond the model's passive forces (springs, damping and the
+    exoskeleton's gravity support): what the robot and the patient must supply.
+    """
+    qs = np.atleast_2d(np.asarray(q, dtype=np.float64))
+    vs = np.atleast_2d(np.asarray(qd, dtype=np.float64))
+    accs = np.atleast_2d(np.asarray(qdd, dtype=np.float64))
+    qidx, didx = joint_qpos_indices(model), joint_dof_indices(model)
+    data = mujoco.MjData(model)
+    out = np.zeros((qs.shape[0], 5))
+    for i in range(qs.shape[0]):
+        data.qpos[qidx] = qs[i]
+        data.qvel[didx] = vs[i]
+        data.qacc[didx] = accs[i]
+        mujoco.mj_inverse(model, data)
+        out[i] = data.qfrc_inverse[didx]
+    return out
+
+
+def _arm_regressor(
+    models: list[mujoco.MjModel],
+    masses0: FloatArray,
+    delta: float,
+    q: FloatArray,
+    qd: FloatArray,
+    qdd: FloatArray,
+) -> tuple[FloatArray, FloatArray]:
+    """``tau = tau0 + Y m`` (exact: the torques are linear in the segment masses)."""
+    base = arm_inverse_dynamics(models[0], q, qd, qdd)
+    cols = [(arm_inverse_dynamics(m, q, qd, qdd) - base) / delta for m in models[1:]]
+    y = np.stack(cols, axis=-1)  # (N, 5, 3)
+    tau0 = base - y @ masses0
+    return tau0, y
+
+
+def fit_arm(
+    recording: ArmRecording,
+    arm: ArmAnthropometrics,
+    support_fraction: float,
+    deltoid_axis_tilt: tuple[float, float] = (0.0, 0.0),
+) -> ArmFit:
+    """Least squares on the arm test: gravity from the holds, inertia from the excitation.
+
+    The controllers' arm has the tables' form (:meth:`ArmDynamics.unit_form` of the
+    measured lengths) with three unknown segment masses; every joint torque is
+    linear in them, so the regressor ``Y`` comes exactly from MuJoCo's inverse dynamics
+    of that form with each mass in turn changed. The gravity torque depends on the
+    masses through two first moments ``h = C m`` only.
+
+    1. Holds (zero velocity): ``tau = tau0(q) + Y_h(q) h - [0, 0, 0, 0, c - k e]``,
+       linear least squares for ``h`` and the relaxed elbow tone ``k (rest - e)``
+       (``c = k rest``).
+    2. Excitation: the angles differentiated (Savitzky-Golay), the tone of step 1
+       removed, ``tau - tau0 = Y m`` solved for ``m`` under ``C m = h`` (only the
+       combination of masses gravity does not see comes from the accelerations);
+       without gravity in the holds (springs at 100 %) ``m`` is fitted freely.
+
+    Returns
+    -------
+    ArmFit
+        The masses may come out non-positive for a bad recording: the caller decides
+        (the station then keeps the tables and raises an ``identification_failure``).
+    """
+    form = ArmDynamics.unit_form(arm)  # lengths only: the fit never sees the body mass
+    masses0 = np.asarray(form.masses, dtype=np.float64)
+    delta = 0.5
+    models = [build_arm5(arm, support_fraction, deltoid_axis_tilt=deltoid_axis_tilt, dynamics=form)]
+    for k in range(3):
+        bumped = masses0.copy()
+        bumped[k] += delta
+        models.append(
+            build_arm5(
+                arm,
+                support_fraction,
+                deltoid_axis_tilt=deltoid_axis_tilt,
+                dynamics=form.with_masses(bumped.tolist()),
+            )
+        )
+    u, f, h = form.segments()
+    lu = arm.upper_arm_length_m
+    c = np.array(
+        [
+            [u.com_m, lu, lu],
+            [0.0, f.com_m, arm.forearm_length_m + arm.hand_centre_m + h.com_m],
+        ]
+    )
+    c_pinv = c.T @ np.linalg.inv(c @ c.T)
+
+    # 1. holds
+    hq = recording.hold_q
+    zeros = np.zeros_like(hq)
+    tau0_h, y_h = _arm_regressor(models, masses0, delta, hq, zeros, zeros)
+    y_grav = y_h @ c_pinv  # (P, 5, 2): gravity columns per first moment
+    p = hq.shape[0]
+    tone_cols = np.zeros((p, 5, 2))
+    tone_cols[:, 4, 0] = -1.0  # - c
+    tone_cols[:, 4, 1] = hq[:, 4]  # + k e
+    gravity_seen = float(np.max(np.abs(y_grav))) > 1e-3
+    cols = np.concatenate([y_grav, tone_cols], axis=-1) if gravity_seen else tone_cols
+    target_h = (recording.hold_torque_nm - tau0_h).reshape(-1)
+    theta, *_ = np.linalg.lstsq(cols.reshape(-1, cols.shape[-1]), target_h, rcond=None)
+    c_tone, k_tone = float(theta[-2]), float(theta[-1])
+    hold_fit = cols.reshape(-1, cols.shape[-1]) @ theta
+    hold_vaf = vaf_percent(target_h, hold_fit)
+
+    # 2. excitation
+    dt = recording.dt
+    window = min(ARM_SAVGOL_WINDOW, recording.q.shape[0] - (1 - recording.q.shape[0] % 2))
+    qf = savgol_filter(recording.q, window, ARM_SAVGOL_ORDER, axis=0)
+    qd = savgol_filter(recording.q, window, ARM_SAVGOL_ORDER, deriv=1, delta=dt, axis=0)
+    qdd = savgol_filter(recording.q, window, ARM_SAVGOL_ORDER, deriv=2, delta=dt, axis=0)
+    keep = slice(window, recording.q.shape[0] - window)
+    qf, qd, qdd = qf[keep], qd[keep], qdd[keep]
+    tau0_d, y_d = _arm_regressor(models, masses0, delta, qf, qd, qdd)
+    target_d = recording.torque_nm[keep] - tau0_d
+    target_d[:, 4] += c_tone - k_tone * qf[:, 4]
+    yd = y_d.reshape(-1, 3)
+    td = target_d.reshape(-1)
+    if gravity_seen:
+        moments = np.asarray(theta[:2], dtype=np.float64)
+        m_p = c_pinv @ moments
+        null = np.linalg.svd(c)[2][-1]  # the mass direction gravity does not see
+        z, *_ = np.linalg.lstsq((yd @ null)[:, None], td - yd @ m_p, rcond=None)
+        masses = m_p + null * float(z[0])
+    else:
+        masses, *_ = np.linalg.lstsq(yd, td, rcond=None)
+    exc_vaf = vaf_percent(td, yd @ masses)
+    moments_fit = c @ masses
+    tone = max(0.0, k_tone)
+    rest = c_tone / k_tone if k_tone > 1e-3 else 0.0
+    return ArmFit(
+        masses_kg=(float(masses[0]), float(masses[1]), float(masses[2])),
+        first_moments_kgm=(float(moments_fit[0]), float(moments_fit[1])),
+        tone_nm_per_rad=tone,
+        tone_rest_rad=float(rest),
+        hold_vaf_percent=hold_vaf,
+        excitation_vaf_percent=exc_vaf,
+        gravity_identified=gravity_seen,
+    )
+
+
+def record_arm(
+    model: mujoco.MjModel,
+    excitation_q: npt.ArrayLike,
+    dt: float,
+    *,
+    patient_torque: Callable[[FloatArray, FloatArray, float], FloatArray],
+    angle_noise_rad: float,
+    torque_noise_nm: float,
+    rng: np.random.Generator,
+    hold_poses: npt.ArrayLike = ARM_HOLD_POSES,
+) -> ArmRecording:
+    """Run the arm test on a (true) arm: the robot holds each pose, then moves the excitation.
+
+    The robot's torque is the inverse dynamics of ``model`` (its springs and passive
+    joints included) less what the relaxed patient adds, ``patient_torque(q, qd, dt)``
+    (tone, stretch reflexes; called once per sample in time order, holds first, with
+    zero rate), with sensor noise on the torques and the angles.
+    """
+    poses = np.asarray(hold_poses, dtype=np.float64)
+    q = np.asarray(excitation_q, dtype=np.float64)
+    if poses.ndim != 2 or poses.shape[1] != 5 or q.ndim != 2 or q.shape[1] != 5:
+        raise ValueError("hold poses and excitation must be (P, 5) and (N, 5)")
+    zeros = np.zeros_like(poses)
+    hold = arm_inverse_dynamics(model, poses, zeros, zeros)
+    hold -= np.array([patient_torque(p, np.zeros(5), dt) for p in poses])
+    qd = np.gradient(q, dt, axis=0)
+    qdd = np.gradient(qd, dt, axis=0)
+    tau = arm_inverse_dynamics(model, q, qd, qdd)
+    tau -= np.array([patient_torque(q[i], qd[i], dt) for i in range(q.shape[0])])
+    return ArmRecording(
+        hold_q=poses + angle_noise_rad * rng.standard_normal(poses.shape),
+        hold_torque_nm=hold + torque_noise_nm * rng.standard_normal(hold.shape),
+        q=q + angle_noise_rad * rng.standard_normal(q.shape),
+        torque_nm=tau + torque_noise_nm * rng.standard_normal(tau.shape),
+        dt=float(dt),
+    )

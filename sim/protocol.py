@@ -5,8 +5,10 @@ from __future__ import annotations
 from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator
+from pydantic.config import JsonDict
 
 __all__ = [
+    "SIMULATION_GROUP",
     "BaseProtocol",
     "Exo3dFesProtocol",
     "PlanarFesProtocol",
@@ -47,6 +49,11 @@ def field_title(name: str, _info: object = None) -> str:
     label = " ".join(words)
     return f"{label}, {unit}" if unit else label
 
+
+#: the schema mark of a field that belongs to the virtual patient, not to the therapist
+#: (impairment, spasticity, tone): a population patient's own values replace it, the start
+#: form leaves it out; kept in the protocol for legacy patients and the fidelity benches
+SIMULATION_GROUP: JsonDict = {"group": "simulation"}
 
 #: shared by every protocol model: no unknown fields, no NaN or infinity, immutable,
 #: labels with their units (the dashboard's form shows the schema's titles)
@@ -163,6 +170,7 @@ class Exo3dFesProtocol(BaseProtocol):
         ge=0.0,
         le=1.0,
         description="Virtual patient's impairment of shoulder flexion and elbow extension, 0-1.",
+        json_schema_extra=SIMULATION_GROUP,
     )
     spasticity: float = Field(
         0.2,
@@ -170,12 +178,14 @@ class Exo3dFesProtocol(BaseProtocol):
         le=1.0,
         description="Virtual patient's spastic stretch reflex of elbow flexors and shoulder "
         "extensors, 0 (none) to 1.",
+        json_schema_extra=SIMULATION_GROUP,
     )
     elbow_tone_nm_per_rad: float = Field(
         4.0,
         ge=0.0,
         le=20.0,
         description="Virtual patient's elbow flexor tone at impairment 1, Nm/rad.",
+        json_schema_extra=SIMULATION_GROUP,
     )
     unassisted_tracking: bool = Field(
         False,
@@ -266,7 +276,11 @@ class PlanarFesProtocol(BaseProtocol):
         description="Patient's maximum stimulation pulse width, us (never above 300).",
     )
     impairment: float = Field(
-        0.5, ge=0.0, le=1.0, description="Virtual patient's impairment of elbow extension, 0-1."
+        0.5,
+        ge=0.0,
+        le=1.0,
+        description="Virtual patient's impairment of elbow extension, 0-1.",
+        json_schema_extra=SIMULATION_GROUP,
     )
     participation: float = Field(
         1.0, ge=0.0, le=1.0, description="How much the virtual patient tries to follow, 0-1."
@@ -334,7 +348,11 @@ class PlanarHybridProtocol(BaseProtocol):
         ),
     )
     spasticity: float = Field(
-        0.0, ge=0.0, le=1.0, description="Velocity-dependent stretch reflex of the arm, 0-1."
+        0.0,
+        ge=0.0,
+        le=1.0,
+        description="Velocity-dependent stretch reflex of the arm, 0-1.",
+        json_schema_extra=SIMULATION_GROUP,
     )
     max_path_deviation_cm: float = Field(
         3.0, gt=0.0, le=10.0, description="Protective stop beyond this distance from the path, cm."

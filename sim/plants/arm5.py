@@ -45,9 +45,21 @@ damping 0.5 Nm s/rad (MyoSuite), a weak linear tone towards a rest pose
 (:data:`PASSIVE_STIFFNESS`, :data:`PASSIVE_REST`, MuJoCo joint springs) and soft
 end stops at the joint ranges. Spasticity, a velocity-dependent stretch reflex,
 is applied by the station each control period.
+
+The segments' inertial parameters default to Winter / de Leva's tables for the
+patient's anthropometrics; :class:`ArmDynamics` sets them explicitly (mass, COM
+distance along the segment, transverse and axial inertia about the COM). The
+plant of a population patient departs from the tables
+(:meth:`ArmDynamics.perturbed`); the controllers' model keeps the tables' form
+(COM and gyration as fixed fractions of the measured lengths, inertia
+proportional to mass) with the segment masses identified from the session's own
+static holds and excitation (:func:`sim.identify.fit_arm`).
 """
 
 from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
 
 import mujoco
 import numpy as np
@@ -68,8 +80,11 @@ __all__ = [
     "JOINT_RANGES",
     "PASSIVE_REST",
     "PASSIVE_STIFFNESS",
+    "SEGMENTS",
     "SHOULDER_POS",
     "VOLUNTARY_ACTUATORS",
+    "ArmDynamics",
+    "SegmentInertia",
     "build_arm5",
     "deltoid_axis",
     "joint_dof_indices",
@@ -142,6 +157,142 @@ def _segment_inertia(mass: float, length: float, gyration: float) -> list[float]
     return [transverse, transverse, axial]
 
 
+#: The three rigid segments, in tree order.
+SEGMENTS: tuple[str, ...] = ("upper_arm", "forearm", "hand")
+
+
+@dataclass(frozen=True)
+class SegmentInertia:
+    """Inertial parameters of one segment: mass, COM distance and inertia about the COM.
+
+    ``com_m`` is the distance of the COM from the segment's proximal joint along
+    its long axis (the hand's from its own origin, the hand centre); the
+    inertias are the transverse and axial moments about the COM, kg m^2.
+    """
+
+    mass_kg: float
+    com_m: float
+    transverse_kgm2: float
+    axial_kgm2: float
+
+    def __post_init__(self) -> None:
+        if not (self.mass_kg > 0 and self.transverse_kgm2 > 0 and self.axial_kgm2 > 0):
+            raise ValueError("segment mass and inertias must be > 0")
+
+    def with_mass(self, mass_kg: float) -> SegmentInertia:
+        """The same segment with another mass: COM kept, inertia proportional to mass."""
+        k = float(mass_kg) / self.mass_kg
+        return replace(
+            self,
+            mass_kg=float(mass_kg),
+            transverse_kgm2=k * self.transverse_kgm2,
+            axial_kgm2=k * self.axial_kgm2,
+        )
+
+
+@dataclass(frozen=True)
+class ArmDynamics:
+    """The inertial parameters of the arm's three segments (upper arm, forearm, hand)."""
+
+    upper_arm: SegmentInertia
+    forearm: SegmentInertia
+    hand: SegmentInertia
+
+    @classmethod
+    def from_anthropometrics(cls, arm: ArmAnthropometrics) -> ArmDynamics:
+        """Winter / de Leva's tables: masses from body mass, COM and gyration from lengths."""
+
+        def seg(mass: float, com: float, length: float, gyration: float) -> SegmentInertia:
+            tr, _, ax = _segment_inertia(mass, length, gyration)
+            return SegmentInertia(mass, com, tr, ax)
+
+        return cls(
+            seg(
+                arm.upper_arm_mass_kg,
+                arm.upper_arm_com_m,
+                arm.upper_arm_length_m,
+                UPPER_ARM_GYRATION_FRACTION,
+            ),
+            seg(
+                arm.forearm_mass_kg,
+                arm.forearm_com_m,
+                arm.forearm_length_m,
+                FOREARM_GYRATION_FRACTION,
+            ),
+            seg(arm.hand_mass_kg, 0.0, arm.hand_length_m, HAND_GYRATION_FRACTION),
+        )
+
+    @classmethod
+    def unit_form(cls, arm: ArmAnthropometrics) -> ArmDynamics:
+        """The tables' form from the segment lengths alone, at 1 kg per segment.
+
+        COM distances and gyration radii are the tables' fractions of the measured
+        lengths; :meth:`with_masses` gives the arm of any segment masses in this form
+        (the controllers' arm model: it does not depend on the body mass).
+        """
+
+        def seg(com: float, length: float, gyration: float) -> SegmentInertia:
+            tr, _, ax = _segment_inertia(1.0, length, gyration)
+            return SegmentInertia(1.0, com, tr, ax)
+
+        return cls(
+            seg(arm.upper_arm_com_m, arm.upper_arm_length_m, UPPER_ARM_GYRATION_FRACTION),
+            seg(arm.forearm_com_m, arm.forearm_length_m, FOREARM_GYRATION_FRACTION),
+            seg(0.0, arm.hand_length_m, HAND_GYRATION_FRACTION),
+        )
+
+    def segments(self) -> tuple[SegmentInertia, SegmentInertia, SegmentInertia]:
+        return (self.upper_arm, self.forearm, self.hand)
+
+    @property
+    def masses(self) -> tuple[float, float, float]:
+        return (self.upper_arm.mass_kg, self.forearm.mass_kg, self.hand.mass_kg)
+
+    def with_masses(self, masses: Sequence[float]) -> ArmDynamics:
+        """The same form (COMs, inertia per kg) with other segment masses, kg."""
+        if len(masses) != 3 or not all(float(m) > 0 for m in masses):
+            raise ValueError(f"need three segment masses > 0, got {masses!r}")
+        u, f, h = (s.with_mass(float(m)) for s, m in zip(self.segments(), masses, strict=True))
+        return ArmDynamics(u, f, h)
+
+    def perturbed(
+        self, rng: np.random.Generator, mass_sd: float, com_sd: float, inertia_sd: float
+    ) -> ArmDynamics:
+        """A patient's departure from the tables: each segment's mass, COM and inertia scaled.
+
+        Relative normal spreads (clipped at 2.5 sd); the hand's COM stays at its centre.
+        """
+
+        def f(sd: float) -> float:
+            return float(np.clip(1.0 + sd * rng.standard_normal(), 1.0 - 2.5 * sd, 1.0 + 2.5 * sd))
+
+        out = []
+        for seg in self.segments():
+            k_m, k_c, k_i = f(mass_sd), f(com_sd), f(inertia_sd)
+            out.append(
+                SegmentInertia(
+                    seg.mass_kg * k_m,
+                    seg.com_m * k_c,
+                    seg.transverse_kgm2 * k_m * k_i,
+                    seg.axial_kgm2 * k_m * k_i,
+                )
+            )
+        return ArmDynamics(*out)
+
+    def first_moments(self, arm: ArmAnthropometrics) -> tuple[float, float]:
+        """Gravity's two parameters, kg m: the arm's first moment about the shoulder along
+        the upper arm, ``m_u c_u + (m_f + m_h) l_u``, and the forearm and hand's about the
+        elbow along the forearm, ``m_f c_f + m_h (l_f + d_h)`` (the gravity torque on
+        every joint is linear in these two)."""
+        u, f, h = self.segments()
+        lu = arm.upper_arm_length_m
+        to_hand = arm.forearm_length_m + arm.hand_centre_m
+        return (
+            u.mass_kg * u.com_m + (f.mass_kg + h.mass_kg) * lu,
+            f.mass_kg * f.com_m + h.mass_kg * (to_hand + h.com_m),
+        )
+
+
 def deltoid_axis(tilt: tuple[float, float] = (0.0, 0.0)) -> FloatArray:
     """Axis of joint b in the elevation-plane frame for a (yaw, pitch) tilt, unit vector.
 
@@ -181,6 +332,12 @@ def spring_support_torque(
         mujoco.mj_jacBodyCom(model, data, jac, None, bid)
         out += fraction * model.body_mass[bid] * (jac.T @ up)
     return np.asarray(out[joint_dof_indices(model)], dtype=np.float64)
+
+
+def _set_inertial(body: mujoco.MjsBody, seg: SegmentInertia) -> None:
+    body.mass = seg.mass_kg
+    body.ipos = [0.0, 0.0, -seg.com_m]
+    body.inertia = [seg.transverse_kgm2, seg.transverse_kgm2, seg.axial_kgm2]
 
 
 def _add_joint(
@@ -230,6 +387,7 @@ def build_arm5(
     *,
     deltoid_axis_tilt: tuple[float, float] = (0.0, 0.0),
     timestep: float = TIMESTEP_S,
+    dynamics: ArmDynamics | None = None,
 ) -> mujoco.MjModel:
     """Compile the 5-DOF arm of paper 003 eq. (11) for one patient.
 
@@ -247,6 +405,9 @@ def build_arm5(
     timestep : float
         Physics time step, s (the plant uses 2.5 ms; a coarser copy serves as the
         controller's model).
+    dynamics : ArmDynamics, optional
+        The segments' masses, COMs and inertias; default Winter / de Leva's tables
+        (:meth:`ArmDynamics.from_anthropometrics`).
 
     Returns
     -------
@@ -283,6 +444,7 @@ def build_arm5(
     trunk.rgba = [0.5, 0.55, 0.65, 1.0]
 
     lu, lf = arm.upper_arm_length_m, arm.forearm_length_m
+    dyn = dynamics if dynamics is not None else ArmDynamics.from_anthropometrics(arm)
     # exoskeleton: a post behind the shoulder and an arm over it (visual only)
     sx, sy, sz = SHOULDER_POS
     _add_exo_rod(thorax, "exo_post", [sx - 0.2, sy - 0.15, -0.35], [sx - 0.2, sy - 0.15, sz - 0.9])
@@ -293,9 +455,7 @@ def build_arm5(
     upper.name = "upper_arm"
     upper.pos = list(SHOULDER_POS)
     upper.explicitinertial = True
-    upper.mass = arm.upper_arm_mass_kg
-    upper.ipos = [0.0, 0.0, -arm.upper_arm_com_m]
-    upper.inertia = _segment_inertia(upper.mass, lu, UPPER_ARM_GYRATION_FRACTION)
+    _set_inertial(upper, dyn.upper_arm)
     upper.gravcomp = support_fraction
     _add_joint(upper, "a")
     _add_joint(upper, "b", deltoid_axis(deltoid_axis_tilt))
@@ -307,9 +467,7 @@ def build_arm5(
     fore.name = "forearm"
     fore.pos = [0.0, 0.0, -lu]
     fore.explicitinertial = True
-    fore.mass = arm.forearm_mass_kg
-    fore.ipos = [0.0, 0.0, -arm.forearm_com_m]
-    fore.inertia = _segment_inertia(fore.mass, lf, FOREARM_GYRATION_FRACTION)
+    _set_inertial(fore, dyn.forearm)
     fore.gravcomp = support_fraction
     _add_joint(fore, "e")
     _add_capsule(fore, "forearm_geom", lf, 0.035)
@@ -320,9 +478,7 @@ def build_arm5(
     hand.name = "hand"
     hand.pos = [0.0, 0.0, -(lf + arm.hand_centre_m)]
     hand.explicitinertial = True
-    hand.mass = arm.hand_mass_kg
-    hand.ipos = [0.0, 0.0, 0.0]
-    hand.inertia = _segment_inertia(hand.mass, arm.hand_length_m, HAND_GYRATION_FRACTION)
+    _set_inertial(hand, dyn.hand)
     hand.gravcomp = support_fraction
     _add_joint(hand, "d")
     sphere = hand.add_geom()

@@ -6,7 +6,11 @@ with delay, ``F_m`` and fatigue), its anterior deltoid axis, spastic reflexes an
 voluntary effort differ from what the controller knows. The controller knows
 the *identified* model: muscle parameters with identification error, the
 deltoid axis fitted from elbow positions under deltoid stimulation
-(:meth:`Exo3dFesStation.identify_deltoid_axis`), nominal patient effort.
+(:meth:`Exo3dFesStation.identify_deltoid_axis`), the arm's segment masses and the
+relaxed elbow tone fitted to static holds and a slow excitation
+(:meth:`Exo3dFesStation.record_arm_identification`, :func:`sim.identify.fit_arm`),
+nominal patient effort. For a population patient these come from the session's own
+tests alone (:meth:`Exo3dFesStation.identification_data`).
 
 Per control period (40 Hz, the stimulation pulse rate) the station
 
@@ -41,10 +45,15 @@ import mujoco
 import numpy as np
 
 from sim.identify import (
+    ArmFit,
+    ArmRecording,
     HammersteinFit,
     IsometricRecording,
+    arm_excitation,
+    fit_arm,
     fit_hammerstein,
     identification_error,
+    record_arm,
     record_isometric,
     settling_time_s,
     staircase,
@@ -61,9 +70,11 @@ from sim.muscle import (
 )
 from sim.patient import JOINT_NAMES, ArmAnthropometrics, RecoveryState, VirtualPatient
 from sim.plants.arm5 import (
+    EXO_ARMATURE,
     FES_ACTUATORS,
     HOME_POSE,
     VOLUNTARY_ACTUATORS,
+    ArmDynamics,
     build_arm5,
     deltoid_axis,
     joint_dof_indices,
@@ -71,7 +82,7 @@ from sim.plants.arm5 import (
     set_voluntary_impedance,
     spring_support_fraction,
 )
-from sim.population import MuscleTruth, from_record
+from sim.population import PRESETS, MuscleTruth, from_record
 from sim.protocol import Exo3dFesProtocol
 from sim.runner import run_batch as run_plan
 from sim.safety import SafetyEvent, SafetyLimits, SafetySupervisor
@@ -138,6 +149,18 @@ NOMINAL_MUSCLES = {
 IDENTIFICATION_S = 20.0
 TORQUE_SENSOR_NOISE_NM = 0.03
 MIN_IDENTIFICATION_VAF_PERCENT = 60.0
+#: The arm test (sim.identify.record_arm): excitation length s, angle and torque sensor
+#: noise (defaults), the VAF below which the arm fit is refused, and the range of each
+#: fitted segment mass, times the tables' value, outside which it is refused.
+ARM_EXCITATION_S = 30.0
+ANGLE_SENSOR_NOISE_RAD = 0.001
+MIN_ARM_VAF_PERCENT = 80.0
+ARM_MASS_RANGE = (0.25, 4.0)
+#: A population patient's arm departs from Winter / de Leva's tables (no source; the
+#: relative sd of each segment's mass, COM distance and inertia per kg; defaults).
+ARM_MASS_SD = 0.12
+ARM_COM_SD = 0.06
+ARM_INERTIA_SD = 0.10
 #: Longest delay the controllers' model keeps, s: the discrete closed loop of eq. (12)
 #: holds at most one control period of delay (longer identified delays are cut to this).
 MAX_MODEL_DELAY_S = 0.9 * CONTROL_PERIOD_S
@@ -284,7 +307,20 @@ class Exo3dFesStation(BaseStation):
             float(AXIS_TILT_SD_RAD * truth.standard_normal()),
         )
         self.support_fraction = spring_support_fraction(arm, protocol.support_fraction)
-        self.model = build_arm5(arm, self.support_fraction, deltoid_axis_tilt=self.true_axis_tilt)
+        #: the true arm's segments: the tables' for a legacy patient, a population
+        #: patient's own departure from them (reproducible from its preset and seed)
+        self.true_dynamics = ArmDynamics.from_anthropometrics(arm)
+        if draw is not None:
+            arm_rng = np.random.default_rng([draw.seed, PRESETS.index(draw.preset), 61])
+            self.true_dynamics = self.true_dynamics.perturbed(
+                arm_rng, ARM_MASS_SD, ARM_COM_SD, ARM_INERTIA_SD
+            )
+        self.model = build_arm5(
+            arm,
+            self.support_fraction,
+            deltoid_axis_tilt=self.true_axis_tilt,
+            dynamics=self.true_dynamics,
+        )
         self.data = mujoco.MjData(self.model)
         self._qidx = joint_qpos_indices(self.model)
         self._didx = joint_dof_indices(self.model)
@@ -346,34 +382,56 @@ class Exo3dFesStation(BaseStation):
                 }
                 for name, params in self._true_params.items()
             }
-        else:
-            given = context.get("identification_recordings")
+        given = context.get("identification_recordings") or {}
+        if self._truths is not None:
+            muscles_given = {n: r for n, r in given.items() if n in ("deltoid", "triceps")}
             self.identification_recordings = (
-                {n: IsometricRecording.from_dict(r) for n, r in given.items()}
-                if given
+                {n: IsometricRecording.from_dict(r) for n, r in muscles_given.items()}
+                if muscles_given
                 else self.record_identification(patient_seed)
             )
             self.identified = self._identify(self.identification_recordings)
+        self.identified = {n: self._within_limit(n, p) for n, p in self.identified.items()}
         self.id_deltoid = HammersteinMuscle.from_params(self.identified["deltoid"])
         self.id_triceps = HammersteinMuscle.from_params(self.identified["triceps"])
-        self.axis_fit = self.identify_deltoid_axis()
-        self.identified_axis_tilt = tilt_from_axis(self.axis_fit.axis)
+        given_axis = given.get("deltoid_axis")
+        #: the deltoid axis test: elbow positions under deltoid stimulation, m (N, 3)
+        self.axis_recording = (
+            np.asarray(given_axis["elbow_positions_m"], dtype=np.float64)
+            if given_axis
+            else self.record_deltoid_axis()
+        )
+        if self.axis_recording.ndim != 2 or self.axis_recording.shape[1] != 3:
+            raise ValueError("deltoid_axis.elbow_positions_m must be (N, 3)")
+        self.axis_fit = self.identify_deltoid_axis(elbow_positions_m=self.axis_recording)
+        self.identified_axis_tilt = self._axis_tilt(self.axis_fit)
+        #: the arm test (holds and slow excitation) the controllers' arm was fitted to
+        self.arm_recording = (
+            ArmRecording.from_dict(given["arm"])
+            if given.get("arm")
+            else self.record_arm_identification(patient_seed)
+        )
+        self.arm_fit: ArmFit | None = None
+        #: the controllers' arm: the tables' form with the identified segment masses
+        self.identified_dynamics = self._identify_arm(self.arm_recording)
         self.control_model = build_arm5(
             arm,
             self.support_fraction,
             deltoid_axis_tilt=self.identified_axis_tilt,
             timestep=MODEL_TIMESTEP_S,
+            dynamics=self.identified_dynamics,
         )
         self.workspace = identify_workspace(
             self.control_model, ReachCapacity.for_impairment(self.effort_impairment)
         )
-        self._references: dict[tuple[str, float], tuple[ReachReference, FloatArray]] = {}
+        self._references: dict[
+            tuple[str, float], tuple[ReachReference, FloatArray, FloatArray]
+        ] = {}
         #: the trained task (ILC memory ``v`` belongs to it)
-        self.assisted_reference, self._assisted_gravity = self._reference_for(
+        self.assisted_reference, self._assisted_gravity, self._gravity_ref = self._reference_for(
             protocol.task, protocol.reach_fraction
         )
         self.reference = self.assisted_reference
-        self._gravity_ref = self._assisted_gravity
         super().__init__(
             protocol=protocol,
             supervisor=SafetySupervisor(
@@ -410,6 +468,13 @@ class Exo3dFesStation(BaseStation):
         self._samples = SampleBuffer(self.sample_schema)
         self._hand_id = self.model.body("hand").id
         self._last_score: float | None = None
+        limit = self.supervisor.limits.pulse_width_limit_us
+        #: pulse widths at which the identified models have nothing more to give
+        self._pw_ceiling = (
+            min(limit, self.id_deltoid.saturation_us),
+            min(limit, self.id_triceps.saturation_us),
+        )
+        self._saturated = 0
         self._last_update_s = 0.0
         self._last_update_cpu_s = 0.0
         self.last_newton_inner_iterations: int | None = None
@@ -454,6 +519,106 @@ class Exo3dFesStation(BaseStation):
             )
         return out
 
+    def identification_data(self) -> dict[str, dict[str, object]]:
+        """Every identification test of this session, JSON-able: each muscle's and the arm's.
+
+        Given back as ``context["identification_recordings"]``, it rebuilds the same
+        controllers on any patient (the controllers are a function of these data alone).
+        """
+        out = {n: r.as_dict() for n, r in self.identification_recordings.items()}
+        out["deltoid_axis"] = {"elbow_positions_m": self.axis_recording.tolist()}
+        out["arm"] = self.arm_recording.as_dict()
+        return out
+
+    def record_arm_identification(self, seed: int) -> ArmRecording:
+        """The arm test on the true arm: static holds at 27 poses, then a slow excitation.
+
+        The robot holds each pose of :data:`sim.identify.ARM_HOLD_POSES` with the springs
+        at the session's support and the patient relaxed (their elbow tone acts), then
+        moves the arm along :func:`sim.identify.arm_excitation` (the stretch reflexes act
+        too); it records the angles and its own torques with sensor noise.
+        """
+        rng = np.random.default_rng([int(seed), 43])
+        tone_k = self.patient.impairment * self.patient.tone_stiffness_nm_per_rad
+        tone_rest = self.patient.tone_rest_angle_rad
+        reflex_b = SpasticReflex(self.reflex["b"].gain, self.reflex["b"].threshold)
+        reflex_e = SpasticReflex(self.reflex["e"].gain, self.reflex["e"].threshold)
+
+        def relaxed(q: FloatArray, qd: FloatArray, dt: float) -> FloatArray:
+            out = np.zeros(5)
+            out[_B] = reflex_b.step(float(qd[_B]), dt)
+            out[_E] = tone_k * (tone_rest - float(q[_E])) - reflex_e.step(-float(qd[_E]), dt)
+            return out
+
+        return record_arm(
+            self.model,
+            arm_excitation(ARM_EXCITATION_S, CONTROL_PERIOD_S, seed),
+            CONTROL_PERIOD_S,
+            patient_torque=relaxed,
+            angle_noise_rad=ANGLE_SENSOR_NOISE_RAD,
+            torque_noise_nm=TORQUE_SENSOR_NOISE_NM,
+            rng=rng,
+        )
+
+    def _identify_arm(self, recording: ArmRecording) -> ArmDynamics:
+        """The controllers' arm from the arm test (:func:`sim.identify.fit_arm`).
+
+        A fit whose torques it accounts for poorly (VAF below
+        :data:`MIN_ARM_VAF_PERCENT`) or whose segment masses leave
+        :data:`ARM_MASS_RANGE` times the tables' is refused: the tables' arm is kept
+        and an ``identification_failure`` event says so.
+        """
+        tables = ArmDynamics.from_anthropometrics(self.arm)
+        fit = fit_arm(recording, self.arm, self.support_fraction, self.identified_axis_tilt)
+        lo, hi = ARM_MASS_RANGE
+        masses_ok = all(
+            np.isfinite(m) and lo * t <= m <= hi * t
+            for m, t in zip(fit.masses_kg, tables.masses, strict=True)
+        )
+        vaf = min(fit.hold_vaf_percent, fit.excitation_vaf_percent)
+        if not masses_ok or not vaf >= MIN_ARM_VAF_PERCENT:
+            masses = ", ".join(f"{m:.2f}" for m in fit.masses_kg)
+            self._events.append(
+                SafetyEvent(
+                    "identification_failure",
+                    f"arm: masses {masses} kg, VAF {vaf:.0f} %; the tables' arm used",
+                    0.0,
+                )
+            )
+            return tables
+        self.arm_fit = fit
+        return ArmDynamics.unit_form(self.arm).with_masses(fit.masses_kg)
+
+    def _within_limit(self, name: str, params: Mapping[str, float]) -> dict[str, float]:
+        """An identified muscle model that fits the stimulator: saturation at most 300 us.
+
+        A model whose saturation lies above the 300 us limit asks for pulse widths no
+        stimulator may give: it is capped there (threshold kept below it) and a
+        ``saturation`` event names the muscle, never an exception.
+        """
+        out = dict(params)
+        sat = float(out["saturation_us"])
+        if sat > MAX_PULSE_WIDTH_US:
+            self._events.append(
+                SafetyEvent(
+                    "saturation",
+                    f"{name}: identified saturation {sat:.1f} us above the "
+                    f"{MAX_PULSE_WIDTH_US:.0f} us limit; model capped there",
+                    0.0,
+                )
+            )
+            out["saturation_us"] = MAX_PULSE_WIDTH_US
+        out["threshold_us"] = float(
+            np.clip(float(out["threshold_us"]), 0.0, out["saturation_us"] - 20.0)
+        )
+        return out
+
+    @staticmethod
+    def _axis_tilt(fit: DeltoidAxisFit) -> tuple[float, float]:
+        """The identified deltoid axis tilt, kept inside the arm model's +-0.75 rad."""
+        yaw, pitch = tilt_from_axis(fit.axis)
+        return (float(np.clip(yaw, -0.75, 0.75)), float(np.clip(pitch, -0.75, 0.75)))
+
     def _identify(
         self, recordings: Mapping[str, IsometricRecording]
     ) -> dict[str, dict[str, float]]:
@@ -497,16 +662,53 @@ class Exo3dFesStation(BaseStation):
             err = identification_error(self._true_muscle(name), model, limit)
             metrics[f"id_irc_error_{name}_percent"] = err.irc_error_percent
             metrics[f"id_lad_error_{name}_percent"] = err.lad_error_percent
+        metrics.update(self._arm_identification_metrics())
         metrics["id_failed"] = float(any(e.cause == "identification_failure" for e in self._events))
         return metrics
+
+    def _arm_identification_metrics(self) -> dict[str, float]:
+        """Relative error of the controllers' arm against the hidden true one, per group.
+
+        Gravity: the two first moments (:meth:`ArmDynamics.first_moments`), norm of the
+        difference over the true norm. Inertia: the arm's own joint-space inertia
+        (without the exoskeleton's armature) on b and e at the home pose, RMS of the
+        relative errors. Tone: identified minus true relaxed elbow tone, Nm/rad.
+        """
+        true_h = np.array(self.true_dynamics.first_moments(self.arm))
+        id_h = np.array(self.identified_dynamics.first_moments(self.arm))
+        gravity = 100.0 * float(np.linalg.norm(id_h - true_h) / np.linalg.norm(true_h))
+        diag = []
+        for model in (self.model, self.control_model):
+            d = mujoco.MjData(model)
+            mujoco.mj_resetDataKeyframe(model, d, model.key("home").id)
+            mujoco.mj_forward(model, d)
+            full = np.zeros((model.nv, model.nv))
+            mujoco.mj_fullM(model, d, full)
+            dofs = joint_dof_indices(model)[_BE]
+            diag.append(np.diag(full)[dofs] - EXO_ARMATURE)
+        inertia = 100.0 * float(np.sqrt(np.mean((diag[1] / diag[0] - 1.0) ** 2)))
+        true_tone = self.patient.impairment * self.patient.tone_stiffness_nm_per_rad
+        fit = self.arm_fit
+        return {
+            "id_arm_gravity_error_percent": gravity,
+            "id_arm_inertia_error_percent": inertia,
+            "id_arm_tone_error_nm_per_rad": (fit.tone_nm_per_rad - true_tone) if fit else 0.0,
+            "id_arm_vaf_percent": (
+                min(fit.hold_vaf_percent, fit.excitation_vaf_percent) if fit else 0.0
+            ),
+        }
 
     def _home(self) -> None:
         mujoco.mj_resetDataKeyframe(self.model, self.data, self.model.key("home").id)
         mujoco.mj_forward(self.model, self.data)
 
-    def _residual_gravity(self, q: FloatArray) -> FloatArray:
-        """Gravity load left by the springs, ``G_u + K_u`` of eq. (11), at poses ``q`` (N, 5)."""
-        m = self.control_model
+    def _residual_gravity(self, q: FloatArray, model: mujoco.MjModel) -> FloatArray:
+        """Gravity load left by the springs, ``G_u + K_u`` of eq. (11), at poses ``q`` (N, 5).
+
+        ``model`` is the controllers' (identified) arm or the plant's (the patient knows
+        their own arm).
+        """
+        m = model
         d = mujoco.MjData(m)
         qidx, didx = joint_qpos_indices(m), joint_dof_indices(m)
         out = np.zeros((q.shape[0], 5))
@@ -516,8 +718,14 @@ class Exo3dFesStation(BaseStation):
             out[i] = (d.qfrc_bias - d.qfrc_gravcomp)[didx]  # zero velocity: gravity only
         return out
 
-    def _reference_for(self, task: str, fraction: float) -> tuple[ReachReference, FloatArray]:
-        """The reference of one of the patient's nine tasks and its residual gravity load."""
+    def _reference_for(
+        self, task: str, fraction: float
+    ) -> tuple[ReachReference, FloatArray, FloatArray]:
+        """One of the patient's nine tasks: reference and residual gravity load along it.
+
+        The load twice: in the controllers' identified arm and in the true arm (the
+        virtual patient's own effort compensates the latter).
+        """
         key = (task, float(fraction))
         if key not in self._references:
             ref = reach_reference(
@@ -529,7 +737,11 @@ class Exo3dFesStation(BaseStation):
                 control_period_s=CONTROL_PERIOD_S,
                 workspace=self.workspace,
             )
-            self._references[key] = (ref, self._residual_gravity(ref.q))
+            self._references[key] = (
+                ref,
+                self._residual_gravity(ref.q, self.control_model),
+                self._residual_gravity(ref.q, self.model),
+            )
         return self._references[key]
 
     def _muscle_model(self, name: str) -> MuscleModel:
@@ -546,14 +758,7 @@ class Exo3dFesStation(BaseStation):
     def closed_loop_model(self) -> Exo3dClosedLoop:
         """The identified closed loop (eq. 12) of this session's reference, built once."""
         if self._loop is None:
-            # the controller assumes the patient's effort from the protocol it was given
-            # (a population patient's hidden participation is not known to it)
-            nominal = VirtualPatient(
-                self.protocol.impairment if self._truths is not None else self.effort_impairment,
-                0,
-                trial_variation=0.0,
-                tone_stiffness_nm_per_rad=self.protocol.elbow_tone_nm_per_rad,
-            )
+            nominal = self._nominal_patient()
             set_voluntary_impedance(self.control_model, nominal.stiffness, nominal.damping)
             ref = self.assisted_reference
             drive = np.array(
@@ -574,13 +779,50 @@ class Exo3dFesStation(BaseStation):
             )
         return self._loop
 
-    def identify_deltoid_axis(self, seconds: float = 3.0) -> DeltoidAxisFit:
-        """Stimulate the anterior deltoid alone and fit a plane to the elbow positions.
+    def _nominal_patient(self) -> VirtualPatient:
+        """The patient the controllers' closed loop (eq. 12) assumes.
+
+        A population patient: no voluntary help on b and e (its capacity and
+        participation are hidden; the ILC learns what help there is) and the relaxed
+        elbow tone the arm test identified. A legacy patient: the protocol's impairment
+        and tone (that patient is the protocol's).
+        """
+        if self._truths is None:
+            return VirtualPatient(
+                self.effort_impairment,
+                0,
+                trial_variation=0.0,
+                tone_stiffness_nm_per_rad=self.protocol.elbow_tone_nm_per_rad,
+            )
+        fit = self.arm_fit
+        return VirtualPatient(
+            1.0,
+            0,
+            trial_variation=0.0,
+            tone_stiffness_nm_per_rad=fit.tone_nm_per_rad if fit is not None else 0.0,
+            tone_rest_angle_rad=fit.tone_rest_rad if fit is not None else 2.2,
+        )
+
+    def identify_deltoid_axis(
+        self, seconds: float = 3.0, elbow_positions_m: FloatArray | None = None
+    ) -> DeltoidAxisFit:
+        """Fit a plane to the elbow positions under deltoid stimulation (the axis test).
+
+        ``elbow_positions_m`` (N, 3): a recorded test (:meth:`record_deltoid_axis`);
+        recorded now on the plant when not given. Fitted by
+        :func:`sim.workspace.fit_deltoid_axis`.
+        """
+        points = (
+            self.record_deltoid_axis(seconds) if elbow_positions_m is None else elbow_positions_m
+        )
+        return fit_deltoid_axis(np.asarray(points, dtype=np.float64), deltoid_axis())
+
+    def record_deltoid_axis(self, seconds: float = 3.0) -> FloatArray:
+        """Stimulate the anterior deltoid alone and record the elbow positions, m (N, 3).
 
         The exoskeleton holds joints a, c, d, e (stiff impedance) while a ramp of
-        deltoid stimulation raises the arm; the elbow positions (with 2 mm
-        measurement noise) are fitted by :func:`sim.workspace.fit_deltoid_axis`.
-        Runs on a copy of the plant's state; returns the fit.
+        deltoid stimulation raises the arm; the elbow positions carry 2 mm
+        measurement noise. Runs on a copy of the plant's state.
         """
         model, data = self.model, mujoco.MjData(self.model)
         mujoco.mj_resetDataKeyframe(model, data, model.key("home").id)
@@ -600,7 +842,7 @@ class Exo3dFesStation(BaseStation):
             mujoco.mj_step(model, data, nstep=self._nstep)
             points.append(data.body("forearm").xpos + 0.002 * rng.standard_normal(3))
         set_voluntary_impedance(model, np.zeros(5), np.zeros(5))
-        return fit_deltoid_axis(np.array(points), deltoid_axis())
+        return np.array(points, dtype=np.float64)
 
     # ---------------------------------------------------------------- trials
     def _begin(self, plan: TrialPlan) -> None:
@@ -614,7 +856,7 @@ class Exo3dFesStation(BaseStation):
         self.patient.begin_trial(index)
         set_voluntary_impedance(self.model, self.patient.stiffness, self.patient.damping)
         self._label = plan.label
-        self.reference, self._gravity_ref = self._reference_for(
+        self.reference, _, self._gravity_ref = self._reference_for(
             str(plan.params["task"]), float(plan.params["reach_fraction"])
         )
         ref = self.reference
@@ -622,6 +864,7 @@ class Exo3dFesStation(BaseStation):
             [self.patient.drive(ref.q[i], ref.qd[i], self._gravity_ref[i]) for i in range(self._n)]
         )
         self._samples.start(self._n)
+        self._saturated = 0
 
     @property
     def _cols(self) -> dict[str, FloatArray]:
@@ -659,8 +902,25 @@ class Exo3dFesStation(BaseStation):
                 -tau_e / self.id_triceps.peak_torque_nm
             ),
         }
+        saturation: list[SafetyEvent] = []
         if self._label == "unassisted":
             wanted = {name: 0.0 for name in wanted}
+        elif (
+            wanted["pw_deltoid_us"] >= self._pw_ceiling[0]
+            or wanted["pw_triceps_us"] >= self._pw_ceiling[1]
+        ):
+            # the identified model asks for all the stimulation the limit allows (or more)
+            self._saturated += 1
+            if self._saturated == 1:
+                saturation.append(
+                    SafetyEvent(
+                        "saturation",
+                        "the identified model asks for the largest pulse width allowed "
+                        f"(deltoid {wanted['pw_deltoid_us']:.0f} us, triceps "
+                        f"{wanted['pw_triceps_us']:.0f} us)",
+                        t,
+                    )
+                )
         with self._lock:
             commands, events = self.supervisor.filter(wanted, t=t, joint_speeds=qd)
             if self.supervisor.latched:
@@ -723,7 +983,7 @@ class Exo3dFesStation(BaseStation):
             _PHASES[int(ref.phase[i])],
             float(np.hypot(err_b, err_e)),
             commands,
-            [*self._take_events(), *events],
+            [*self._take_events(), *saturation, *events],
             frame=lambda: {"error_b_rad": err_b, "error_e_rad": err_e},
         )
 
@@ -792,6 +1052,7 @@ class Exo3dFesStation(BaseStation):
             "ilc_update_cpu_s": self._last_update_cpu_s if learned else 0.0,
             "voluntary_capacity": self.voluntary_capacity,
             "voluntary_share": share,
+            "saturated_share": self._saturated / max(1, self._n),
             **self.identification_metrics,
         }
         return TrialResult(
@@ -985,7 +1246,44 @@ KIND = StationKind(
                 ),
             )
         ),
-        ("id_failed", "1", "Identification failed", "1 when a muscle kept the nominal model"),
+        (
+            "saturated_share",
+            "1",
+            "Saturated share",
+            "share of the trial's samples where the identified model asks for the largest "
+            "pulse width allowed (the patient's limit or the model's saturation)",
+        ),
+        (
+            "id_arm_gravity_error_percent",
+            "%",
+            "Identification error, arm gravity",
+            "the two first moments of the identified arm against the true arm's, "
+            "|difference| / |true|",
+        ),
+        (
+            "id_arm_inertia_error_percent",
+            "%",
+            "Identification error, arm inertia",
+            "RMS relative error of the arm's joint-space inertia on b and e at the home pose",
+        ),
+        (
+            "id_arm_tone_error_nm_per_rad",
+            "Nm/rad",
+            "Identification error, elbow tone",
+            "identified minus true relaxed elbow tone",
+        ),
+        (
+            "id_arm_vaf_percent",
+            "%",
+            "Identification VAF, arm",
+            "lower of the holds' and the excitation's torque variance the arm fit accounts for",
+        ),
+        (
+            "id_failed",
+            "1",
+            "Identification failed",
+            "1 when a muscle kept the nominal model or the arm the tables' one",
+        ),
     ),
     commands=quantities(
         ("pw_deltoid_us", "us", "Deltoid pulse width"),
