@@ -270,6 +270,7 @@ def _planar_hybrid_patient(job: tuple[int, str, int]) -> dict[str, Any]:
         fields = dict(condition)
         loop_on = bool(fields.pop("guide_force_loop", False))
         feedforward = bool(fields.pop("force_feedforward", True))
+        controller_index = bool(fields.pop("subject_reads_controller_index", False))
         protocol = PlanarHybridProtocol(trials=trials, **fields)
         gains = None if feedforward else replace(HybridGains(), force_feedforward=False)
         st = PlanarHybridStation(
@@ -280,6 +281,7 @@ def _planar_hybrid_patient(job: tuple[int, str, int]) -> dict[str, Any]:
             context={"virtual_patient": patient.record()},
         )
         st.guide_force_loop = loop_on
+        st.subject_reads_controller_index = controller_index
         sink = BatchSink(on_trip="finish")
         rows: dict[str, list[float]] = {
             name: []
@@ -447,6 +449,21 @@ HYBRID_CONDITIONS: dict[str, dict[str, Any]] = {
         "direction": "ccw",
         "load_n": 10.0,
         "force_feedforward": False,
+    },
+    # departure switch: the active subject reads the controller's encoder-based path index
+    # (PlanarHybridStation.subject_reads_controller_index) instead of finding their own
+    "active_left_oblique_controller_index": {
+        "mode": "active",
+        "trajectory": "left_oblique",
+        "load_n": 10.0,
+        "subject_reads_controller_index": True,
+    },
+    "circle_ccw_controller_index": {
+        "mode": "active",
+        "trajectory": "circle",
+        "direction": "ccw",
+        "load_n": 10.0,
+        "subject_reads_controller_index": True,
     },
     **{
         f"active_{line}": {"mode": "active", "trajectory": line, "load_n": 10.0}
@@ -883,6 +900,32 @@ def _feedforward_departure(
             incomplete_trials_without=int(
                 sum(sum(1 for c in r[key]["completed"] if c == 0) for r in rows)
             ),
+        )
+    for base_key in ("active_left_oblique", "circle_ccw"):
+        key = f"{base_key}_controller_index"
+        own = _patient_means(rows, base_key, "movement")
+        ctl = _patient_means(rows, key, "movement")
+        own_w = _patient_means(rows, base_key, "whole")
+        ctl_w = _patient_means(rows, key, "whole")
+        figs[f"departure_subject_reads_controller_index_{base_key}_cm"] = _figure(
+            {
+                "paper": "departure, not a paper figure: a subject sees their own hand on the "
+                "path; the switch hands the virtual subject the controller's encoder-based "
+                "nearest-path index instead (PlanarHybridStation.subject_reads_controller_index)",
+                "samples": window,
+                "trials": f"{trials} active trials (10 N resistive) per patient, own search and "
+                "controller's index",
+                "unit_of_n": "patients: mean path error with the controller's index minus own",
+            },
+            "cm",
+            _paired(own, ctl),
+            _paired(own_w, ctl_w),
+            None,
+            {"test": "none", "verdict": "no published value"},
+            own_search=ci95([x for x in own if math.isfinite(x)]),
+            controller_index=ci95([x for x in ctl if math.isfinite(x)]),
+            protective_stops_own=int(sum(r[base_key]["protective_stops"][0] for r in rows)),
+            protective_stops_controller_index=int(sum(r[key]["protective_stops"][0] for r in rows)),
         )
     return figs
 

@@ -132,6 +132,10 @@ def test_planar_hybrid_cohort_of_three_through_the_cli(capsys: pytest.CaptureFix
         for c in ("fuzzy", "pi")
     }
     names |= {"fig9_force_loop_stable_range_vs_k_e"}
+    names |= {
+        f"departure_subject_reads_controller_index_{k}_cm"
+        for k in ("active_left_oblique", "circle_ccw")
+    }
     _check_figures(doc, names)
     m = doc["metrics"]
     # the feedforward off: the force loop alone holds less of the 10 N load
