@@ -341,8 +341,9 @@ class PlanarHybridStation(BaseStation):
         self._saturation_event_periods = max(1, round(SATURATION_EVENT_S / CONTROL_PERIOD_S))
 
         # ---- what the controller knows: the session's own identification excursion
-        given = context.get("identification_recording")
-        #: the excursion the friction and arm models were fitted to (replayable)
+        given = (context.get("identification_recordings") or {}).get("excursion")
+        #: the excursion the friction and arm models were fitted to (replayable:
+        #: :meth:`identification_data`)
         self.identification_recording = (
             ExcursionRecording.from_dict(given) if given else self.record_identification()
         )
@@ -549,6 +550,14 @@ class PlanarHybridStation(BaseStation):
         out = self._set_friction(rng)
         self.model.dof_damping[:], self.model.dof_frictionloss[:] = saved
         return out
+
+    def identification_data(self) -> dict[str, dict[str, Any]]:
+        """This session's identification test, JSON-able (``{"excursion": ...}``).
+
+        Given back as ``context["identification_recordings"]`` (the key
+        ``exo3d_fes`` reads too), it rebuilds the same controller on any patient.
+        """
+        return {"excursion": self.identification_recording.as_dict()}
 
     @property
     def identified_models(self) -> dict[str, Any]:

@@ -64,8 +64,8 @@ def test_friction_fit_recovers_the_robot_alone_friction_of_each_joint() -> None:
 
 def test_same_recorded_data_gives_identical_controllers_for_different_hidden_plants() -> None:
     a = _station(HIDDEN_A)
-    recording = json.loads(json.dumps(a.identification_recording.as_dict()))
-    b_replayed = _station(HIDDEN_B, {"identification_recording": recording})
+    recordings = json.loads(json.dumps(a.identification_data()))
+    b_replayed = _station(HIDDEN_B, {"identification_recordings": recordings})
     assert b_replayed.controller.gains == a.controller.gains
     assert b_replayed.identified_models == a.identified_models
     # the same patient B identified from its own data gets a controller that follows it
@@ -140,7 +140,7 @@ def test_a_recording_without_motion_is_an_identification_failure_not_an_exceptio
         dtheta=np.zeros_like(rec.dtheta),
         end_point=np.repeat(rec.end_point[:1], rec.n, axis=0),
     )
-    station = _station(HIDDEN_A, {"identification_recording": still.as_dict()})
+    station = _station(HIDDEN_A, {"identification_recordings": {"excursion": still.as_dict()}})
     assert station.friction_fit is None and station.arm_fit is None
     assert station.controller.gains.friction_tau_c == HybridGains().friction_tau_c
     result, events = run_trial(station, 0)
