@@ -24,11 +24,13 @@ from backend.deps import (
     SessionDep,
     authorize,
     check_csrf,
+    deny,
     get_access,
     lookup_login,
+    may_control_study_session,
     request_token,
 )
-from backend.errors import NotAuthenticated, NotFound
+from backend.errors import NotAuthenticated, NotFound, NotPermitted
 from backend.patients.models import Patient
 from backend.sessions import estop, lifecycle, service
 from backend.sessions.models import RehabSession
@@ -37,9 +39,9 @@ from backend.sessions.schemas import SessionRead
 SessionIdPath = Annotated[int, Path(ge=1, le=2**31 - 1)]
 
 
-def _with_site(session_id: int) -> Select[RehabSession, int]:
+def _with_site(session_id: int) -> Select[RehabSession, int, int | None]:
     return (
-        select(RehabSession, Patient.site_id)
+        select(RehabSession, Patient.site_id, Patient.study_id)
         .join(Patient, Patient.id == RehabSession.patient_id)
         .where(RehabSession.id == session_id)
     )
@@ -47,17 +49,70 @@ def _with_site(session_id: int) -> Select[RehabSession, int]:
 
 def session_with_site(*, db: Session, session_id: int) -> tuple[RehabSession, int | None]:
     """The session and its patient's site (sessions follow it), in one query; 404 if none."""
+    row, site_id, _ = session_with_place(db=db, session_id=session_id)
+    return row, site_id
+
+
+def session_with_place(
+    *, db: Session, session_id: int
+) -> tuple[RehabSession, int | None, int | None]:
+    """The session, its patient's site and the study the patient belongs to (None for a
+    clinical patient), in one query; 404 if none."""
     found = db.execute(_with_site(session_id)).first()
     if found is None:
         raise NotFound(f"session {session_id} not found")
-    return found[0], found[1]
+    return found[0], found[1], found[2]
+
+
+def authorize_control(
+    *, db: Session, access: Access, session_id: int, site_id: int | None, study_id: int | None
+) -> None:
+    """The permission to control (pause, resume, stop, e-stop, reset) a session.
+
+    Out of the user's reach: 404, as if it did not exist. An admin, and a therapist of the
+    session's site, control every session there (clinical and study sessions alike). A
+    researcher controls the sessions of the virtual patients of the studies of their own
+    site (``backend.deps.may_control_study_session``) and never a clinical session: 403
+    with the reason, audited.
+    """
+    authorize(
+        db=db,
+        access=access,
+        action="read",
+        site_id=site_id,
+        object_type="session",
+        object_id=session_id,
+    )
+    if access.allowed("write", site_id) or may_control_study_session(access, site_id, study_id):
+        return
+    role = access.user.role
+    if role != "researcher":
+        why = f"needs role admin or therapist, you are {role}"
+    elif study_id is None:
+        why = (
+            f"session {session_id} is a clinical session: a researcher controls only the "
+            "sessions of the virtual patients of their studies"
+        )
+    else:
+        why = (
+            f"session {session_id} belongs to study {study_id} of another site: a researcher "
+            "controls only the sessions of their own site's studies"
+        )
+    raise deny(
+        db=db,
+        access=access,
+        refusal=NotPermitted,
+        object_type="session",
+        object_id=session_id,
+        why=why,
+    )
 
 
 def readable_session(
     *, db: Session, access: Access, session_id: int
 ) -> tuple[RehabSession, SessionRead | None]:
     """A session the user may read (404 otherwise), and its read when it is live."""
-    row, site_id = session_with_site(db=db, session_id=session_id)
+    row, site_id, study_id = session_with_place(db=db, session_id=session_id)
     authorize(
         db=db,
         access=access,
@@ -69,7 +124,7 @@ def readable_session(
     # every read of a live session keeps the way to it warm for its next e-stop
     live = row.status in lifecycle.ACTIVE_STATUSES
     read = service.session_read(row) if live else None
-    estop.remember(row, site_id, read)
+    estop.remember(row, site_id, read, study_id=study_id)
     return row, read
 
 
@@ -135,13 +190,13 @@ def _permitted_state(
                 found = db.execute(_with_site(session_id)).first()
                 if found is None:
                     return None
-                row, site_id = found
+                row, site_id, study_id = found
                 access = get_access(login.user, db)
                 if not access.allowed("read", site_id):
                     return None
                 read = service.session_read(row)
                 live = row.status in lifecycle.ACTIVE_STATUSES
-                estop.remember(row, site_id, read if live else None)
+                estop.remember(row, site_id, read if live else None, study_id=study_id)
                 return read
         except OperationalError as exc:
             if attempt == 2 or not exc.connection_invalidated:

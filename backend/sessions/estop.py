@@ -4,8 +4,9 @@
 loop, not in the request thread pool where reads queue. For a live session it:
 
 1. checks the token against the in-process token cache (``backend.auth.cache``) and
-   the permission against a cached route to the session (its site, status, control
-   address and secret, remembered whenever the session is read);
+   the permission against a cached route to the session (its site, the study its
+   patient belongs to, status, control address and secret, remembered whenever the
+   session is read);
 2. delivers the command to the session process on a thread pool of its own, before
    any other database work;
 3. only then writes the audit row, on a connection pool of its own. If the database
@@ -37,6 +38,7 @@ from backend.audit import service as audit
 from backend.auth.cache import CachedLogin
 from backend.config import get_settings
 from backend.db import make_engine
+from backend.deps import Access, may_control_study_session
 from backend.errors import Conflict, Unavailable
 from backend.patients.models import Patient
 from backend.sessions import lifecycle
@@ -104,6 +106,8 @@ class Route:
     control_secret: str | None
     read: SessionRead | None
     at: float
+    #: the study of the session's patient (None: a clinical session)
+    study_id: int | None = None
 
     @property
     def deliverable(self) -> bool:
@@ -116,8 +120,17 @@ _routes: dict[int, Route] = {}
 _routes_lock = threading.Lock()
 
 
-def remember(row: RehabSession, site_id: int | None, read: SessionRead | None = None) -> None:
-    """Keep the way to a live session for its next e-stop (called on every read of it)."""
+def remember(
+    row: RehabSession,
+    site_id: int | None,
+    read: SessionRead | None = None,
+    *,
+    study_id: int | None = None,
+) -> None:
+    """Keep the way to a live session for its next e-stop (called on every read of it).
+
+    ``study_id`` is the study of the session's patient; a route remembered without it is
+    that of a clinical session (a researcher's e-stop of it takes the ordinary path)."""
     if row.status not in lifecycle.ACTIVE_STATUSES:
         forget(row.id)
         return
@@ -129,6 +142,7 @@ def remember(row: RehabSession, site_id: int | None, read: SessionRead | None = 
         control_secret=row.control_secret,
         read=read,
         at=time.monotonic(),
+        study_id=study_id,
     )
     with _routes_lock:
         _routes[row.id] = route
@@ -158,9 +172,11 @@ def load_route(session_id: int) -> Route | None:
         row = db.get(RehabSession, session_id)
         if row is None:
             return None
-        site_id = db.scalar(select(Patient.site_id).where(Patient.id == row.patient_id))
+        site_id, study_id = db.execute(
+            select(Patient.site_id, Patient.study_id).where(Patient.id == row.patient_id)
+        ).one()
         read = session_read(row)
-        remember(row, site_id, read)
+        remember(row, site_id, read, study_id=study_id)
         return Route(
             session_id=row.id,
             site_id=site_id,
@@ -169,16 +185,22 @@ def load_route(session_id: int) -> Route | None:
             control_secret=row.control_secret,
             read=read,
             at=time.monotonic(),
+            study_id=study_id,
         )
 
 
-def may_control(login: CachedLogin, site_id: int | None) -> bool:
-    """The write permission of ``backend.deps.Access.allowed`` for a clinician."""
+def may_control(login: CachedLogin, site_id: int | None, study_id: int | None = None) -> bool:
+    """The write permission of ``backend.deps.Access.allowed`` for a clinician, and the
+    control of a study's session by a researcher of its site
+    (``backend.deps.may_control_study_session``: never a clinical session)."""
     role = login.user.role
     if not login.user.is_active:
         return False
     if role == "admin":
         return True
+    if role == "researcher" and study_id is not None:
+        # the rule does not read the researcher's granted sites: no query on this path
+        return may_control_study_session(Access(login.user, frozenset()), site_id, study_id)
     return role == "therapist" and site_id is not None and site_id == login.user.site_id
 
 

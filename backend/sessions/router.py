@@ -22,15 +22,13 @@ from backend.deps import (
     CookieDep,
     CurrentUser,
     SessionDep,
-    authorize,
     check_csrf,
-    deny,
     get_access,
     lookup_login,
     request_token,
     session_site_id,
 )
-from backend.errors import NotAuthenticated, NotPermitted
+from backend.errors import NotAuthenticated
 from backend.http_cache import (
     IMMUTABLE,
     NO_STORE,
@@ -42,7 +40,12 @@ from backend.http_cache import (
 )
 from backend.patients.deps import PatientDep, patient_for
 from backend.sessions import estop, lifecycle, live, service
-from backend.sessions.deps import SessionRowDep, SessionStateDep
+from backend.sessions.deps import (
+    SessionRowDep,
+    SessionStateDep,
+    authorize_control,
+    session_with_place,
+)
 from backend.sessions.schemas import (
     ControlAck,
     ControlRequest,
@@ -251,7 +254,11 @@ async def _fast_estop(
     route = estop.cached_route(session_id)
     if route is None or not route.deliverable:
         route = await estop.off_loop(estop.load_route, session_id)
-    if route is None or not route.deliverable or not estop.may_control(login, route.site_id):
+    if (
+        route is None
+        or not route.deliverable
+        or not estop.may_control(login, route.site_id, route.study_id)
+    ):
         return None  # not found, not live, or refused: the ordinary path answers and audits
     ack = await estop.off_loop(estop.deliver, route, login)
     read, outcome = await estop.off_loop(estop.delivered, route, login, ack)
@@ -279,32 +286,9 @@ def _control(
         check_csrf(request, login, via_cookie)
         user = db.merge(login.user, load=False)
         access = get_access(user, db)
-        row = service.get_or_raise(db=db, session_id=session_id)
-        site_id = session_site_id(db=db, session_id=row.id)
-        authorize(
-            db=db,
-            access=access,
-            action="read",
-            site_id=site_id,
-            object_type="session",
-            object_id=session_id,
-        )
-        if user.role not in ("admin", "therapist"):
-            raise deny(
-                db=db,
-                access=access,
-                refusal=NotPermitted,
-                object_type="route",
-                object_id=f"POST {request.url.path}",
-                why=f"needs role admin or therapist, you are {user.role}",
-            )
-        authorize(
-            db=db,
-            access=access,
-            action="write",
-            site_id=site_id,
-            object_type="session",
-            object_id=row.id,
+        row, site_id, study_id = session_with_place(db=db, session_id=session_id)
+        authorize_control(
+            db=db, access=access, session_id=row.id, site_id=site_id, study_id=study_id
         )
         before = row.status
         row, ack = service.control(db=db, row=row, command=body.command, user_id=user.id)
@@ -319,7 +303,7 @@ def _control(
             new={"status": row.status, "command": body.command},
         )
         read = service.session_read(row)
-        estop.remember(row, site_id, read)
+        estop.remember(row, site_id, read, study_id=study_id)
         if body.command == "estop" and ack.get("ok") and ack.get("status"):
             # delivered to a live process: its row write follows its ack
             read = read.model_copy(update={"status": str(ack["status"]), "active": True})
