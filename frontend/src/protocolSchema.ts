@@ -16,7 +16,13 @@ export interface FieldSpec {
   items?: FieldSpec[];
   /** kind "list": each item's defaults */
   itemDefaults?: Record<string, unknown>;
+  /** the schema's `group` mark: "simulation" = the virtual patient's own parameter
+   * (impairment, spasticity, tone), not a therapist's choice */
+  group?: string;
 }
+
+/** A field the virtual patient owns: a population patient's draw sets it, not the form. */
+export const isSimulationField = (f: FieldSpec): boolean => f.group === "simulation";
 
 type Json = Record<string, unknown>;
 
@@ -111,6 +117,7 @@ export function fieldsFromSchema(schema: Json, root: Json = schema): FieldSpec[]
       nullable,
       items,
       itemDefaults,
+      group: typeof node["group"] === "string" ? node["group"] : undefined,
     });
   }
   return out;

@@ -1,17 +1,25 @@
 // Start a session: a clinical preset, the clinical fields only; the controller
 // (research) parameters and the virtual patient's own parameters fold away.
-// Which fields are clinical is declared in `sim` (GET /api/presets), per kind.
+// Which fields are clinical is declared in `sim` (GET /api/presets), per kind; the
+// virtual patient's own fields carry the schema mark group "simulation". For a
+// population patient those are not asked at all: the form shows the patient's draw.
 import { useMemo, useState, type FormEvent } from "react";
 import { useTranslation } from "react-i18next";
 import { useNavigate } from "react-router-dom";
 import type { Pacing, ProtocolInfo, SessionRead, StationPresets } from "../api/client";
-import { useCreateSession, usePatientSessions, usePresets, useProtocols } from "../api/queries";
-import { fieldsFromSchema, initialValue, parseValues, type FieldSpec } from "../protocolSchema";
+import { useCreateSession, usePatient, usePatientSessions, usePresets, useProtocols } from "../api/queries";
+import {
+  fieldsFromSchema,
+  initialValue,
+  isSimulationField,
+  parseValues,
+  type FieldSpec,
+} from "../protocolSchema";
 import { ErrorMessages } from "./ErrorMessages";
 
 type Values = Record<string, string>;
 
-function valuesFor(
+export function valuesFor(
   info: ProtocolInfo | undefined,
   fields: FieldSpec[],
   overrides: Record<string, unknown> = {},
@@ -102,7 +110,7 @@ function ListEditor({
   );
 }
 
-function ProtocolInput({
+export function ProtocolInput({
   field,
   value,
   error,
@@ -182,6 +190,36 @@ function ProtocolInput({
   );
 }
 
+/** A simulated patient's population draw, as the patient record stores it. */
+interface PopulationDraw {
+  preset: string;
+  seed: number | null;
+  overrides: Record<string, unknown> | null;
+}
+
+function VirtualPatientSummary({ draw }: { draw: PopulationDraw }) {
+  const { t } = useTranslation();
+  const overrides = Object.entries(draw.overrides ?? {});
+  return (
+    <section className="fold" data-testid="virtual-patient">
+      <h3>{t("start.virtualPatient")}</h3>
+      <p className="hint">{t("start.virtualPatientHint")}</p>
+      <dl>
+        <dt>{t("start.populationPreset")}</dt>
+        <dd data-testid="virtual-patient-preset">{draw.preset}</dd>
+        <dt>{t("start.populationSeed")}</dt>
+        <dd data-testid="virtual-patient-seed">{draw.seed ?? "—"}</dd>
+        <dt>{t("start.populationOverrides")}</dt>
+        <dd data-testid="virtual-patient-overrides">
+          {overrides.length === 0
+            ? t("start.populationNoOverrides")
+            : overrides.map(([k, v]) => `${k} = ${JSON.stringify(v)}`).join("; ")}
+        </dd>
+      </dl>
+    </section>
+  );
+}
+
 const LAST = "__last__";
 const CUSTOM = "__custom__";
 const DEFAULTS = "__defaults__";
@@ -192,15 +230,21 @@ function ProtocolFields({
   last,
   patientId,
   pacing,
+  population,
 }: {
   info: ProtocolInfo | undefined;
   stationPresets: StationPresets | undefined;
   last: SessionRead | undefined;
   patientId: number;
   pacing: Pacing;
+  /** the patient's population draw when simulated: its simulation fields are not asked */
+  population: PopulationDraw | null;
 }) {
   const { t } = useTranslation();
-  const fields = useMemo(() => (info ? fieldsFromSchema(info.json_schema) : []), [info]);
+  const fields = useMemo(() => {
+    const all = info ? fieldsFromSchema(info.json_schema) : [];
+    return population ? all.filter((f) => !isSimulationField(f)) : all;
+  }, [info, population]);
   const presets = stationPresets?.presets ?? [];
   const initialChoice = last ? LAST : (presets[0]?.name ?? CUSTOM);
   const overridesFor = (choice: string): Record<string, unknown> =>
@@ -217,7 +261,10 @@ function ProtocolFields({
   const serverErrors = create.error?.fieldErrors ?? {};
 
   const clinicalNames = stationPresets?.clinical_fields ?? fields.map((f) => f.name);
-  const simulationNames = new Set(stationPresets?.simulation_fields ?? []);
+  const simulationNames = new Set([
+    ...(stationPresets?.simulation_fields ?? []),
+    ...fields.filter(isSimulationField).map((f) => f.name),
+  ]);
   const byName = new Map(fields.map((f) => [f.name, f]));
   const clinical = clinicalNames.map((n) => byName.get(n)).filter((f): f is FieldSpec => !!f);
   const simulation = fields.filter((f) => simulationNames.has(f.name));
@@ -283,6 +330,7 @@ function ProtocolFields({
           <div className="form-grid">{research.map(input)}</div>
         </details>
       )}
+      {population && <VirtualPatientSummary draw={population} />}
       {simulation.length > 0 && (
         <details className="fold" data-testid="simulation-fields">
           <summary>{t("start.simulation", { n: simulation.length })}</summary>
@@ -313,6 +361,15 @@ export default function StartSessionForm({ patientId }: { patientId: number }) {
   const protocols = useProtocols();
   const presets = usePresets();
   const sessions = usePatientSessions(patientId);
+  const patient = usePatient(patientId);
+  const record = patient.data;
+  const population: PopulationDraw | null = record?.population_preset
+    ? {
+        preset: record.population_preset,
+        seed: record.population_seed ?? null,
+        overrides: (record.population_overrides as Record<string, unknown> | null | undefined) ?? null,
+      }
+    : null;
   const catalog = protocols.data?.data ?? [];
   const history = [...(sessions.data?.data ?? [])].sort((a, b) => b.id - a.id);
   const [kind, setKind] = useState("");
@@ -321,7 +378,11 @@ export default function StartSessionForm({ patientId }: { patientId: number }) {
   const info = catalog.find((p) => p.kind === chosen) ?? catalog[0];
   const last = history.find((s) => s.kind === info?.kind);
   const stationPresets = presets.data?.data.find((p) => p.kind === info?.kind);
-  const ready = protocols.isSuccess && (presets.isSuccess || presets.isError) && !sessions.isPending;
+  const ready =
+    protocols.isSuccess &&
+    (presets.isSuccess || presets.isError) &&
+    !sessions.isPending &&
+    !patient.isPending;
 
   return (
     <section className="card" aria-labelledby="start-session-title">
@@ -364,12 +425,13 @@ export default function StartSessionForm({ patientId }: { patientId: number }) {
       {/* Keyed on the kind and the last session so the inputs start from them. */}
       {ready && (
         <ProtocolFields
-          key={`${info?.kind ?? "none"}-${last?.id ?? 0}`}
+          key={`${info?.kind ?? "none"}-${last?.id ?? 0}-${population ? "population" : "legacy"}`}
           info={info}
           stationPresets={stationPresets}
           last={last}
           patientId={patientId}
           pacing={pacing}
+          population={population}
         />
       )}
     </section>
