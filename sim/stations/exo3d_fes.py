@@ -421,9 +421,18 @@ class Exo3dFesStation(BaseStation):
             timestep=MODEL_TIMESTEP_S,
             dynamics=self.identified_dynamics,
         )
-        self.workspace = identify_workspace(
-            self.control_model, ReachCapacity.for_impairment(self.effort_impairment)
+        given_ws = given.get("workspace")
+        #: the workspace test: the active joint ranges the patient reached (simulated from
+        #: the patient's effort impairment when not given)
+        self.reach_capacity = (
+            ReachCapacity(
+                ranges={j: (float(lo), float(hi)) for j, (lo, hi) in given_ws["ranges"].items()},
+                side_angle_rad=float(given_ws["side_angle_rad"]),
+            )
+            if given_ws
+            else ReachCapacity.for_impairment(self.effort_impairment)
         )
+        self.workspace = identify_workspace(self.control_model, self.reach_capacity)
         self._references: dict[
             tuple[str, float], tuple[ReachReference, FloatArray, FloatArray]
         ] = {}
@@ -527,6 +536,10 @@ class Exo3dFesStation(BaseStation):
         """
         out = {n: r.as_dict() for n, r in self.identification_recordings.items()}
         out["deltoid_axis"] = {"elbow_positions_m": self.axis_recording.tolist()}
+        out["workspace"] = {
+            "ranges": {j: list(r) for j, r in self.reach_capacity.ranges.items()},
+            "side_angle_rad": self.reach_capacity.side_angle_rad,
+        }
         out["arm"] = self.arm_recording.as_dict()
         return out
 

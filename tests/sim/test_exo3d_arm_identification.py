@@ -21,9 +21,11 @@ from sim.protocol import Exo3dFesProtocol
 from sim.station import run_trial
 from sim.stations.exo3d_fes import Exo3dFesStation
 
-#: patient B differs from A only in hidden plant parameters: a heavier arm, other muscles
+#: patient B differs from A only in hidden plant parameters: a heavier arm, other muscles,
+#: and it helps a little (so it reaches further in the workspace test)
 HIDDEN: dict[str, Any] = {
     "mass_kg": 90.0,
+    "participation": 0.5,
     "triceps": {"peak_torque_nm": 4.0, "natural_frequency_rad_s": 12.0, "threshold_us": 60.0},
     "deltoid": {"peak_torque_nm": 8.0, "steepness": 11.0},
 }
@@ -54,12 +56,14 @@ def test_the_same_identification_data_gives_identical_controllers(
     # the plants differ: arm masses, muscles
     assert b.true_dynamics.masses[1] > 1.1 * a.true_dynamics.masses[1]
     assert b._true_params != a._true_params
+    assert b.effort_impairment < a.effort_impairment
     # the controllers are the same, to the bit
     assert b.identified == a.identified
     assert b.identified_dynamics == a.identified_dynamics
     assert b.identified_axis_tilt == a.identified_axis_tilt
     for field in ("body_mass", "body_inertia", "body_ipos", "body_gravcomp", "jnt_axis"):
         assert np.array_equal(getattr(b.control_model, field), getattr(a.control_model, field))
+    assert b.reach_capacity == a.reach_capacity
     assert np.array_equal(b.assisted_reference.q, a.assisted_reference.q)
     assert np.array_equal(b._assisted_gravity, a._assisted_gravity)
     assert np.array_equal(b.closed_loop_model().drive, a.closed_loop_model().drive)
@@ -81,6 +85,8 @@ def test_the_same_patient_from_its_own_data_gets_a_controller_that_follows_it(
     h_a = np.array(a.identified_dynamics.first_moments(a.arm))
     assert np.all(h_own > 1.1 * h_a)
     assert not np.array_equal(own._assisted_gravity, a._assisted_gravity)
+    # it helps, so its own workspace test gives it a larger workspace
+    assert own.reach_capacity != a.reach_capacity
 
 
 def test_the_arm_identification_error_is_in_every_trials_metrics(
