@@ -6,9 +6,11 @@ first three trials of its session plan for that patient (short trials: 2 s
 movement for exo3d_fes, phase-lead ILC for patients 0, 1, 4, 5, ... and Newton ILC for
 2, 3, 6, 7, ...; the fast 20 deg task for planar_fes, the straight path
 for planar_hybrid, passive mode). Reported per station: the events of those
-trials counted by cause (saturation = ``pulse_width_clipped`` / ``torque_clipped``,
+trials counted by cause (saturation = ``pulse_width_clipped`` / ``torque_clipped`` /
+``torque_saturated``,
 safety trips, ``identification_failure``), the number of trials that ended
-tripped, the identification error, and the exceptions (each one a bug: the
+tripped, the identification error (the recruitment curve's, and every ``id_*_error_*``
+metric of the first trial by name), and the exceptions (each one a bug: the
 stations are meant to report what they cannot do through events, never raise).
 """
 
@@ -80,6 +82,11 @@ def _id_error(metrics: dict[str, float]) -> float | None:
     return max(metrics[n] for n in names) if names else None
 
 
+def _id_errors(metrics: dict[str, float]) -> dict[str, float]:
+    """Every identification error a station reports (``id_*_error_*``), by name."""
+    return {n: v for n, v in metrics.items() if n.startswith("id_") and "_error_" in n}
+
+
 def run(patients: int) -> dict[str, Any]:
     """Run every station on ``patients`` patients; counts by station and event cause."""
     if patients < 1:
@@ -90,6 +97,7 @@ def run(patients: int) -> dict[str, Any]:
         tripped = 0
         exceptions: list[str] = []
         id_errors: list[float] = []
+        by_name: dict[str, list[float]] = {}
         for k in range(patients):
             try:
                 station = _station(kind, k)
@@ -101,6 +109,9 @@ def run(patients: int) -> dict[str, Any]:
                     err = _id_error(result.metrics)
                     if err is not None and i == 0:
                         id_errors.append(err)
+                    if i == 0:
+                        for name, value in _id_errors(result.metrics).items():
+                            by_name.setdefault(name, []).append(value)
             except Exception as exc:  # a bench counts crashes: each one is a bug
                 exceptions.append(
                     f"patient {k}: {type(exc).__name__}: {exc} "
@@ -116,6 +127,11 @@ def run(patients: int) -> dict[str, Any]:
             }
             if id_errors
             else None,
+            # every station's own identification errors (planar_hybrid: friction and arm)
+            "identification_error_percent": {
+                name: {"mean": statistics.fmean(v), "max": max(v)}
+                for name, v in sorted(by_name.items())
+            },
         }
     return out
 
