@@ -904,9 +904,9 @@ def _feedforward_departure(
     for base_key in ("active_left_oblique", "circle_ccw"):
         key = f"{base_key}_controller_index"
         own = _patient_means(rows, base_key, "movement")
-        ctl = _patient_means(rows, key, "movement")
+        theirs = _patient_means(rows, key, "movement")
         own_w = _patient_means(rows, base_key, "whole")
-        ctl_w = _patient_means(rows, key, "whole")
+        theirs_w = _patient_means(rows, key, "whole")
         figs[f"departure_subject_reads_controller_index_{base_key}_cm"] = _figure(
             {
                 "paper": "departure, not a paper figure: a subject sees their own hand on the "
@@ -918,12 +918,12 @@ def _feedforward_departure(
                 "unit_of_n": "patients: mean path error with the controller's index minus own",
             },
             "cm",
-            _paired(own, ctl),
-            _paired(own_w, ctl_w),
+            _paired(own, theirs),
+            _paired(own_w, theirs_w),
             None,
             {"test": "none", "verdict": "no published value"},
             own_search=ci95([x for x in own if math.isfinite(x)]),
-            controller_index=ci95([x for x in ctl if math.isfinite(x)]),
+            controller_index=ci95([x for x in theirs if math.isfinite(x)]),
             protective_stops_own=int(sum(r[base_key]["protective_stops"][0] for r in rows)),
             protective_stops_controller_index=int(sum(r[key]["protective_stops"][0] for r in rows)),
         )
