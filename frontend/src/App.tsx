@@ -1,3 +1,4 @@
+import { useTranslation } from "react-i18next";
 import { Link, Navigate, Route, Routes } from "react-router-dom";
 import Layout from "./components/Layout";
 import LoginPage from "./pages/LoginPage";
@@ -12,11 +13,12 @@ import DisplayPage from "./pages/DisplayPage";
 import StudiesPage from "./pages/StudiesPage";
 
 function NotFound() {
+  const { t } = useTranslation();
   return (
     <section data-testid="not-found">
-      <h1>Page not found</h1>
+      <h1>{t("app.notFound")}</h1>
       <p>
-        <Link to="/patients">Back to the patient list</Link>
+        <Link to="/patients">{t("common.backToPatients")}</Link>
       </p>
     </section>
   );

@@ -75,11 +75,20 @@ def login(page: Any, base_url: str) -> None:
 
 
 def create_patient(page: Any, code: str, side: str = "right") -> None:
-    """Create a patient with the dashboard's form and wait for their page."""
+    """Create a patient with the dashboard's form, wait for their page and open its
+    "Start a session" tab."""
     page.get_by_test_id("patient-code").fill(code)
     page.get_by_test_id("patient-side").select_option(side)
     page.get_by_test_id("patient-create").click()
     page.get_by_test_id("patient-code-heading").wait_for()
+    patient_tab(page, "start")
+
+
+def patient_tab(page: Any, tab: str) -> None:
+    """Select tab ``tab`` of the patient page (progress, sessions, assessments, exports,
+    start) and wait for its panel."""
+    page.get_by_test_id(f"patient-tab-{tab}").click()
+    page.get_by_test_id(f"patient-panel-{tab}").wait_for()
 
 
 def start_live_session(

@@ -75,7 +75,7 @@ def test_every_other_page_has_no_serious_axe_violation(server: Server, browser: 
     checked["display_error"] = axe_violations(page)
 
     # the patient page with an assessment on record and the new-ARAT form open
-    page.goto(f"{server.base_url}/patients/{pid}")
+    page.goto(f"{server.base_url}/patients/{pid}?tab=assessments")
     page.get_by_test_id("assessments-table").first.wait_for()
     page.get_by_test_id("new-arat").click()
     page.get_by_test_id("assessment-save").wait_for()

@@ -9,7 +9,7 @@ from typing import Any
 import pytest
 
 from tests.conftest import Server
-from tests.e2e.conftest import login
+from tests.e2e.conftest import login, patient_tab
 
 pytestmark = pytest.mark.e2e
 
@@ -53,6 +53,7 @@ def test_arat_is_entered_by_keyboard_with_the_shortcut_and_a_live_total(
     page.set_default_timeout(60_000)
     login(page, server.base_url)
     page.goto(f"{server.base_url}/patients/{pid}")
+    patient_tab(page, "assessments")
     page.get_by_text("No FMA-UE yet.").wait_for()  # and no empty table
     assert page.get_by_test_id("assessments-table").count() == 0
     page.get_by_test_id("new-arat").focus()

@@ -8,7 +8,7 @@ from typing import Any
 import pytest
 
 from tests.conftest import Server, wait_for
-from tests.e2e.conftest import chromium, login, not_blank, require_dashboard
+from tests.e2e.conftest import chromium, login, not_blank, patient_tab, require_dashboard
 
 pytestmark = pytest.mark.e2e
 
@@ -132,7 +132,7 @@ def test_patient_page_downloads_the_progress_report_and_shows_unassisted_errors(
         page = ctx.new_page()
         page.set_default_timeout(60_000)
         login(page, server.base_url)
-        page.goto(f"{server.base_url}/patients/{pid}")
+        page.goto(f"{server.base_url}/patients/{pid}?tab=sessions")
         panel = page.get_by_test_id("patient-unassisted")
         panel.wait_for()
         for block in ("start", "end"):
@@ -169,7 +169,9 @@ def test_patient_page_downloads_the_progress_report_and_shows_unassisted_errors(
             arg=blocks.count("assisted"),
         )
         page.goto(f"{server.base_url}/patients/{pid}")
+        patient_tab(page, "sessions")
         panel.wait_for()
+        patient_tab(page, "exports")
         with page.expect_download() as download:
             page.get_by_test_id("report-pdf").click()
         saved = tmp_path / download.value.suggested_filename

@@ -20,6 +20,7 @@ from tests.e2e.conftest import (
     create_patient,
     login,
     not_blank,
+    patient_tab,
     require_dashboard,
 )
 
@@ -209,14 +210,19 @@ def test_therapist_runs_a_preset_session_end_to_end(
     page.goto(session_url)
     page.get_by_test_id("session-summary").wait_for()
     page.get_by_role("link", name="← Patient").click()
+    # the patient page opens at progress at a glance, with the adherence
+    page.wait_for_function(
+        "() => (document.querySelector('[data-testid=adherence]')?.textContent ?? '')"
+        ".includes('1 of 1 finished sessions completed')"
+    )
     # the start form remembers this patient's last protocol
+    patient_tab(page, "start")
     page.get_by_test_id("session-preset").wait_for()
     assert page.get_by_test_id("session-kind").input_value() == "planar_hybrid"
     assert page.get_by_test_id("session-preset").input_value() == "__last__"
     assert page.get_by_test_id("protocol-trials").input_value() == "3"
     assert page.get_by_test_id("protocol-rest_s").input_value() == "6"
-    page.get_by_test_id("adherence").wait_for()
-    assert "1 of 1 finished sessions completed" in page.get_by_test_id("adherence").inner_text()
+    patient_tab(page, "exports")
     pdf_href = page.get_by_test_id("report-pdf").get_attribute("href")
     assert pdf_href
     answer = page.request.get(server.base_url + pdf_href)

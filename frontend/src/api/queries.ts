@@ -143,6 +143,12 @@ export function useSessionsTrials(ids: number[]) {
 }
 
 /** The IANA time zone of site `siteId` (undefined until known). */
+/** Site id -> its time zone, for a page whose rows may come from several sites. */
+export function useSiteZones(): (siteId: number | undefined) => string | undefined {
+  const sites = useQuery({ queryKey: ["sites"], queryFn: api.sites, staleTime: 10 * 60_000 });
+  return (siteId) => sites.data?.data.find((s) => s.id === siteId)?.time_zone;
+}
+
 export function useSiteZone(siteId: number | undefined): string | undefined {
   const sites = useQuery({ queryKey: ["sites"], queryFn: api.sites, staleTime: 10 * 60_000 });
   return sites.data?.data.find((s) => s.id === siteId)?.time_zone;

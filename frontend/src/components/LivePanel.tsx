@@ -1,3 +1,4 @@
+import { useTranslation } from "react-i18next";
 import { useCallback, useState, type ReactNode } from "react";
 import type { TrialRead } from "../api/client";
 import { useLiveSession, type LiveFrame, type LiveMessage } from "../api/queries";
@@ -59,8 +60,9 @@ function Values({ caption, rows, testId }: { caption: string; rows: [string, num
 }
 
 function Readout({ frame, unit, active }: { frame: LiveFrame | null; unit: string; active: boolean }) {
+  const { t } = useTranslation();
   if (!frame) {
-    return <p className="muted">{active ? "Waiting for live data…" : "The session is not running."}</p>;
+    return <p className="muted">{active ? t("live.waiting") : t("live.notRunning")}</p>;
   }
   const commands = Object.entries(frame.commands ?? {});
   const telemetry = Object.entries(frame.telemetry ?? {});
@@ -68,26 +70,26 @@ function Readout({ frame, unit, active }: { frame: LiveFrame | null; unit: strin
     <div data-testid="live-readout">
       <dl className="facts compact">
         <div>
-          <dt>Trial</dt>
+          <dt>{t("live.trial")}</dt>
           <dd data-testid="live-trial">{frame.trial + 1}</dd>
         </div>
         <div>
-          <dt>Phase</dt>
+          <dt>{t("live.phase")}</dt>
           <dd data-testid="live-phase">{frame.phase}</dd>
         </div>
         <div>
-          <dt>Time</dt>
-          <dd>{fmtNum(frame.t, 2)} s</dd>
+          <dt>{t("live.time")}</dt>
+          <dd>{t("live.seconds", { value: fmtNum(frame.t, 2) })}</dd>
         </div>
         <div>
-          <dt>Error</dt>
+          <dt>{t("live.error")}</dt>
           <dd data-testid="live-error">
             {fmtNum(frame.error, 4)} {unit}
           </dd>
         </div>
       </dl>
-      <Values caption="Commands" rows={commands} testId="live-commands" />
-      <Values caption="Measured" rows={telemetry} testId="live-telemetry" />
+      <Values caption={t("live.commands")} rows={commands} testId="live-commands" />
+      <Values caption={t("live.measured")} rows={telemetry} testId="live-telemetry" />
     </div>
   );
 }
@@ -125,6 +127,7 @@ export default function LivePanel({
     [LiveExtra],
   );
   const conn = useLiveSession(sessionId, active, onMessage);
+  const { t } = useTranslation();
 
   // a session that is not running and streamed nothing to this page has no live plots
   const idle = !active && trace.xs.length === 0;
@@ -140,9 +143,9 @@ export default function LivePanel({
         {/* focusable: it scrolls, and a keyboard user must be able to scroll it */}
         <section className="card readout" aria-labelledby="live-title" tabIndex={0}>
         <h2 id="live-title">
-          Live {" "}
+          {t("live.title")}{" "}
           <span className={`conn conn-${conn}`} data-testid="live-connection">
-            {active ? conn : "off"}
+            {active ? t(`live.conn.${conn}`, { defaultValue: conn }) : t("live.off")}
           </span>
         </h2>
         <Readout frame={frame} unit={unit} active={active} />
@@ -150,34 +153,34 @@ export default function LivePanel({
       </div>
       <section className="card charts" aria-labelledby="charts-title">
         <h2 id="charts-title">
-          Tracking error{trace.trial !== null ? ` — trial ${trace.trial + 1}` : ""}
+          {trace.trial !== null ? t("live.errorTrial", { n: trace.trial + 1 }) : t("live.errorTitle")}
         </h2>
         {idle ? (
           <p className="muted" data-testid="live-idle">
-            Not running: each finished trial's plots are on its page (Trials, below).
+            {t("live.idle")}
           </p>
         ) : (
           <LineChart
             testId="error-chart"
-            ariaLabel="Tracking error over time in the current trial"
+            ariaLabel={t("live.errorLabel")}
             xs={trace.xs}
             ys={trace.ys}
-            xLabel="t (s)"
-            yLabel={`error (${unit})`}
-            seriesLabel={`error (${unit})`}
+            xLabel={t("live.timeAxis")}
+            yLabel={t("live.errorAxis", { unit })}
+            seriesLabel={t("live.errorAxis", { unit })}
             color="#0b5cad"
             height={220}
           />
         )}
-        <h3>RMS error per trial</h3>
+        <h3>{t("live.rmsTitle")}</h3>
         <LineChart
           testId="rms-chart"
-          ariaLabel="RMS tracking error of each finished trial"
+          ariaLabel={t("live.rmsLabel")}
           xs={rmsXs}
           ys={rmsYs}
-          xLabel="trial"
-          yLabel={`RMS (${unit})`}
-          seriesLabel={`RMS (${unit})`}
+          xLabel={t("live.trialAxis")}
+          yLabel={t("live.rmsAxis", { unit })}
+          seriesLabel={t("live.rmsAxis", { unit })}
           color="#b3261e"
           height={140}
           points
@@ -188,7 +191,7 @@ export default function LivePanel({
       {LiveExtra && !idle && (
         <section className="card charts" aria-labelledby="station-live-title">
           <h2 id="station-live-title">
-            Station{frames[0] ? ` — trial ${frames[0].trial + 1}` : ""}
+            {frames[0] ? t("live.stationTrial", { n: frames[0].trial + 1 }) : t("live.station")}
           </h2>
           <LiveExtra frames={frames} />
         </section>

@@ -1,4 +1,5 @@
 import { useState, type FormEvent } from "react";
+import { useTranslation } from "react-i18next";
 import { useNavigate } from "react-router-dom";
 import type { PatientCreate } from "../api/client";
 import { useCreatePatient } from "../api/queries";
@@ -18,6 +19,7 @@ export default function PatientCreateForm() {
   const [forearm, setForearm] = useState(DEFAULT_FOREARM);
   const create = useCreatePatient();
   const navigate = useNavigate();
+  const { t } = useTranslation();
   const err = create.error;
 
   const onSubmit = (e: FormEvent) => {
@@ -40,10 +42,10 @@ export default function PatientCreateForm() {
 
   return (
     <form className="card form-grid" onSubmit={onSubmit} noValidate aria-labelledby="create-patient-title">
-      <h2 id="create-patient-title">New patient</h2>
+      <h2 id="create-patient-title">{t("newPatient.title")}</h2>
 
       <div className="field">
-        <label htmlFor="patient-code">Code</label>
+        <label htmlFor="patient-code">{t("patients.code")}</label>
         <input
           id="patient-code"
           data-testid="patient-code"
@@ -54,27 +56,27 @@ export default function PatientCreateForm() {
           onChange={(e) => setCode(e.target.value)}
         />
         <span className="hint" id="code-hint">
-          Pseudonymous code (letters, digits, . _ -), no names.
+          {t("newPatient.codeHint")}
         </span>
         <FieldError error={err} field="code" />
       </div>
 
       <div className="field">
-        <label htmlFor="patient-side">Affected side</label>
+        <label htmlFor="patient-side">{t("patient.affectedSide")}</label>
         <select
           id="patient-side"
           data-testid="patient-side"
           value={side}
           onChange={(e) => setSide(e.target.value === "right" ? "right" : "left")}
         >
-          <option value="left">left</option>
-          <option value="right">right</option>
+          <option value="left">{t("common.side.left")}</option>
+          <option value="right">{t("common.side.right")}</option>
         </select>
         <FieldError error={err} field="affected_side" />
       </div>
 
       <div className="field">
-        <label htmlFor="patient-birth-year">Birth year</label>
+        <label htmlFor="patient-birth-year">{t("patient.birthYear")}</label>
         <input
           id="patient-birth-year"
           data-testid="patient-birth-year"
@@ -90,7 +92,7 @@ export default function PatientCreateForm() {
       </div>
 
       <div className="field">
-        <label htmlFor="patient-stroke-date">Stroke date</label>
+        <label htmlFor="patient-stroke-date">{t("patient.strokeDate")}</label>
         <input
           id="patient-stroke-date"
           data-testid="patient-stroke-date"
@@ -103,7 +105,7 @@ export default function PatientCreateForm() {
       </div>
 
       <div className="field">
-        <label htmlFor="patient-upper-arm">Upper arm length (m)</label>
+        <label htmlFor="patient-upper-arm">{t("newPatient.upperArm")}</label>
         <input
           id="patient-upper-arm"
           data-testid="patient-upper-arm"
@@ -119,7 +121,7 @@ export default function PatientCreateForm() {
       </div>
 
       <div className="field">
-        <label htmlFor="patient-forearm">Forearm length (m)</label>
+        <label htmlFor="patient-forearm">{t("newPatient.forearm")}</label>
         <input
           id="patient-forearm"
           data-testid="patient-forearm"
@@ -143,7 +145,7 @@ export default function PatientCreateForm() {
           data-testid="patient-create"
           disabled={create.isPending}
         >
-          {create.isPending ? "Creating…" : "Create patient"}
+          {create.isPending ? t("newPatient.creating") : t("newPatient.create")}
         </button>
       </div>
     </form>

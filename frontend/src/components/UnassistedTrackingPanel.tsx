@@ -1,6 +1,7 @@
 // Unassisted tracking (no FES, no robot help) at the start and end of every session of a
 // patient: its kind's standard tasks' RMS errors per block, and the start-of-session mean over
 // the sessions (the measure of paper 003, Fig. 13).
+import { useTranslation } from "react-i18next";
 import { Link } from "react-router-dom";
 import type { UnassistedSession } from "../api/client";
 import { usePatientUnassisted } from "../api/queries";
@@ -22,11 +23,14 @@ function BlockRow({
   session,
   block,
   columns,
+  timeZone,
 }: {
   session: UnassistedSession;
   block: "start" | "end";
   columns: Task[];
+  timeZone?: string;
 }) {
+  const { t } = useTranslation();
   const tasks = session[block];
   const mean = block === "start" ? session.start_mean : session.end_mean;
   return (
@@ -36,13 +40,13 @@ function BlockRow({
           <th scope="rowgroup" rowSpan={2}>
             <Link to={`/sessions/${session.session_id}`}>#{session.session_id}</Link>
           </th>
-          <td rowSpan={2}>{fmtDateTime(session.created_at)}</td>
+          <td rowSpan={2}>{fmtDateTime(session.created_at, timeZone)}</td>
         </>
       )}
-      <td>{block}</td>
+      <td>{t(`unassisted.${block}`)}</td>
       {columns.map((c) => (
         <td key={taskKey(c)} className="num">
-          {fmtNum(tasks.find((t) => taskKey(t) === taskKey(c))?.rms_error, 1)}
+          {fmtNum(tasks.find((x) => taskKey(x) === taskKey(c))?.rms_error, 1)}
         </td>
       ))}
       <td className="num" data-testid={`unassisted-${session.session_id}-${block}-mean`}>
@@ -56,15 +60,18 @@ function BlockRow({
 export default function UnassistedTrackingPanel({
   patientId,
   sessionsActive,
+  timeZone,
 }: {
   patientId: number;
   sessionsActive: boolean;
+  timeZone?: string;
 }) {
+  const { t } = useTranslation();
   const query = usePatientUnassisted(patientId, sessionsActive);
   if (query.isError) {
     return (
       <p role="alert" className="error">
-        Could not load the unassisted tracking errors: {query.error.message}
+        {t("unassisted.loadError", { message: query.error.message })}
       </p>
     );
   }
@@ -75,43 +82,40 @@ export default function UnassistedTrackingPanel({
   const trend = sessions.filter((s) => s.start_mean !== null);
   return (
     <section className="card" aria-labelledby="unassisted-title" data-testid="patient-unassisted">
-      <h2 id="unassisted-title">Unassisted tracking</h2>
+      <h2 id="unassisted-title">{t("unassisted.title")}</h2>
       <table className="table compact">
-        <caption>
-          RMS tracking error ({unit}) of the standard tasks with no FES and no robot help, at the
-          start and end of each session
-        </caption>
+        <caption>{t("unassisted.caption", { unit })}</caption>
         <thead>
           <tr>
-            <th scope="col">Session</th>
-            <th scope="col">Date</th>
-            <th scope="col">Block</th>
+            <th scope="col">{t("unassisted.session")}</th>
+            <th scope="col">{t("unassisted.date")}</th>
+            <th scope="col">{t("unassisted.block")}</th>
             {columns.map((c) => (
               <th scope="col" key={taskKey(c)} className="num">
                 {c.title}
               </th>
             ))}
             <th scope="col" className="num">
-              Mean
+              {t("unassisted.mean")}
             </th>
           </tr>
         </thead>
         {sessions.map((s) => (
           <tbody key={s.session_id}>
-            <BlockRow session={s} block="start" columns={columns} />
-            <BlockRow session={s} block="end" columns={columns} />
+            <BlockRow session={s} block="start" columns={columns} timeZone={timeZone} />
+            <BlockRow session={s} block="end" columns={columns} timeZone={timeZone} />
           </tbody>
         ))}
       </table>
       {trend.length > 1 && (
         <LineChart
           testId="patient-unassisted-trend"
-          ariaLabel="Mean unassisted tracking error at the start of each session"
+          ariaLabel={t("unassisted.trendLabel")}
           xs={trend.map((_, k) => k + 1)}
           ys={trend.map((s) => s.start_mean ?? Number.NaN)}
-          xLabel="session"
-          yLabel={`start-of-session RMS (${unit})`}
-          seriesLabel="start of session"
+          xLabel={t("unassisted.session")}
+          yLabel={t("unassisted.trendAxis", { unit })}
+          seriesLabel={t("unassisted.startOfSession")}
           color="#0b5cad"
           height={160}
           points

@@ -1,9 +1,10 @@
 import { useState } from "react";
+import { useTranslation } from "react-i18next";
 import { Link, useParams } from "react-router-dom";
 import { useAssessment, useCorrectAssessment, useInstruments, useVersions } from "../api/clinical";
-import { useMe } from "../api/queries";
+import { useMe, usePatient, useSiteZone } from "../api/queries";
 import AssessmentForm from "../components/clinical/AssessmentForm";
-import { fmtDateTime, parseId } from "../format";
+import { fmtDateTime, instrumentName, parseId } from "../format";
 
 /** One assessment: the current version, its version history, and the correction form. */
 export default function AssessmentPage() {
@@ -14,21 +15,29 @@ export default function AssessmentPage() {
   const correct = useCorrectAssessment(id);
   const me = useMe();
   const [editing, setEditing] = useState(false);
-  if (row.isPending) return <p className="page-status">Loading assessment…</p>;
-  if (row.isError) return <p role="alert" className="error">Could not load assessment: {row.error.message}</p>;
+  const { t } = useTranslation();
+  const patient = usePatient(row.data?.patient_id ?? Number.NaN);
+  const zone = useSiteZone(patient.data?.site_id);
+  if (row.isPending) return <p className="page-status">{t("assessment.loading")}</p>;
+  if (row.isError) return <p role="alert" className="error">{t("assessment.loadError", { message: row.error.message })}</p>;
   const a = row.data;
   const info = instruments.data?.data.find((c) => c.instrument === a.instrument);
   const canWrite = me.data?.role === "admin" || me.data?.role === "therapist";
   return (
     <div className="stack">
-      <p><Link to={`/patients/${a.patient_id}`}>← Patient</Link></p>
+      <p><Link to={`/patients/${a.patient_id}?tab=assessments`}>{t("session.backToPatient")}</Link></p>
       <section className="card">
         <h1 data-testid="assessment-heading">
-          {a.instrument === "fmaue" ? "FMA-UE" : "ARAT"} of {a.assessed_on} ({a.phase}, {a.arm} arm)
+          {t("assessment.heading", {
+            name: instrumentName(a.instrument),
+            date: a.assessed_on,
+            phase: t(`assessments.phases.${a.phase}`),
+            arm: t(`common.side.${a.arm}`),
+          })}
         </h1>
         <p>
-          Total <strong data-testid="assessment-current-total">{a.total}</strong> / {a.max_total}; version {a.version};
-          assessor {a.assessor}
+          {t("assessments.total")} <strong data-testid="assessment-current-total">{a.total}</strong>{" "}
+          {t("assessment.summary", { max: a.max_total, version: a.version, assessor: a.assessor })}
         </p>
         <dl className="facts">
           {Object.entries(a.subtotals).map(([g, v]) => (
@@ -37,12 +46,12 @@ export default function AssessmentPage() {
         </dl>
         {a.notes && <p className="notes">{a.notes}</p>}
         {canWrite && !editing && (
-          <button type="button" onClick={() => setEditing(true)} data-testid="assessment-correct">Correct…</button>
+          <button type="button" onClick={() => setEditing(true)} data-testid="assessment-correct">{t("assessment.correct")}</button>
         )}
       </section>
       {editing && info && (
         <section className="card">
-          <h2>Correction (makes version {a.version + 1})</h2>
+          <h2>{t("assessment.correction", { version: a.version + 1 })}</h2>
           <AssessmentForm
             info={info}
             initial={a}
@@ -60,12 +69,17 @@ export default function AssessmentPage() {
         </section>
       )}
       <section className="card" aria-labelledby="versions-title">
-        <h2 id="versions-title">Version history</h2>
+        <h2 id="versions-title">{t("assessment.history")}</h2>
         <ol data-testid="assessment-versions">
           {(versions.data?.data ?? []).map((v) => (
             <li key={v.version}>
-              <strong>Version {v.version}</strong>, total {v.total}, {fmtDateTime(v.changed_at)} by {v.changed_by_email ?? "?"}
-              {v.reason && <> — reason: <q>{v.reason}</q></>}
+              <strong>{t("assessment.version", { version: v.version })}</strong>
+              {t("assessment.versionLine", {
+                total: v.total,
+                time: fmtDateTime(v.changed_at, zone),
+                who: v.changed_by_email ?? "?",
+              })}
+              {v.reason && <> {t("assessment.reasonLabel")} <q>{v.reason}</q></>}
               {v.changes.length > 0 && (
                 <ul>
                   {v.changes.map((c) => (

@@ -1,4 +1,5 @@
 import { useState } from "react";
+import { useTranslation } from "react-i18next";
 import { useAudit, type AuditFilters } from "../api/clinical";
 import { fmtUtc } from "../format";
 
@@ -28,27 +29,28 @@ function Change({ value }: { value: Record<string, unknown> | null | undefined }
 export default function AuditPage() {
   const [filters, setFilters] = useState<AuditFilters>({ offset: 0 });
   const audit = useAudit(filters);
+  const { t } = useTranslation();
   const set = (patch: Partial<AuditFilters>) => setFilters((f) => ({ ...f, ...patch, offset: 0 }));
   const count = audit.data?.count ?? 0;
   return (
     <section className="card stack">
-      <h1>Audit trail</h1>
+      <h1>{t("audit.title")}</h1>
       <div className="row">
-        <label>Action
+        <label>{t("audit.action")}
           <select value={filters.action ?? ""} onChange={(e) => set({ action: e.target.value || undefined })} data-testid="audit-action">
-            {ACTIONS.map((a) => <option key={a} value={a}>{a || "any"}</option>)}
+            {ACTIONS.map((a) => <option key={a} value={a}>{a || t("audit.any")}</option>)}
           </select>
         </label>
-        <label>Object type <input value={filters.object_type ?? ""} onChange={(e) => set({ object_type: e.target.value || undefined })} data-testid="audit-object-type" /></label>
-        <label>Object id <input value={filters.object_id ?? ""} onChange={(e) => set({ object_id: e.target.value || undefined })} data-testid="audit-object-id" /></label>
-        <label>User id <input inputMode="numeric" value={filters.user_id ?? ""} onChange={(e) => set({ user_id: Number(e.target.value) || undefined })} /></label>
-        <label>Since (UTC) <input type="datetime-local" onChange={(e) => set({ since: utcIso(e.target.value) })} data-testid="audit-since" /></label>
-        <label>Until (UTC) <input type="datetime-local" onChange={(e) => set({ until: utcIso(e.target.value) })} data-testid="audit-until" /></label>
+        <label>{t("audit.objectType")} <input value={filters.object_type ?? ""} onChange={(e) => set({ object_type: e.target.value || undefined })} data-testid="audit-object-type" /></label>
+        <label>{t("audit.objectId")} <input value={filters.object_id ?? ""} onChange={(e) => set({ object_id: e.target.value || undefined })} data-testid="audit-object-id" /></label>
+        <label>{t("audit.userId")} <input inputMode="numeric" value={filters.user_id ?? ""} onChange={(e) => set({ user_id: Number(e.target.value) || undefined })} /></label>
+        <label>{t("audit.since")} <input type="datetime-local" onChange={(e) => set({ since: utcIso(e.target.value) })} data-testid="audit-since" /></label>
+        <label>{t("audit.until")} <input type="datetime-local" onChange={(e) => set({ until: utcIso(e.target.value) })} data-testid="audit-until" /></label>
       </div>
       {audit.isError && <p role="alert" className="error">{audit.error.message}</p>}
       <div className="scroll-x">
       <table className="table compact audit" data-testid="audit-table">
-        <thead><tr><th>#</th><th>When (UTC)</th><th>Who</th><th>Action</th><th>Object</th><th>Old</th><th>New</th><th>Detail</th></tr></thead>
+        <thead><tr><th scope="col">#</th><th scope="col">{t("audit.when")}</th><th scope="col">{t("audit.who")}</th><th scope="col">{t("audit.action")}</th><th scope="col">{t("audit.object")}</th><th scope="col">{t("audit.old")}</th><th scope="col">{t("audit.new")}</th><th scope="col">{t("audit.detail")}</th></tr></thead>
         <tbody>
           {(audit.data?.data ?? []).map((r) => (
             <tr key={r.id}>
@@ -66,9 +68,9 @@ export default function AuditPage() {
       </table>
       </div>
       <p>
-        {count} rows.{" "}
-        <button type="button" disabled={filters.offset === 0} onClick={() => setFilters((f) => ({ ...f, offset: Math.max(0, f.offset - 50) }))}>Newer</button>{" "}
-        <button type="button" disabled={filters.offset + 50 >= count} onClick={() => setFilters((f) => ({ ...f, offset: f.offset + 50 }))}>Older</button>
+        {t("audit.rows", { count })}{" "}
+        <button type="button" disabled={filters.offset === 0} onClick={() => setFilters((f) => ({ ...f, offset: Math.max(0, f.offset - 50) }))}>{t("audit.newer")}</button>{" "}
+        <button type="button" disabled={filters.offset + 50 >= count} onClick={() => setFilters((f) => ({ ...f, offset: f.offset + 50 }))}>{t("audit.older")}</button>
       </p>
     </section>
   );

@@ -1,4 +1,5 @@
 import { useState, type FormEvent } from "react";
+import { useTranslation } from "react-i18next";
 import { useNavigate, useSearchParams } from "react-router-dom";
 import { useLogin } from "../api/queries";
 
@@ -16,6 +17,7 @@ export default function LoginPage() {
   const login = useLogin();
   const navigate = useNavigate();
   const [params] = useSearchParams();
+  const { t } = useTranslation();
 
   const onSubmit = (e: FormEvent) => {
     e.preventDefault();
@@ -29,15 +31,15 @@ export default function LoginPage() {
   const message = !error
     ? null
     : error.status === 401
-      ? "Wrong email or password."
+      ? t("login.wrong")
       : error.message;
 
   return (
     <main className="login-page">
       <form className="card login-card" onSubmit={onSubmit} aria-labelledby="login-title">
-        <h1 id="login-title">Rehab station</h1>
-        <p className="muted">Sign in to the therapist dashboard.</p>
-        <label htmlFor="login-email">Email</label>
+        <h1 id="login-title">{t("app.name")}</h1>
+        <p className="muted">{t("login.intro")}</p>
+        <label htmlFor="login-email">{t("login.email")}</label>
         <input
           id="login-email"
           data-testid="login-email"
@@ -48,7 +50,7 @@ export default function LoginPage() {
           value={email}
           onChange={(e) => setEmail(e.target.value)}
         />
-        <label htmlFor="login-password">Password</label>
+        <label htmlFor="login-password">{t("login.password")}</label>
         <input
           id="login-password"
           data-testid="login-password"
@@ -69,7 +71,7 @@ export default function LoginPage() {
           data-testid="login-submit"
           disabled={login.isPending}
         >
-          {login.isPending ? "Signing in…" : "Sign in"}
+          {login.isPending ? t("login.signingIn") : t("login.signIn")}
         </button>
       </form>
     </main>

@@ -1,6 +1,7 @@
 import { useEffect, useState } from "react";
+import { useTranslation } from "react-i18next";
 import { Link } from "react-router-dom";
-import { useMe, usePatients } from "../api/queries";
+import { useMe, usePatients, useSiteZones } from "../api/queries";
 import PatientCreateForm from "../components/PatientCreateForm";
 import { fmtDateTime } from "../format";
 
@@ -25,13 +26,15 @@ export default function PatientsPage() {
   const patients = usePatients(q, offset);
   const count = patients.data?.count ?? 0;
   const rows = patients.data?.data ?? [];
+  const zoneOf = useSiteZones();
+  const { t } = useTranslation();
 
   return (
     <div className="two-col">
       <section aria-labelledby="patients-title">
-        <h1 id="patients-title">Patients</h1>
+        <h1 id="patients-title">{t("patients.title")}</h1>
         <div className="field search">
-          <label htmlFor="patient-search">Search by code</label>
+          <label htmlFor="patient-search">{t("patients.search")}</label>
           <input
             id="patient-search"
             data-testid="patient-search"
@@ -43,17 +46,17 @@ export default function PatientsPage() {
         </div>
         {patients.isError && (
           <p role="alert" className="error">
-            Could not load patients: {patients.error.message}
+            {t("patients.loadError", { message: patients.error.message })}
           </p>
         )}
         <table className="table" data-testid="patient-table">
           <thead>
             <tr>
-              <th scope="col">Code</th>
-              <th scope="col">Affected side</th>
-              <th scope="col">Birth year</th>
-              <th scope="col">Stroke date</th>
-              <th scope="col">Created</th>
+              <th scope="col">{t("patients.code")}</th>
+              <th scope="col">{t("patient.affectedSide")}</th>
+              <th scope="col">{t("patient.birthYear")}</th>
+              <th scope="col">{t("patient.strokeDate")}</th>
+              <th scope="col">{t("patients.created")}</th>
             </tr>
           </thead>
           <tbody>
@@ -62,23 +65,23 @@ export default function PatientsPage() {
                 <td>
                   <Link to={`/patients/${p.id}`}>{p.code}</Link>
                 </td>
-                <td>{p.affected_side}</td>
+                <td>{t(`common.side.${p.affected_side}`)}</td>
                 <td>{p.birth_year ?? "—"}</td>
                 <td>{p.stroke_date ?? "—"}</td>
-                <td>{fmtDateTime(p.created_at)}</td>
+                <td>{fmtDateTime(p.created_at, zoneOf(p.site_id))}</td>
               </tr>
             ))}
             {!patients.isPending && rows.length === 0 && (
               <tr>
                 <td colSpan={5} className="muted">
-                  {q ? `No patients match “${q}”.` : "No patients yet."}
+                  {q ? t("patients.noMatch", { q }) : t("patients.none")}
                 </td>
               </tr>
             )}
             {patients.isPending && (
               <tr>
                 <td colSpan={5} className="muted">
-                  Loading…
+                  {t("common.loading")}
                 </td>
               </tr>
             )}
@@ -90,19 +93,19 @@ export default function PatientsPage() {
             disabled={offset === 0}
             onClick={() => setOffset(Math.max(0, offset - PAGE))}
           >
-            Previous
+            {t("patients.previous")}
           </button>
           <span aria-live="polite">
             {count === 0
-              ? "0 patients"
-              : `${offset + 1}–${Math.min(offset + rows.length, count)} of ${count}`}
+              ? t("patients.countNone")
+              : t("patients.range", { from: offset + 1, to: Math.min(offset + rows.length, count), count })}
           </span>
           <button
             type="button"
             disabled={offset + PAGE >= count}
             onClick={() => setOffset(offset + PAGE)}
           >
-            Next
+            {t("patients.next")}
           </button>
         </div>
       </section>

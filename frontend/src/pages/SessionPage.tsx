@@ -22,7 +22,7 @@ import { fmtDateTime, parseId } from "../format";
 /** Statuses in which the session's robot or stimulation can move: E-STOP is shown. */
 const CAN_MOVE = new Set(["starting", "running", "paused", "estopped"]);
 
-function DisplayLink({ sessionId }: { sessionId: number }) {
+function DisplayLink({ sessionId, timeZone }: { sessionId: number; timeZone?: string }) {
   const { t } = useTranslation();
   const token = useDisplayToken(sessionId);
   return (
@@ -32,7 +32,7 @@ function DisplayLink({ sessionId }: { sessionId: number }) {
       </button>
       {token.data && (
         <a href={token.data.url} target="_blank" rel="noreferrer" data-testid="display-link">
-          {t("session.displayLink", { time: fmtDateTime(token.data.expires_at) })}
+          {t("session.displayLink", { time: fmtDateTime(token.data.expires_at, timeZone) })}
         </a>
       )}
       {token.isError && (
@@ -99,7 +99,7 @@ function SessionBody({ id }: { id: number }) {
           </p>
         )}
         {active && <ControlBar sessionId={s.id} status={s.status} />}
-        {active && <DisplayLink sessionId={s.id} />}
+        {active && <DisplayLink sessionId={s.id} timeZone={zone} />}
       </section>
       {active ? (
         <LivePanel

@@ -1,5 +1,6 @@
 // One stored trial: its metrics and plots of its sample columns, plus the
 // station's own plots (stations/index.ts) when it has any.
+import i18n from "../i18n";
 import { useTranslation } from "react-i18next";
 import { Link, useParams } from "react-router-dom";
 import {
@@ -164,11 +165,11 @@ function TrialBody({ sessionId, index }: { sessionId: number; index: number }) {
   return (
     <div className="stack">
       <p>
-        <Link to={`/sessions/${sessionId}`}>← Session #{sessionId}</Link>
+        <Link to={`/sessions/${sessionId}`}>{t("trial.back", { id: sessionId })}</Link>
       </p>
       <section className="card" aria-labelledby="trial-title">
         <h1 id="trial-title">
-          Trial {index + 1} <span className="muted">{session.data?.kind} · {trial.label}</span>
+          {t("trial.title", { n: index + 1 })} <span className="muted">{session.data?.kind} · {trial.label}</span>
         </h1>
         <table className="table compact" data-testid="trial-metrics">
           <tbody>
@@ -232,7 +233,7 @@ export default function TrialPage() {
   const id = parseId(params.id);
   const index = parseId(params.index);
   if (!Number.isFinite(id) || !Number.isFinite(index)) {
-    return <p className="error">Invalid session or trial.</p>;
+    return <p className="error">{i18n.t("trial.invalid")}</p>;
   }
   return <TrialBody key={`${id}-${index}`} sessionId={id} index={index} />;
 }

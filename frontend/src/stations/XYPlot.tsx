@@ -1,5 +1,6 @@
 // A small SVG x-y plot (equal axes) for paths in a plane: a target and an actual trace;
 // its series type and legend serve the stations' other SVG plots too.
+import i18n from "../i18n";
 
 export interface XYSeries {
   label: string;
@@ -89,7 +90,7 @@ export default function XYPlot({
           />
         ))}
         <text x={pad} y={size - 4} fontSize={11} fill="#52606d">
-          {`${span.toFixed(1)} ${unit} across`}
+          {i18n.t("plots.across", { span: span.toFixed(1), unit })}
         </text>
       </svg>
       <SeriesLegend series={series} className="muted" />

@@ -1,14 +1,15 @@
 // exo3d_fes (paper 003, 3-D): RMS error of the two stimulated joints per trial (eq. 20),
 // shoulder b and elbow e, and a trial's measured angles against their references (Fig. 20).
 import { useParams } from "react-router-dom";
+import i18n from "../i18n";
 import type { TrialSamples } from "../api/queries";
 import { useTrials } from "../api/queries";
 import LineChart from "../components/LineChart";
 import type { LiveExtraProps, StationView } from "./index";
 
 const JOINTS = [
-  { key: "b", name: "shoulder (b, anterior deltoid)", color: "#0b5cad" },
-  { key: "e", name: "elbow (e, triceps)", color: "#b3261e" },
+  { key: "b", name: () => i18n.t("exo3d.shoulder"), color: "#0b5cad" },
+  { key: "e", name: () => i18n.t("exo3d.elbow"), color: "#b3261e" },
 ] as const;
 
 function RmsByTrial({ sessionId }: { sessionId: number }) {
@@ -20,12 +21,12 @@ function RmsByTrial({ sessionId }: { sessionId: number }) {
         <LineChart
           key={j.key}
           testId={`exo3d-rms-${j.key}`}
-          ariaLabel={`RMS error of the ${j.name} per assisted trial`}
+          ariaLabel={i18n.t("exo3d.rmsLabel", { joint: j.name() })}
           xs={assisted.map((t) => t.index + 1)}
           ys={assisted.map((t) => t.joint_rms_error?.[j.key] ?? Number.NaN)}
-          xLabel="trial"
-          yLabel={`RMS ${j.key} (rad)`}
-          seriesLabel={j.name}
+          xLabel={i18n.t("live.trialAxis")}
+          yLabel={i18n.t("exo3d.rmsAxis", { key: j.key })}
+          seriesLabel={j.name()}
           color={j.color}
           height={150}
           points
@@ -53,11 +54,11 @@ function JointErrors({
         <LineChart
           key={j.key}
           testId={`${testPrefix}-${j.key}`}
-          ariaLabel={`Tracking error of the ${j.name}`}
+          ariaLabel={i18n.t("exo3d.errorLabel", { joint: j.name() })}
           xs={t}
           ys={errors[j.key]}
-          xLabel="t (s)"
-          yLabel={`error ${j.key} (rad)`}
+          xLabel={i18n.t("live.timeAxis")}
+          yLabel={i18n.t("exo3d.errorAxis", { key: j.key })}
           seriesLabel={`q*_${j.key} - q_${j.key}`}
           color={j.color}
           height={150}

@@ -1,6 +1,7 @@
 // planar_fes (paper 003, planar): ILC convergence (RMS by trial), the pulse width of every
 // assisted trial overlaid (Fig. 10), the joint angles against their references (Fig. 9),
 // and the unassisted errors at the start and end of the session.
+import i18n from "../i18n";
 import { useParams } from "react-router-dom";
 import type { LiveFrame, TrialSamples } from "../api/queries";
 import { useTrials, useTrialsSamples } from "../api/queries";
@@ -73,23 +74,23 @@ function Angles({ samples }: { samples: TrialSamples }) {
     <div className="grid two" data-testid="planar-fes-angles">
       <MultiLine
         testId="planar-fes-shoulder"
-        ariaLabel="Shoulder angle against its reference"
-        xLabel="t (s)"
-        yLabel="shoulder (deg)"
+        ariaLabel={i18n.t("planarFes.shoulderLabel")}
+        xLabel={i18n.t("live.timeAxis")}
+        yLabel={i18n.t("planarFes.shoulderAxis")}
         series={[
-          { label: "reference", xs: t, ys: deg("shoulder_ref"), color: "#9aa5b1", dashed: true },
-          { label: "measured", xs: t, ys: deg("shoulder"), color: "#0b5cad" },
+          { label: i18n.t("plots.reference"), xs: t, ys: deg("shoulder_ref"), color: "#9aa5b1", dashed: true },
+          { label: i18n.t("plots.measured"), xs: t, ys: deg("shoulder"), color: "#0b5cad" },
         ]}
       />
       <MultiLine
         testId="planar-fes-elbow"
-        ariaLabel="Elbow angle against its reference"
-        xLabel="t (s)"
-        yLabel="elbow (deg)"
+        ariaLabel={i18n.t("planarFes.elbowLabel")}
+        xLabel={i18n.t("live.timeAxis")}
+        yLabel={i18n.t("planarFes.elbowAxis")}
         series={[
-          { label: "reference", xs: t, ys: deg("elbow_ref"), color: "#9aa5b1", dashed: true },
-          { label: "ILC reference v", xs: t, ys: deg("ilc_v"), color: "#b7791f", dashed: true },
-          { label: "measured", xs: t, ys: deg("elbow"), color: "#0b5cad" },
+          { label: i18n.t("plots.reference"), xs: t, ys: deg("elbow_ref"), color: "#9aa5b1", dashed: true },
+          { label: i18n.t("planarFes.ilcReference"), xs: t, ys: deg("ilc_v"), color: "#b7791f", dashed: true },
+          { label: i18n.t("plots.measured"), xs: t, ys: deg("elbow"), color: "#0b5cad" },
         ]}
       />
     </div>
@@ -116,7 +117,7 @@ function SessionPlots({ sessionId }: { sessionId: number }) {
     const trial = assisted[k];
     if (q.data === undefined || trial === undefined) return;
     pw.push({
-      label: `trial ${trial.index + 1}`,
+      label: i18n.t("plots.trialN", { n: trial.index + 1 }),
       xs: q.data.columns.t ?? [],
       ys: q.data.columns.pw_triceps_us ?? [],
       color: PALETTE[pw.length % PALETTE.length] ?? "#0b5cad",
@@ -126,12 +127,12 @@ function SessionPlots({ sessionId }: { sessionId: number }) {
     <div className="stack" data-testid="planar-fes-session">
       <LineChart
         testId="planar-fes-convergence"
-        ariaLabel="ILC convergence: RMS tracking error of each assisted trial"
+        ariaLabel={i18n.t("planarFes.convergenceLabel")}
         xs={assisted.map((t) => t.index + 1)}
         ys={assisted.map((t) => t.rms_error)}
-        xLabel="trial"
-        yLabel="RMS error (mm)"
-        seriesLabel="assisted trials"
+        xLabel={i18n.t("live.trialAxis")}
+        yLabel={i18n.t("planarFes.rmsAxis")}
+        seriesLabel={i18n.t("planarFes.assistedTrials")}
         color="#b3261e"
         height={180}
         points
@@ -140,22 +141,22 @@ function SessionPlots({ sessionId }: { sessionId: number }) {
       {pw.length > 0 && (
         <MultiLine
           testId="planar-fes-pulse-widths"
-          ariaLabel="Triceps pulse width of each assisted trial"
-          xLabel="t (s)"
-          yLabel="pulse width (us)"
+          ariaLabel={i18n.t("planarFes.pwTrialsLabel")}
+          xLabel={i18n.t("live.timeAxis")}
+          yLabel={i18n.t("planarFes.pwAxis")}
           series={pw}
         />
       )}
       <table className="table compact" data-testid="planar-fes-unassisted">
-        <caption>Unassisted tracking (no FES, no robot help), mean RMS error</caption>
+        <caption>{i18n.t("planarFes.unassisted")}</caption>
         <tbody>
           <tr>
-            <th scope="row">start of session</th>
-            <td className="num">{Number.isFinite(mean(start)) ? `${mean(start).toFixed(1)} mm` : "–"}</td>
+            <th scope="row">{i18n.t("unassisted.startOfSession")}</th>
+            <td className="num">{Number.isFinite(mean(start)) ? i18n.t("plots.mm", { value: mean(start).toFixed(1) }) : "–"}</td>
           </tr>
           <tr>
-            <th scope="row">end of session</th>
-            <td className="num">{Number.isFinite(mean(end)) ? `${mean(end).toFixed(1)} mm` : "–"}</td>
+            <th scope="row">{i18n.t("unassisted.endOfSession")}</th>
+            <td className="num">{Number.isFinite(mean(end)) ? i18n.t("plots.mm", { value: mean(end).toFixed(1) }) : "–"}</td>
           </tr>
         </tbody>
       </table>
@@ -172,13 +173,13 @@ function TrialExtra({ samples }: { samples: TrialSamples }) {
       {isometric ? (
         <MultiLine
           testId="planar-fes-identification"
-          ariaLabel="Isometric identification: pulse width and measured torque"
-          xLabel="t (s)"
-          yLabel="us  /  Nm x 30"
+          ariaLabel={i18n.t("planarFes.identificationLabel")}
+          xLabel={i18n.t("live.timeAxis")}
+          yLabel={i18n.t("planarFes.identificationAxis")}
           series={[
-            { label: "pulse width (us)", xs: samples.columns.t ?? [], ys: samples.columns.pw_triceps_us ?? [], color: "#0b5cad" },
+            { label: i18n.t("planarFes.pwAxis"), xs: samples.columns.t ?? [], ys: samples.columns.pw_triceps_us ?? [], color: "#0b5cad" },
             {
-              label: "torque (Nm x 30)",
+              label: i18n.t("planarFes.torque"),
               xs: samples.columns.t ?? [],
               ys: (samples.columns.torque_measured_nm ?? []).map((v) => 30 * v),
               color: "#b3261e",
@@ -197,12 +198,12 @@ function LiveExtra({ frames }: { frames: LiveFrame[] }) {
   return (
     <LineChart
       testId="live-planar-fes-pw"
-      ariaLabel="Triceps pulse width"
+      ariaLabel={i18n.t("planarFes.pwLabel")}
       xs={frames.map((f) => f.t)}
       ys={frames.map((f) => f.commands?.pw_triceps_us ?? Number.NaN)}
-      xLabel="t (s)"
-      yLabel="pulse width (us)"
-      seriesLabel="triceps"
+      xLabel={i18n.t("live.timeAxis")}
+      yLabel={i18n.t("planarFes.pwAxis")}
+      seriesLabel={i18n.t("planarFes.triceps")}
       color="#0b5cad"
       height={160}
     />

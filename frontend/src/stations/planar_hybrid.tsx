@@ -1,6 +1,7 @@
 // planar_hybrid (paper 001): the four plots of Fig. 12 — path over the target,
 // speed, tangential force and normal force — live and for a stored trial.
 import type { LiveFrame, TrialSamples } from "../api/queries";
+import i18n from "../i18n";
 import LineChart from "../components/LineChart";
 import type { StationView } from "./index";
 import XYPlot from "./XYPlot";
@@ -22,43 +23,43 @@ function Fig12({ d, prefix }: { d: Fig12Data; prefix: string }) {
     <div className="fig12" data-testid={`${prefix}-fig12`}>
       <XYPlot
         testId={`${prefix}-path`}
-        ariaLabel="End-point path over the planned path"
+        ariaLabel={i18n.t("planarHybrid.pathLabel")}
         unit="cm"
         series={[
-          { label: "planned", xs: d.targetX, ys: d.targetY, color: "#9aa5b1", dashed: true },
-          { label: "end point", xs: d.x, ys: d.y, color: "#0b5cad" },
+          { label: i18n.t("planarHybrid.planned"), xs: d.targetX, ys: d.targetY, color: "#9aa5b1", dashed: true },
+          { label: i18n.t("planarHybrid.endPoint"), xs: d.x, ys: d.y, color: "#0b5cad" },
         ]}
       />
       <LineChart
         testId={`${prefix}-speed`}
-        ariaLabel="End-point speed"
+        ariaLabel={i18n.t("planarHybrid.speedLabel")}
         xs={d.t}
         ys={d.speed}
-        xLabel="t (s)"
-        yLabel="speed (cm/s)"
-        seriesLabel="speed"
+        xLabel={i18n.t("live.timeAxis")}
+        yLabel={i18n.t("planarHybrid.speedAxis")}
+        seriesLabel={i18n.t("planarHybrid.speed")}
         color="#2f855a"
         height={160}
       />
       <LineChart
         testId={`${prefix}-force-t`}
-        ariaLabel="Tangential force"
+        ariaLabel={i18n.t("planarHybrid.tangentialLabel")}
         xs={d.t}
         ys={d.forceT}
-        xLabel="t (s)"
-        yLabel="tangential (N)"
+        xLabel={i18n.t("live.timeAxis")}
+        yLabel={i18n.t("planarHybrid.tangentialAxis")}
         seriesLabel={tangentialLabel(d.forceDesired)}
         color="#b3261e"
         height={160}
       />
       <LineChart
         testId={`${prefix}-force-n`}
-        ariaLabel="Absolute normal force"
+        ariaLabel={i18n.t("planarHybrid.normalLabel")}
         xs={d.t}
         ys={d.forceN}
-        xLabel="t (s)"
-        yLabel="|normal| (N)"
-        seriesLabel="|normal|"
+        xLabel={i18n.t("live.timeAxis")}
+        yLabel={i18n.t("planarHybrid.normalAxis")}
+        seriesLabel={i18n.t("planarHybrid.normal")}
         color="#6b46c1"
         height={160}
       />
@@ -73,8 +74,8 @@ function Fig12({ d, prefix }: { d: Fig12Data; prefix: string }) {
 function tangentialLabel(desired: number[]): string {
   const known = desired.filter(Number.isFinite);
   const first = known[0];
-  if (first === undefined || known.some((v) => Math.abs(v - first) > 0.05)) return "tangential";
-  return `tangential (set ${first.toFixed(1)} N)`;
+  if (first === undefined || known.some((v) => Math.abs(v - first) > 0.05)) return i18n.t("planarHybrid.tangential");
+  return i18n.t("planarHybrid.tangentialSet", { force: first.toFixed(1) });
 }
 
 function fromFrames(frames: LiveFrame[]): Fig12Data {

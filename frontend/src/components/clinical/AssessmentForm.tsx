@@ -1,4 +1,5 @@
 import { useMemo, useState, type FormEvent } from "react";
+import { useTranslation } from "react-i18next";
 import type { ApiError } from "../../api/client";
 import type { AssessmentRead, InstrumentInfo, Phase } from "../../api/clinical";
 import { aratShortcut, fmaAvAllowed, totals, type Scores } from "./scoring";
@@ -27,6 +28,7 @@ export default function AssessmentForm(props: {
   onSubmit: (values: AssessmentValues) => void;
 }) {
   const { info, initial } = props;
+  const { t } = useTranslation();
   const [scores, setScores] = useState<Scores>(() => ({ ...(initial?.items ?? {}) }));
   const [assessedOn, setAssessedOn] = useState(initial?.assessed_on ?? new Date().toISOString().slice(0, 10));
   const [assessor, setAssessor] = useState(initial?.assessor ?? "");
@@ -57,33 +59,33 @@ export default function AssessmentForm(props: {
     <form className="stack assessment-form" onSubmit={submit} data-testid={`form-${info.instrument}`}>
       <div className="row">
         <label>
-          Date <input type="date" value={assessedOn} required onChange={(e) => setAssessedOn(e.target.value)} data-testid="assessment-date" />
+          {t("assessments.date")} <input type="date" value={assessedOn} required onChange={(e) => setAssessedOn(e.target.value)} data-testid="assessment-date" />
         </label>
         <label>
-          Assessor <input value={assessor} required maxLength={120} onChange={(e) => setAssessor(e.target.value)} data-testid="assessment-assessor" />
+          {t("assessments.assessor")} <input value={assessor} required maxLength={120} onChange={(e) => setAssessor(e.target.value)} data-testid="assessment-assessor" />
         </label>
         <label>
-          Phase
+          {t("assessments.phase")}
           <select value={phase} onChange={(e) => setPhase(e.target.value as Phase)} data-testid="assessment-phase">
             {PHASES.map((p) => (
-              <option key={p} value={p}>{p.replace("_", "-")}</option>
+              <option key={p} value={p}>{t(`assessments.phases.${p}`)}</option>
             ))}
           </select>
         </label>
         <label>
-          Arm
+          {t("assessments.arm")}
           <select value={arm} onChange={(e) => setArm(e.target.value as "left" | "right")} data-testid="assessment-arm">
-            <option value="left">left</option>
-            <option value="right">right</option>
+            <option value="left">{t("common.side.left")}</option>
+            <option value="right">{t("common.side.right")}</option>
           </select>
         </label>
       </div>
       {info.instrument === "arat" && (
         <p>
           <button type="button" onClick={() => setScores((s) => aratShortcut(info, s))} data-testid="arat-shortcut">
-            Apply Lyle's shortcut
+            {t("assessments.shortcut")}
           </button>{" "}
-          <span className="hint">hardest item 3 fills the subtest with 3; easiest item 0 fills the rest with 0</span>
+          <span className="hint">{t("assessments.shortcutHint")}</span>
         </p>
       )}
       {groups.map(([group, label]) => (
@@ -128,16 +130,16 @@ export default function AssessmentForm(props: {
         </fieldset>
       ))}
       <label>
-        Notes <textarea value={notes} maxLength={5000} onChange={(e) => setNotes(e.target.value)} />
+        {t("assessments.notes")} <textarea value={notes} maxLength={5000} onChange={(e) => setNotes(e.target.value)} />
       </label>
       {props.correction && (
         <label>
-          Reason for the correction
+          {t("assessments.reason")}
           <input value={reason} required minLength={3} maxLength={2000} onChange={(e) => setReason(e.target.value)} data-testid="assessment-reason" />
         </label>
       )}
       <p className="total" aria-live="polite">
-        Total: <strong data-testid="assessment-total">{live.total}</strong> / {info.max_total}
+        {t("assessments.totalLabel")} <strong data-testid="assessment-total">{live.total}</strong> / {info.max_total}
       </p>
       {props.error && (
         <ul role="alert" className="error" data-testid="assessment-error">
@@ -147,7 +149,7 @@ export default function AssessmentForm(props: {
         </ul>
       )}
       <button type="submit" disabled={props.pending} data-testid="assessment-save">
-        {props.correction ? "Save correction" : "Save assessment"}
+        {props.correction ? t("assessments.saveCorrection") : t("assessments.save")}
       </button>
     </form>
   );

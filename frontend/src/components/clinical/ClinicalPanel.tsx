@@ -1,4 +1,5 @@
 import { useState } from "react";
+import { useTranslation } from "react-i18next";
 import { Link } from "react-router-dom";
 import type { PatientRead } from "../../api/client";
 import { useAssessments, useCreateAssessment, useInstruments, type Instrument } from "../../api/clinical";
@@ -13,6 +14,7 @@ export default function ClinicalPanel({ patient }: { patient: PatientRead }) {
   const assessments = useAssessments(patient.id);
   const create = useCreateAssessment(patient.id);
   const me = useMe();
+  const { t } = useTranslation();
   const [entering, setEntering] = useState<Instrument | null>(null);
   const canWrite = me.data?.role === "admin" || me.data?.role === "therapist";
   const rows = assessments.data?.data ?? [];
@@ -21,8 +23,8 @@ export default function ClinicalPanel({ patient }: { patient: PatientRead }) {
 
   return (
     <section className="card stack" aria-labelledby="assessments-title">
-      <h2 id="assessments-title">Assessments</h2>
-      {assessments.isError && <p role="alert" className="error">Could not load assessments: {assessments.error.message}</p>}
+      <h2 id="assessments-title">{t("assessments.title")}</h2>
+      {assessments.isError && <p role="alert" className="error">{t("assessments.loadError", { message: assessments.error.message })}</p>}
       <div className="charts">
         {catalog.map((c) => (
           <TotalsChart key={c.instrument} info={c} rows={rows.filter((r) => r.instrument === c.instrument)} />
@@ -32,7 +34,13 @@ export default function ClinicalPanel({ patient }: { patient: PatientRead }) {
       <table className="table compact" data-testid="assessments-table">
         <thead>
           <tr>
-            <th>Date</th><th>Instrument</th><th>Phase</th><th>Arm</th><th>Total</th><th>Version</th><th>Assessor</th>
+            <th scope="col">{t("assessments.date")}</th>
+            <th scope="col">{t("assessments.instrument")}</th>
+            <th scope="col">{t("assessments.phase")}</th>
+            <th scope="col">{t("assessments.arm")}</th>
+            <th scope="col">{t("assessments.total")}</th>
+            <th scope="col">{t("assessments.version")}</th>
+            <th scope="col">{t("assessments.assessor")}</th>
           </tr>
         </thead>
         <tbody>
@@ -40,8 +48,8 @@ export default function ClinicalPanel({ patient }: { patient: PatientRead }) {
             <tr key={r.id}>
               <td><Link to={`/assessments/${r.id}`}>{r.assessed_on}</Link></td>
               <td>{instrumentName(r.instrument)}</td>
-              <td>{r.phase}</td>
-              <td>{r.arm}</td>
+              <td>{t(`assessments.phases.${r.phase}`)}</td>
+              <td>{t(`common.side.${r.arm}`)}</td>
               <td data-testid={`assessment-total-${r.id}`}>{r.total} / {r.max_total}</td>
               <td>{r.version}</td>
               <td>{r.assessor}</td>
@@ -52,8 +60,8 @@ export default function ClinicalPanel({ patient }: { patient: PatientRead }) {
       )}
       {canWrite && (
         <p>
-          <button type="button" onClick={() => setEntering("fmaue")} data-testid="new-fmaue">New FMA-UE</button>{" "}
-          <button type="button" onClick={() => setEntering("arat")} data-testid="new-arat">New ARAT</button>
+          <button type="button" onClick={() => setEntering("fmaue")} data-testid="new-fmaue">{t("assessments.newFmaue")}</button>{" "}
+          <button type="button" onClick={() => setEntering("arat")} data-testid="new-arat">{t("assessments.newArat")}</button>
         </p>
       )}
       {info && (
