@@ -1,5 +1,9 @@
 import { useMemo, useState } from "react";
-import { useMe, useProtocols } from "../api/queries";
+import { useTranslation } from "react-i18next";
+import type { ProtocolInfo, StationPresets } from "../api/client";
+import { useMe, usePresets, useProtocols } from "../api/queries";
+import { ProtocolInput, valuesFor } from "../components/StartSessionForm";
+import { fieldsFromSchema, isSimulationField, parseValues, type FieldSpec } from "../protocolSchema";
 import {
   studyUrls,
   useControlStudy,
@@ -16,10 +20,96 @@ import {
 const BUILTIN = ["unassisted_error", "fmaue", "arat"];
 const COLOURS = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b"];
 
+/** An arm: a station kind and its protocol, edited in the start form's own fields. */
 interface ArmDraft {
   name: string;
   kind: string;
-  protocol: string; // JSON text
+  /** a preset of GET /api/presets, DEFAULTS (the kind's defaults) or CUSTOM (edited) */
+  preset: string;
+  /** the protocol form's values (strings, as the start form keeps them) */
+  values: Record<string, string>;
+}
+
+const DEFAULTS = "__defaults__";
+const CUSTOM = "__custom__";
+
+/** The fields an arm's protocol sets: the kind's schema without the virtual patient's own
+ * parameters (a study patient's population draw sets those, as for any simulated patient). */
+const armFields = (info: ProtocolInfo | undefined): FieldSpec[] =>
+  info ? fieldsFromSchema(info.json_schema).filter((f) => !isSimulationField(f)) : [];
+
+function presetProtocol(stations: StationPresets | undefined, preset: string): Record<string, unknown> {
+  return stations?.presets.find((p) => p.name === preset)?.protocol ?? {};
+}
+
+function newArm(
+  name: string,
+  info: ProtocolInfo | undefined,
+  stations: StationPresets | undefined,
+  preset: string,
+  overrides: Record<string, unknown> = {},
+): ArmDraft {
+  const protocol = preset === DEFAULTS || preset === CUSTOM ? {} : presetProtocol(stations, preset);
+  return {
+    name,
+    kind: info?.kind ?? "",
+    preset,
+    values: valuesFor(info, armFields(info), { ...protocol, ...overrides }),
+  };
+}
+
+/** What differs from the kind's defaults, for the arm's one-line summary. */
+function armChanges(info: ProtocolInfo | undefined, arm: ArmDraft): string {
+  const fields = armFields(info);
+  const defaults = valuesFor(info, fields);
+  return fields
+    .filter((f) => (arm.values[f.name] ?? "") !== (defaults[f.name] ?? ""))
+    .map((f) => `${f.name} = ${arm.values[f.name] ?? ""}`)
+    .join("; ");
+}
+
+/** The start form's protocol fields for one arm (clinical first, the rest folded). */
+function ArmProtocolForm({
+  arm,
+  info,
+  stations,
+  errors,
+  onChange,
+}: {
+  arm: ArmDraft;
+  info: ProtocolInfo | undefined;
+  stations: StationPresets | undefined;
+  errors: Record<string, string>;
+  onChange: (values: Record<string, string>) => void;
+}) {
+  const { t } = useTranslation();
+  const fields = armFields(info);
+  const clinicalNames = stations?.clinical_fields ?? fields.map((f) => f.name);
+  const clinical = fields.filter((f) => clinicalNames.includes(f.name));
+  const research = fields.filter((f) => !clinicalNames.includes(f.name));
+  const input = (f: FieldSpec) => (
+    <ProtocolInput
+      key={f.name}
+      field={f}
+      value={arm.values[f.name] ?? ""}
+      error={errors[f.name]}
+      onChange={(v) => onChange({ ...arm.values, [f.name]: v })}
+    />
+  );
+  return (
+    <fieldset className="stack" data-testid="study-arm-protocol">
+      <legend>{t("studies.armProtocol", { name: arm.name })}</legend>
+      <div className="form-grid" data-testid="clinical-fields">
+        {clinical.map(input)}
+      </div>
+      {research.length > 0 && (
+        <details className="fold" data-testid="research-fields">
+          <summary>{t("start.research", { n: research.length })}</summary>
+          <div className="form-grid">{research.map(input)}</div>
+        </details>
+      )}
+    </fieldset>
+  );
 }
 
 const fmt = (x: number | null | undefined, digits = 3) =>
@@ -69,20 +159,34 @@ export default function StudiesPage() {
 }
 
 function StudyForm({ onCreated }: { onCreated: (s: StudyRead) => void }) {
+  const { t } = useTranslation();
   const protocols = useProtocols();
+  const presets = usePresets();
   const create = useCreateStudy();
   const kinds = protocols.data?.data ?? [];
+  const stationsOf = (kind: string) => presets.data?.data.find((p) => p.kind === kind);
   const [name, setName] = useState("");
   const [preset, setPreset] = useState<"chronic_stroke" | "unimpaired">("chronic_stroke");
   const [seed, setSeed] = useState(1);
   const [nPatients, setNPatients] = useState(6);
   const [sessions, setSessions] = useState(2);
-  const [arms, setArms] = useState<ArmDraft[]>([
-    { name: "A", kind: "exo3d_fes", protocol: '{"trials": 2, "unassisted_tracking": true}' },
-    { name: "B", kind: "exo3d_fes", protocol: '{"trials": 2, "unassisted_tracking": true, "algorithm": "newton"}' },
-  ]);
+  // null until the catalogue arrives: then two arms of the first kind, its defaults
+  const [drafts, setArms] = useState<ArmDraft[] | null>(null);
+  const [active, setActive] = useState(0);
+  const [armErrors, setArmErrors] = useState<Record<string, string>>({});
   const [outcomes, setOutcomes] = useState<string[]>(["unassisted_error", "fmaue"]);
   const [jsonError, setJsonError] = useState<string | null>(null);
+  const first = kinds.find((k) => k.kind === "exo3d_fes") ?? kinds[0];
+  const arms: ArmDraft[] =
+    drafts ??
+    (first
+      ? [
+          newArm("A", first, stationsOf(first.kind), DEFAULTS, { unassisted_tracking: true }),
+          newArm("B", first, stationsOf(first.kind), DEFAULTS, { unassisted_tracking: true }),
+        ]
+      : []);
+  const infoOf = (kind: string) => kinds.find((k) => k.kind === kind);
+  const shown = Math.min(active, Math.max(0, arms.length - 1));
 
   // outcomes every arm's kind offers: its declared metrics, plus the built-in ones
   const offered = useMemo(() => {
@@ -101,19 +205,34 @@ function StudyForm({ onCreated }: { onCreated: (s: StudyRead) => void }) {
   }, [arms, kinds]);
 
   const setArm = (i: number, patch: Partial<ArmDraft>) =>
-    setArms((a) => a.map((x, j) => (j === i ? { ...x, ...patch } : x)));
+    setArms(arms.map((x, j) => (j === i ? { ...x, ...patch } : x)));
+  const chooseKind = (i: number, kind: string) =>
+    setArms(arms.map((x, j) => (j === i ? newArm(x.name, infoOf(kind), stationsOf(kind), DEFAULTS) : x)));
+  const choosePreset = (i: number, preset: string) =>
+    setArms(
+      arms.map((x, j) =>
+        j === i
+          ? preset === CUSTOM
+            ? { ...x, preset }
+            : newArm(x.name, infoOf(x.kind), stationsOf(x.kind), preset)
+          : x,
+      ),
+    );
 
   const submit = (e: React.FormEvent) => {
     e.preventDefault();
     setJsonError(null);
+    setArmErrors({});
     const parsed: StudyCreate["arms"] = [];
-    for (const arm of arms) {
-      try {
-        parsed.push({ name: arm.name, kind: arm.kind, protocol: JSON.parse(arm.protocol || "{}") });
-      } catch {
-        setJsonError(`arm ${arm.name}: the protocol is not valid JSON`);
+    for (const [i, arm] of arms.entries()) {
+      const { values, errors } = parseValues(armFields(infoOf(arm.kind)), arm.values);
+      if (Object.keys(errors).length) {
+        setActive(i);
+        setArmErrors(errors);
+        setJsonError(t("studies.armInvalid", { name: arm.name }));
         return;
       }
+      parsed.push({ name: arm.name, kind: arm.kind, protocol: values });
     }
     create.mutate(
       {
@@ -143,37 +262,105 @@ function StudyForm({ onCreated }: { onCreated: (s: StudyRead) => void }) {
         <label>Patients <input type="number" min={2} value={nPatients} onChange={(e) => setNPatients(Number(e.target.value))} data-testid="study-patients" /></label>
         <label>Sessions per patient <input type="number" min={1} value={sessions} onChange={(e) => setSessions(Number(e.target.value))} data-testid="study-sessions" /></label>
       </div>
-      <fieldset>
-        <legend>Arms (the first is the reference)</legend>
-        {arms.map((arm, i) => (
-          <div className="row" key={i} data-testid={`study-arm-${i}`}>
-            <label>Name <input value={arm.name} onChange={(e) => setArm(i, { name: e.target.value })} /></label>
-            <label>Station
-              <select
-                value={arm.kind}
-                onChange={(e) => {
-                  const k = kinds.find((x) => x.kind === e.target.value);
-                  setArm(i, { kind: e.target.value, protocol: JSON.stringify(k?.defaults ?? {}) });
-                }}
+      <fieldset className="stack" data-testid="study-arms">
+        <legend>{t("studies.arms")}</legend>
+        {arms.map((arm, i) => {
+          const stations = stationsOf(arm.kind);
+          const changes = armChanges(infoOf(arm.kind), arm);
+          return (
+            <div className="row" key={i} data-testid={`study-arm-${i}`}>
+              <div className="field">
+                <label htmlFor={`study-arm-${i}-name`}>{t("studies.armName")}</label>
+                <input
+                  id={`study-arm-${i}-name`}
+                  data-testid={`study-arm-${i}-name`}
+                  value={arm.name}
+                  onChange={(e) => setArm(i, { name: e.target.value })}
+                />
+              </div>
+              <div className="field">
+                <label htmlFor={`study-arm-${i}-kind`}>{t("start.station")}</label>
+                <select
+                  id={`study-arm-${i}-kind`}
+                  data-testid={`study-arm-${i}-kind`}
+                  value={arm.kind}
+                  onChange={(e) => chooseKind(i, e.target.value)}
+                >
+                  {kinds.map((k) => (
+                    <option key={k.kind} value={k.kind}>
+                      {k.title}
+                    </option>
+                  ))}
+                </select>
+              </div>
+              <div className="field">
+                <label htmlFor={`study-arm-${i}-preset`}>{t("start.preset")}</label>
+                <select
+                  id={`study-arm-${i}-preset`}
+                  data-testid={`study-arm-${i}-preset`}
+                  value={arm.preset}
+                  onChange={(e) => choosePreset(i, e.target.value)}
+                >
+                  {(stations?.presets ?? []).map((p) => (
+                    <option key={p.name} value={p.name}>
+                      {p.title}
+                    </option>
+                  ))}
+                  <option value={DEFAULTS}>{t("start.defaults")}</option>
+                  <option value={CUSTOM}>{t("start.custom")}</option>
+                </select>
+              </div>
+              <p className="hint grow" data-testid={`study-arm-${i}-summary`}>
+                {changes || t("studies.armAsDefaults")}
+              </p>
+              <button
+                type="button"
+                data-testid={`study-arm-${i}-edit`}
+                aria-pressed={i === shown}
+                onClick={() => setActive(i)}
               >
-                {kinds.map((k) => <option key={k.kind} value={k.kind}>{k.title}</option>)}
-              </select>
-            </label>
-            <label className="grow">Protocol (JSON; fields as in the session form)
-              <textarea rows={2} value={arm.protocol} onChange={(e) => setArm(i, { protocol: e.target.value })} />
-            </label>
-            {arms.length > 1 && (
-              <button type="button" onClick={() => setArms((a) => a.filter((_, j) => j !== i))}>Remove</button>
-            )}
-          </div>
-        ))}
-        <button
-          type="button"
-          onClick={() => setArms((a) => [...a, { name: String.fromCharCode(65 + a.length), kind: a[0]?.kind ?? "exo3d_fes", protocol: a[0]?.protocol ?? "{}" }])}
-          disabled={arms.length >= 6}
-        >
-          Add arm
-        </button>
+                {t("studies.armEdit", { name: arm.name })}
+              </button>
+              {arms.length > 1 && (
+                <button
+                  type="button"
+                  data-testid={`study-arm-${i}-remove`}
+                  onClick={() => {
+                    setArms(arms.filter((_, j) => j !== i));
+                    setActive(0);
+                  }}
+                >
+                  {t("studies.armRemove", { name: arm.name })}
+                </button>
+              )}
+            </div>
+          );
+        })}
+        <div>
+          <button
+            type="button"
+            data-testid="study-arm-add"
+            onClick={() => {
+              const base = arms[arms.length - 1];
+              const next = String.fromCharCode(65 + arms.length);
+              setArms([...arms, base ? { ...base, name: next } : newArm(next, first, undefined, DEFAULTS)]);
+              setActive(arms.length);
+            }}
+            disabled={arms.length >= 6 || !first}
+          >
+            {t("studies.armAdd")}
+          </button>
+        </div>
+        {arms[shown] && (
+          <ArmProtocolForm
+            key={`${shown}-${arms[shown].kind}`}
+            arm={arms[shown]}
+            info={infoOf(arms[shown].kind)}
+            stations={stationsOf(arms[shown].kind)}
+            errors={armErrors}
+            onChange={(values) => setArm(shown, { values, preset: CUSTOM })}
+          />
+        )}
       </fieldset>
       <fieldset>
         <legend>Outcome measures</legend>
@@ -181,6 +368,7 @@ function StudyForm({ onCreated }: { onCreated: (s: StudyRead) => void }) {
           <label key={o} className="inline">
             <input
               type="checkbox"
+              data-testid={`study-outcome-${o}`}
               checked={outcomes.includes(o)}
               onChange={(e) => setOutcomes((x) => (e.target.checked ? [...x, o] : x.filter((y) => y !== o)))}
             />{" "}
@@ -207,7 +395,7 @@ function StudyView({ id }: { id: number }) {
   const arms = s.arms.map((a) => a.name);
   return (
     <section className="card stack" data-testid="study-view">
-      <h2>{s.name} <small>({s.status})</small></h2>
+      <h2>{s.name} <small data-testid="study-status">({s.status})</small></h2>
       <div>
         <progress max={p.sessions_total} value={p.sessions_done} aria-label="sessions done" />{" "}
         <span data-testid="study-progress">{p.sessions_done} / {p.sessions_total} sessions</span>
