@@ -326,25 +326,50 @@ def arm_truth(
     fore_m: float,
     joint_stiffness: float,
     joint_damping: float,
+    rest_angles: tuple[float, float] | None = None,
 ) -> tuple[FloatArray, FloatArray]:
     """End-point stiffness and damping of the true arm linearised at ``point`` (reporting only).
 
-    ``J_a^-T K_q J_a^-1`` and ``J_a^-T D_q J_a^-1`` with ``J_a`` the arm's
-    Jacobian at the posture that puts the wrist at ``point`` (the spring's
-    preload term and the stretch reflex are left out: they are part of what the
-    linear fit cannot represent).
+    Damping ``J_a^-T D_q J_a^-1`` with ``J_a`` the arm's Jacobian at the posture
+    that puts the wrist at ``point``. Stiffness: without ``rest_angles``
+    ``J_a^-T K_q J_a^-1``; with them the derivative at ``point`` of the static
+    force that holds the springs, ``F(x) = J_a(q)^-T K_q (q - q_rest)`` (central
+    differences, 1 mm), so the springs' preload seen through the changing
+    Jacobian is in it. The stretch reflex and the curvature over the excursion
+    are left out: they are what the linear fit cannot represent.
     """
     from sim.plants.five_bar import arm_inverse_kinematics
 
-    sh, el = arm_inverse_kinematics(point, shoulder, upper_m, fore_m)
-    s1, c1 = math.sin(sh), math.cos(sh)
-    s12, c12 = math.sin(sh + el), math.cos(sh + el)
-    ja = np.array(
-        [[-upper_m * s1 - fore_m * s12, -fore_m * s12], [upper_m * c1 + fore_m * c12, fore_m * c12]]
-    )
+    def jac_at(x: FloatArray) -> tuple[FloatArray, FloatArray]:
+        sh, el = arm_inverse_kinematics(x, shoulder, upper_m, fore_m)
+        s1, c1 = math.sin(sh), math.cos(sh)
+        s12, c12 = math.sin(sh + el), math.cos(sh + el)
+        ja = np.array(
+            [
+                [-upper_m * s1 - fore_m * s12, -fore_m * s12],
+                [upper_m * c1 + fore_m * c12, fore_m * c12],
+            ]
+        )
+        return ja, np.array([sh, el])
+
+    x0 = np.asarray(point, dtype=np.float64)
+    ja, _ = jac_at(x0)
     inv = np.linalg.inv(ja)
-    k = inv.T @ (joint_stiffness * np.eye(2)) @ inv
     d = inv.T @ (joint_damping * np.eye(2)) @ inv
+    if rest_angles is None:
+        k = inv.T @ (joint_stiffness * np.eye(2)) @ inv
+    else:
+        rest = np.asarray(rest_angles, dtype=np.float64)
+        h = 1e-3
+        k = np.empty((2, 2))
+        for j in range(2):
+            cols = []
+            for sign in (1.0, -1.0):
+                x = x0.copy()
+                x[j] += sign * h
+                jx, q = jac_at(x)
+                cols.append(np.linalg.solve(jx.T, joint_stiffness * (q - rest)))
+            k[:, j] = (cols[0] - cols[1]) / (2.0 * h)
     return np.asarray(k, dtype=np.float64), np.asarray(d, dtype=np.float64)
 
 

@@ -533,6 +533,7 @@ class PlanarHybridStation(BaseStation):
                     self.arm.forearm_length_m,
                     self._subject.stiffness,
                     self._subject.damping,
+                    self._subject.rest_angles,
                 )
                 metrics["id_arm_stiffness_error_percent"] = relative_error_percent(
                     arm.stiffness, k_true

@@ -119,6 +119,7 @@ def test_identification_error_is_a_trial_metric_and_the_arm_is_not_the_fits_form
         station.arm.forearm_length_m,
         station._subject.stiffness,
         station._subject.damping,
+        station._subject.rest_angles,
     )
     assert m["id_arm_stiffness_error_percent"] == pytest.approx(
         relative_error_percent(arm.stiffness, k_true)
