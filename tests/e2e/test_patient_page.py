@@ -136,6 +136,36 @@ def test_patient_page_tabs_adherence_zone_and_every_export(server: Server, tmp_p
             files[test_id] = saved.read_bytes()
             assert files[test_id], test_id
 
+    # a researcher: no start form, the exports say they are pseudonymised, and the
+    # server wrote the download so (its audit event)
+    email, password = "researcher.tabs@example.org", "researcher-password-1"
+    body = {
+        "email": email,
+        "password": password,
+        "role": "researcher",
+        "site_id": me["site_id"],
+        "granted_site_ids": [],
+    }
+    r = c.post("/api/users", json=body)
+    assert r.status_code == 201, r.text
+    with chromium(accept_downloads=True) as ctx:
+        page = ctx.new_page()
+        page.set_default_timeout(60_000)
+        page.goto(f"{server.base_url}/login")
+        page.get_by_test_id("login-email").fill(email)
+        page.get_by_test_id("login-password").fill(password)
+        page.get_by_test_id("login-submit").click()
+        page.get_by_test_id("user-email").wait_for()
+        page.goto(f"{server.base_url}/patients/{pid}?tab=exports")
+        page.get_by_test_id("exports-pseudonymised").wait_for()
+        assert page.get_by_test_id("patient-tab-start").count() == 0
+        with page.expect_download() as download:
+            page.get_by_test_id("research-zip").click()
+        assert Path(download.value.path()).stat().st_size > 0
+    events = c.get("/api/audit", params={"action": "export"}).json()["data"]
+    mine = [e for e in events if e["user_email"] == email]
+    assert mine and mine[0]["new"]["pseudonymised"] is True, mine
+
     assert files["report-pdf"][:5] == b"%PDF-"
     header = files["trials-csv"].decode().splitlines()[0].split(",")
     assert "session_id" in header or "session" in header, header

@@ -1,6 +1,7 @@
 // The single place that talks HTTP to the backend. Components never import this
 // directly; they use the hooks in ./queries.ts.
 import createClient, { type Middleware } from "openapi-fetch";
+import i18n from "../i18n";
 import type { components, paths } from "./schema";
 
 export type Schemas = components["schemas"];
@@ -118,7 +119,7 @@ function parseInvalidFields(
     const loc = Array.isArray((item as { loc?: unknown }).loc)
       ? ((item as { loc: unknown[] }).loc.filter((p) => p !== "body") as (string | number)[])
       : [];
-    const msg = String((item as { msg?: unknown }).msg ?? "invalid value");
+    const msg = String((item as { msg?: unknown }).msg ?? i18n.t("errors.invalidValue"));
     const field = loc.length ? String(loc[loc.length - 1]) : "";
     messages.push(field ? `${loc.join(".")}: ${msg}` : msg);
     if (field) (fieldErrors[field] ??= []).push(msg);
@@ -146,7 +147,7 @@ function parseProblem(status: number, body: unknown): ParsedProblem {
     return { messages: [detail], fieldErrors: {}, type, title };
   }
   if (title) return { messages: [title], fieldErrors: {}, type, title };
-  return { messages: [`Request failed (HTTP ${status})`], fieldErrors: {}, type, title };
+  return { messages: [i18n.t("errors.requestFailed", { status })], fieldErrors: {}, type, title };
 }
 
 interface FetchResult<T> {
