@@ -455,6 +455,61 @@ def _convergence(h: History) -> list[Flowable]:
     ]
 
 
+def _identification(h: History) -> list[Flowable]:
+    """Per session, how far the controller's identified model is from the virtual patient.
+
+    The stations identify the model their controllers use from the session's own tests
+    and report the error against the simulated patient's hidden truth as ``id_*``
+    metrics (declared with labels and units by the kind); the first trial of a session
+    that carries them stands for the session (the model is identified once per session).
+    """
+    from sim.kinds import get_kind
+
+    by_kind: dict[str, list[tuple[int, dict[str, float]]]] = {}
+    for x in h.completed:
+        t = next((t for t in x.trials if any(k.startswith("id_") for k in t.metrics)), None)
+        if t is not None:
+            ids = {k: v for k, v in t.metrics.items() if k.startswith("id_")}
+            by_kind.setdefault(x.kind, []).append((x.number, ids))
+    if not by_kind:
+        return []
+    out: list[Flowable] = [
+        Paragraph("Model identification", H2),
+        Paragraph(
+            "The controllers use only the model identified from each session's own tests. "
+            "For a simulated patient each value is the identified model's error against "
+            "the virtual patient's hidden parameters (per cent unless a unit is given); "
+            "'failed' counts a test whose fit was refused (the station then keeps its "
+            "defaults and says so in its events).",
+            SMALL,
+        ),
+    ]
+    for kind, sessions in by_kind.items():
+        names = sorted({k for _, ids in sessions for k in ids})
+        try:
+            declared = get_kind(kind)
+        except KeyError:
+            declared = None
+
+        def label(name: str, declared: Any = declared) -> str:
+            q = declared.metric(name) if declared is not None else None
+            text = q.label if q is not None else name
+            unit = q.unit if q is not None else ""
+            return f"{text} ({unit})" if unit and unit not in ("%", "1") else text
+
+        head = ["#", *[Paragraph(label(n), CELL) for n in names]]
+        rows: list[list[Any]] = [head]
+        for number, ids in sessions:
+            rows.append([str(number), *[fmt(ids.get(n)) for n in names]])
+        width = (CONTENT_W - 0.7 * cm) / max(1, len(names))
+        out += [
+            Paragraph(f"<b>{kind}</b>", BODY),
+            _table(rows, [0.7 * cm, *[width] * len(names)], font_size=7),
+            Spacer(1, 4),
+        ]
+    return out
+
+
 def _sessions_table(h: History) -> list[Flowable]:
     out: list[Flowable] = [Paragraph("Sessions", H2)]
     if not h.sessions:
@@ -589,6 +644,7 @@ def build_pdf(h: History, *, today: date | None = None) -> bytes:
         *_error_trend(h),
         *_stimulation_trend(h),
         *_convergence(h),
+        *_identification(h),
         *_sessions_table(h),
         *_appendix(h),
     ]

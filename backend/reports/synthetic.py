@@ -173,6 +173,8 @@ def make_history(
                         "peak_pulse_width_us": 200.0 + s,
                         "hand_rms_error_m": err / 2,
                         "ilc_updated": 1.0,
+                        # the identified arm's error against the hidden truth (known value)
+                        "id_arm_gravity_error_percent": 2.5 + s,
                     },
                     duration_s=14.0,
                     started_at=began + timedelta(seconds=20 * k),

@@ -174,6 +174,11 @@ def test_report_pdf_holds_the_known_totals_changes_and_errors(world: World) -> N
     assert "pulse_width_clipped" in text  # the safety event of session 4
     # session 2: mean pulse width (101 + 81) / 2 = 91 us, peak 201 us
     assert "Mean PW (us)" in text and "\n2\n91\n201\n" in text
+    # the identification error per session, under its declared label
+    assert "Model identification" in text and "exo3d_fes" in text
+    ident = text[text.index("Model identification") :]
+    for s in range(SESSIONS):
+        assert f"\n{s + 1}\n{fmt(2.5 + s)}\n" in ident
 
 
 def test_report_pages_render_with_their_plots(world: World, tmp_path: Path) -> None:
