@@ -17,15 +17,15 @@ What it builds (printed as it goes, with a progress bar):
   ``simulated (rehab demo)``, ``[simulated]`` in its notes), and the reports and
   FHIR export say so.
 
-Recovery: a station that models recovery itself (``Station.recovery_state``:
-``planar_fes`` and ``exo3d_fes``, with ``sim.patient.RecoveryState`` whose recoverable
-share and slacking come from the patient's draw) gets its stored state and muscle model
-back through ``backend.identification.service.station_context`` each session, with the
-patient's virtual-patient record, and they are stored after each trial, as the worker
-does; its reported ``voluntary_capacity`` drives the assessments. For the others
-(``planar_hybrid``) the demo's own model (stated here so nobody mistakes it for data):
-the voluntary capacity of patient p after session k is
-``c_k = c_0 + r_p (1 - c_0) (1 - exp(-k / 8))`` with ``c_0 = 1 - impairment`` and
+Recovery: every station models recovery itself (``Station.recovery_state``:
+``planar_fes``, ``exo3d_fes`` and ``planar_hybrid``, with ``sim.patient.RecoveryState``
+whose recoverable share and slacking come from the patient's draw). It gets its stored
+state and muscle model back through ``backend.identification.service.station_context``
+each session, with the patient's virtual-patient record, and they are stored after each
+trial, as the worker does; its reported ``voluntary_capacity`` drives the assessments. A
+kind without ``recovery_state`` (a plug-in) falls back on the demo's own model (stated
+here so nobody mistakes it for data): the voluntary capacity of patient p after session
+k is ``c_k = c_0 + r_p (1 - c_0) (1 - exp(-k / 8))`` with ``c_0 = 1 - impairment`` and
 ``r_p`` the draw's recoverable share; the station of session k runs with
 ``impairment = 1 - c_k`` where its protocol has that field. Assessment totals:
 ``FMA-UE = 4 + 60 c^1.2`` and ``ARAT = 57 c^2`` (rounded, +-1 seeded noise).
