@@ -15,6 +15,7 @@ from fastapi import APIRouter, FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, JSONResponse, Response
 from fastapi.staticfiles import StaticFiles
+from fastapi.telemetry import TelemetryConfig
 from sqlalchemy.exc import OperationalError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
@@ -47,6 +48,10 @@ from backend.worker.health import readiness
 from backend.worker.lease import Reaper
 
 STATIC_DIR = Path(__file__).parent / "static"
+#: FastAPI's own OpenTelemetry instrumentation, off: the platform has its metrics
+#: (``/metrics``) and its JSON request log, and no OpenTelemetry SDK. Left on, it wraps
+#: every request (the logs API's no-op provider counts as configured): about 35 us each.
+FRAMEWORK_TELEMETRY: TelemetryConfig = {"tracing": False, "metrics": False, "logs": False}
 
 
 def create_app(*, start_reaper: bool = True) -> FastAPI:
@@ -89,6 +94,7 @@ def create_app(*, start_reaper: bool = True) -> FastAPI:
         redoc_url=None,
         lifespan=lifespan,
         generate_unique_id_function=operation_id,
+        telemetry=FRAMEWORK_TELEMETRY,
     )
     app.add_middleware(RequestContext)  # request id, access log line, latency histogram
     api = APIRouter(prefix="/api")

@@ -378,6 +378,7 @@ def bare_main(argv: list[str] | None = None) -> int:
     from fastapi import FastAPI
     from fastapi.responses import Response
 
+    from backend.app import FRAMEWORK_TELEMETRY
     from backend.observability import configure_logging
     from backend.worker.serving import serve
 
@@ -388,7 +389,7 @@ def bare_main(argv: list[str] | None = None) -> int:
     payload = args.payload.read_bytes()
     configure_logging("api")
     sys.setswitchinterval(0.0005)  # as `rehab api`
-    app = FastAPI()
+    app = FastAPI(telemetry=FRAMEWORK_TELEMETRY)  # as the API's
 
     @app.get("/bare")
     def bare() -> Response:
