@@ -2,10 +2,10 @@
 ``REHAB_STUDY_SESSIONS_PER_WORKER`` at once per worker, its process at a lower OS
 priority, and the patient's next session chained when it returns.
 
-- Queue priority: study sessions are enqueued with Huey priority ``STUDY_PRIORITY``
-  (below a live session's default) where the storage has priorities (SqliteHuey);
-  RedisHuey has none (``PriorityRedisHuey`` would), so there the cap and the nice value
-  are what keep a study from taking a live session's place.
+- Queue priority: study sessions are enqueued with Huey priority ``STUDY_PRIORITY``,
+  below a live session's ``LIVE_PRIORITY`` (``backend.worker.queue``: SqliteHuey and
+  PriorityRedisHuey both order by priority), so a live session's task is taken before
+  every queued study session.
 - Cap: a study session that finds the worker's study slots full goes back to the queue
   after ``RETRY_DELAY_S``; the worker's other threads stay free for live sessions.
 - Nice: the session runs from a thread of its own that first lowers its own priority
@@ -77,11 +77,9 @@ def run_niced(fn: Callable[[int], None], session_id: int, nice: int = STUDY_NICE
 
 def _retry_later(session_id: int) -> None:
     from backend.studies.service import STUDY_PRIORITY
-    from backend.worker.queue import huey
     from backend.worker.tasks import run_session
 
-    priority = STUDY_PRIORITY if getattr(huey.storage, "priority", False) else None
-    run_session.schedule((session_id,), delay=RETRY_DELAY_S, priority=priority)
+    run_session.schedule((session_id,), delay=RETRY_DELAY_S, priority=STUDY_PRIORITY)
 
 
 def run_if_study_session(session_id: int, supervise: Callable[[int], None]) -> bool:

@@ -46,7 +46,8 @@ log = logging.getLogger(__name__)
 BUILTIN_OUTCOMES = ("unassisted_error", "fmaue", "arat")
 #: an interrupted study session is put back in the queue at most this many times
 MAX_REQUEUES = 3
-#: Huey priority of a study session (higher runs first; live sessions have none = 0)
+#: Huey priority of a study session (higher runs first; live sessions have
+#: backend.worker.queue.LIVE_PRIORITY)
 STUDY_PRIORITY = -10
 
 
@@ -202,14 +203,12 @@ def _patients(*, db: Session, study_id: int) -> list[StudyPatient]:
 
 
 def enqueue(session_id: int) -> None:
-    """Put a study session in the queue below live sessions where the queue has priorities."""
+    """Put a study session in the queue below every live session's task."""
     from backend.worker.queue import huey
     from backend.worker.tasks import run_session
 
-    if getattr(huey.storage, "priority", False):
-        huey.enqueue(run_session.s(session_id, priority=STUDY_PRIORITY))
-    else:  # RedisHuey: no priorities (PriorityRedisHuey has them)
-        run_session(session_id)
+    # SqliteHuey and PriorityRedisHuey (backend.worker.queue) both order by priority
+    huey.enqueue(run_session.s(session_id, priority=STUDY_PRIORITY))
 
 
 def _start_next(

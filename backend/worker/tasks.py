@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-from backend.worker.queue import huey
+from backend.worker.queue import LIVE_PRIORITY, huey
 from backend.worker.supervisor import supervise
 
 
-@huey.task()
+@huey.task(priority=LIVE_PRIORITY)
 def run_session(session_id: int) -> None:
     """Run (or continue) one session in its own process."""
     from backend.studies import execution  # a study's sessions: capped, niced, then chained
