@@ -5,7 +5,9 @@ Access rules (deny by default, see ``allowed``):
 - ``admin`` manages users and sites and may read and change records of every site;
 - ``therapist`` reads and changes the records of their own site;
 - ``researcher`` reads (pseudonymised) records of their own site and of the sites
-  granted to them, and changes nothing.
+  granted to them, and changes no record; at their own site they run in-silico studies
+  and control their virtual patients' sessions (``may_run_studies``,
+  ``may_control_study_session``), never a clinical session.
 
 An object out of the user's reach answers 404, exactly like one that does not exist;
 an object the user may read but not change answers 403. Both are audited as
