@@ -35,7 +35,7 @@ export default function SessionsTable({
               <StatusBadge status={s.status} />
             </td>
             <td>{s.kind}</td>
-            <td>{s.pacing}</td>
+            <td>{t(`pacing.${s.pacing}`, { defaultValue: s.pacing })}</td>
             <td>
               {s.trials_done} / {s.trials_total}
               {s.trials_total > 0 && ` (${Math.round((100 * s.trials_done) / s.trials_total)} %)`}

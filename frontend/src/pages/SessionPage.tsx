@@ -87,7 +87,7 @@ function SessionBody({ id }: { id: number }) {
           <progress max={100} value={pct} aria-label={t("session.progress")}>
             {pct}%
           </progress>
-          <span className="muted">{t("session.pacing", { pacing: s.pacing })}</span>
+          <span className="muted">{t("session.pacing", { pacing: t(`pacing.${s.pacing}`, { defaultValue: s.pacing }) })}</span>
           <span className="muted">{t("session.started", { time: fmtDateTime(s.started_at, zone) })}</span>
           {s.finished_at && (
             <span className="muted">{t("session.finished", { time: fmtDateTime(s.finished_at, zone) })}</span>
