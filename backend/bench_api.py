@@ -10,6 +10,8 @@ serves the same JSON from memory, run by the same ``serve`` (same uvicorn settin
 same logging): the ratio of the two throughputs is what the platform's read path
 (middleware, login, access check, database, serialisation) costs. The rounds
 alternate, API then bare, twice, so a change in the shared machine's load falls on both.
+When the live session stops itself meanwhile, ``stops_during`` says in which phase
+(the sequential reads, an API round, a bare round, or the start-up before one).
 
 Also: ``python -m backend.bench_api --port P --payload FILE`` runs that bare server.
 """
@@ -27,6 +29,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -209,7 +212,25 @@ def load_round(base_url: str, path: str, headers: dict[str, str]) -> dict[str, A
         "seconds": ROUND_S,
         "probe_ms": [t * 1000.0 for t in probe["latencies"]],
         "all_ms": [t * 1000.0 for t in latencies],
+        "window": (start_at, end_at),
     }
+
+
+def _epoch(iso: str) -> float:
+    at = datetime.fromisoformat(iso)
+    return (at if at.tzinfo else at.replace(tzinfo=UTC)).timestamp()
+
+
+def phase_of(at: float, phases: list[tuple[str, float, float]]) -> str:
+    """Which phase of the run (``(name, start, end)``, epoch s) the moment ``at`` fell in:
+    a round's window, else the gap before the next one (its clients starting up)."""
+    for name, begin, end in phases:
+        if begin <= at <= end:
+            return name
+    for name, begin, _ in phases:
+        if at < begin:
+            return f"before {name}"
+    return "after the reads"
 
 
 def _bare_server(env: dict[str, str], payload: bytes, data_dir: Path) -> tuple[Any, str]:
@@ -256,12 +277,17 @@ def measure(dep: Deployment, data_dir: Path) -> dict[str, Any]:
         raise RuntimeError(f"GET {path} answered another session: {answer.text[:300]}")
     bare, bare_url = _bare_server(dep.env, answer.content, data_dir)
     load_before = os.getloadavg()
+    phases: list[tuple[str, float, float]] = []
     try:
+        t0 = time.time()
         seq = sequential(dep.base_url, path, headers, SEQUENTIAL_READS)
+        phases.append(("sequential reads", t0, time.time()))
         api_rounds, bare_rounds = [], []
-        for _ in range(ROUNDS):
+        for k in range(ROUNDS):
             api_rounds.append(load_round(dep.base_url, path, headers))
+            phases.append((f"API round {k + 1}", *api_rounds[-1]["window"]))
             bare_rounds.append(load_round(bare_url, "/bare", headers))
+            phases.append((f"bare round {k + 1}", *bare_rounds[-1]["window"]))
         still = c.get(path).json()
     finally:
         bare.terminate()
@@ -269,7 +295,10 @@ def measure(dep: Deployment, data_dir: Path) -> dict[str, Any]:
         c.post(f"/api/sessions/{sid}/control", json={"command": "stop"})
     load_after = os.getloadavg()
     events = c.get(f"/api/sessions/{sid}/events").json()["data"]
-    stops = [e["detail"] for e in events if e["kind"] == "protective_stop"]
+    stopped = [e for e in events if e["kind"] == "protective_stop"]
+    stops = [e["detail"] for e in stopped]
+    # when the live session stopped itself: under the API's load or the bare endpoint's
+    stops_during = [phase_of(_epoch(e["at"]), phases) for e in stopped]
     errors = sum(r["errors"] for r in api_rounds + bare_rounds)
     if errors:
         raise RuntimeError(f"{errors} reads did not answer 200")
@@ -316,6 +345,7 @@ def measure(dep: Deployment, data_dir: Path) -> dict[str, Any]:
             "value": still["status"],
             "unit": "status",
             "protective_stops": stops,
+            "stops_during": stops_during,
         },
         "api_read_p99_ms_sequential": {
             "value": _pct(seq, 99),
