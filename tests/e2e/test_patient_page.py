@@ -109,6 +109,7 @@ def test_patient_page_tabs_adherence_zone_and_every_export(server: Server, tmp_p
         assert offset is not None
         assert f"{local:%d/%m/%Y, %H:%M:%S} GMT+{offset.seconds // 3600}" in row, row
         page.get_by_test_id("patient-unassisted").wait_for()
+        page.screenshot(path=str(tmp_path / "patient_sessions.png"), full_page=True)
         checked["sessions"] = axe_violations(page)
 
         patient_tab(page, "assessments")
@@ -119,6 +120,7 @@ def test_patient_page_tabs_adherence_zone_and_every_export(server: Server, tmp_p
 
         # every export button downloads a non-empty file of its type
         patient_tab(page, "exports")
+        page.screenshot(path=str(tmp_path / "patient_exports.png"))
         checked["exports"] = axe_violations(page)
         files: dict[str, bytes] = {}
         for test_id, suffix in (

@@ -25,7 +25,7 @@ export default function AdherenceByWeek({
   }
   const rows = [...weeks.entries()].sort(([a], [b]) => (a < b ? 1 : -1));
   return (
-    <table className="table compact" data-testid="adherence-weeks">
+    <table className="table compact adherence" data-testid="adherence-weeks">
       <caption>{t("adherence.caption", { zone: zoneName(timeZone) })}</caption>
       <thead>
         <tr>
