@@ -42,6 +42,7 @@ FAST = [
     "tests/backend/test_guard.py",
     "tests/backend/test_estop_mutants.py",
     "tests/sim/test_latched_trials.py",
+    "tests/backend/test_study_permissions.py",
     "-k",
     "not postgres",
 ]
@@ -103,6 +104,20 @@ MUTANTS = [
         'return role in ("therapist", "researcher") and site_id is not None'
         " and site_id == login.user.site_id",
         "may_control lets a researcher e-stop",
+    ),
+    Mutant(
+        "E41",
+        ESTOP,
+        "return may_control_study_session(Access(login.user, frozenset()), site_id, study_id)",
+        "return True",
+        "may_control lets a researcher e-stop any study's session, whatever its site",
+    ),
+    Mutant(
+        "E42",
+        ESTOP,
+        'if role == "researcher" and study_id is not None:',
+        'if role in ("researcher", "therapist") and study_id is not None:',
+        "may_control takes a therapist for a researcher on a study session (refused)",
     ),
     Mutant(
         "E06",
