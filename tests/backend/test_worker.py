@@ -115,9 +115,14 @@ def test_estop_zeroes_commands_holds_until_reset_and_reset_does_not_restart(
     assert session(c, sid)["status"] == "paused"  # reset never restarts motion by itself
     r = c.post(f"/api/sessions/{sid}/control", json={"command": "stop"})
     assert r.status_code == 200 and r.json()["status"] == "stopped"
-    kinds = [e["kind"] for e in c.get(f"/api/sessions/{sid}/events").json()["data"]]
-    assert "estop" in kinds and "reset" in kinds
-    assert kinds[-1] == "stopped"
+
+    def kinds() -> list[str]:
+        return [e["kind"] for e in c.get(f"/api/sessions/{sid}/events").json()["data"]]
+
+    # the ack follows the process's word; its final row may land a moment later (the
+    # recorder writes rows in order, after the acknowledgement)
+    wait_for(lambda: kinds()[-1] == "stopped", timeout=30, what="the stopped event")
+    assert "estop" in kinds() and "reset" in kinds()
 
 
 def test_viewer_proxy_refuses_without_login_and_serves_with_one(server: Server) -> None:
