@@ -112,9 +112,20 @@ def exo3d(
                 "unit": "rad",
             }
     for name in ids[0] if ids else {}:
-        metrics[f"identification_{name}"] = {**ci95([m[name] for m in ids]), "unit": "%"}
+        metrics[f"identification_{name}"] = {**ci95([m[name] for m in ids]), "unit": _unit(name)}
     metrics["events"] = {"value": events, "unit": "count"}
     return metrics
+
+
+def _unit(name: str) -> str:
+    """The unit of an identification metric, from its name's suffix (``_failed``: a 0/1 flag)."""
+    if name.endswith("_failed") or name == "failed":
+        return "1"
+    units = (("_percent", "%"), ("_nm_per_rad", "Nm/rad"), ("_rad", "rad"), ("_s", "s"))
+    for suffix, unit in units:
+        if name.endswith(suffix):
+            return unit
+    return "1"
 
 
 def _planar_station(k: int, **fields: Any) -> PlanarFesStation:
