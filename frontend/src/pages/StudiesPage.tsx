@@ -117,27 +117,33 @@ const fmt = (x: number | null | undefined, digits = 3) =>
 
 /** Researchers (and admins): define a virtual trial, watch it run, read its results. */
 export default function StudiesPage() {
+  const { t } = useTranslation();
   const me = useMe();
   const studies = useStudies();
   const [selected, setSelected] = useState<number | null>(null);
   if (me.data && me.data.role !== "researcher" && me.data.role !== "admin") {
     return (
       <section className="card">
-        <h1>Studies</h1>
-        <p>Only researchers run in-silico studies.</p>
+        <h1>{t("studies.title")}</h1>
+        <p>{t("studies.onlyResearchers")}</p>
       </section>
     );
   }
   const items = studies.data?.items ?? [];
   return (
     <section className="stack">
-      <h1>In-silico studies</h1>
+      <h1>{t("studies.heading")}</h1>
       <StudyForm onCreated={(s) => setSelected(s.id)} />
       <section className="card">
-        <h2>Studies</h2>
+        <h2>{t("studies.title")}</h2>
         <table data-testid="study-list">
           <thead>
-            <tr><th>Id</th><th>Name</th><th>Status</th><th>Sessions</th></tr>
+            <tr>
+              <th>{t("studies.list.id")}</th>
+              <th>{t("studies.list.name")}</th>
+              <th>{t("studies.list.status")}</th>
+              <th>{t("studies.list.sessions")}</th>
+            </tr>
           </thead>
           <tbody>
             {items.map((s) => (
@@ -146,7 +152,7 @@ export default function StudiesPage() {
                 <td>
                   <button type="button" className="link" onClick={() => setSelected(s.id)}>{s.name}</button>
                 </td>
-                <td>{s.status}</td>
+                <td>{t(`status.${s.status}`, { defaultValue: s.status })}</td>
                 <td>{s.progress.sessions_done} / {s.progress.sessions_total}</td>
               </tr>
             ))}
@@ -249,18 +255,18 @@ function StudyForm({ onCreated }: { onCreated: (s: StudyRead) => void }) {
 
   return (
     <form className="card stack" onSubmit={submit} data-testid="study-form">
-      <h2>New study</h2>
+      <h2>{t("studies.form.title")}</h2>
       <div className="row">
-        <label>Name <input value={name} onChange={(e) => setName(e.target.value)} required data-testid="study-name" /></label>
-        <label>Population
+        <label>{t("studies.form.name")} <input value={name} onChange={(e) => setName(e.target.value)} required data-testid="study-name" /></label>
+        <label>{t("studies.form.population")}
           <select value={preset} onChange={(e) => setPreset(e.target.value as typeof preset)}>
-            <option value="chronic_stroke">chronic stroke</option>
-            <option value="unimpaired">unimpaired</option>
+            <option value="chronic_stroke">{t("studies.form.chronicStroke")}</option>
+            <option value="unimpaired">{t("studies.form.unimpaired")}</option>
           </select>
         </label>
-        <label>Seed <input type="number" min={0} value={seed} onChange={(e) => setSeed(Number(e.target.value))} data-testid="study-seed" /></label>
-        <label>Patients <input type="number" min={2} value={nPatients} onChange={(e) => setNPatients(Number(e.target.value))} data-testid="study-patients" /></label>
-        <label>Sessions per patient <input type="number" min={1} value={sessions} onChange={(e) => setSessions(Number(e.target.value))} data-testid="study-sessions" /></label>
+        <label>{t("studies.form.seed")} <input type="number" min={0} value={seed} onChange={(e) => setSeed(Number(e.target.value))} data-testid="study-seed" /></label>
+        <label>{t("studies.form.patients")} <input type="number" min={2} value={nPatients} onChange={(e) => setNPatients(Number(e.target.value))} data-testid="study-patients" /></label>
+        <label>{t("studies.form.sessions")} <input type="number" min={1} value={sessions} onChange={(e) => setSessions(Number(e.target.value))} data-testid="study-sessions" /></label>
       </div>
       <fieldset className="stack" data-testid="study-arms">
         <legend>{t("studies.arms")}</legend>
@@ -363,7 +369,7 @@ function StudyForm({ onCreated }: { onCreated: (s: StudyRead) => void }) {
         )}
       </fieldset>
       <fieldset>
-        <legend>Outcome measures</legend>
+        <legend>{t("studies.form.outcomes")}</legend>
         {offered.map((o) => (
           <label key={o} className="inline">
             <input
@@ -378,40 +384,43 @@ function StudyForm({ onCreated }: { onCreated: (s: StudyRead) => void }) {
       </fieldset>
       {jsonError && <p role="alert" className="error">{jsonError}</p>}
       {create.error && <p role="alert" className="error">{create.error.message}</p>}
-      <div><button type="submit" disabled={create.isPending} data-testid="study-create">Start study</button></div>
+      <div><button type="submit" disabled={create.isPending} data-testid="study-create">{t("studies.form.create")}</button></div>
     </form>
   );
 }
 
 function StudyView({ id }: { id: number }) {
+  const { t } = useTranslation();
   const study = useStudy(id);
   const control = useControlStudy(id);
   const s = study.data;
   const results = useStudyResults(id, s?.status);
-  if (!s) return <section className="card">Loading study {id}…</section>;
+  if (!s) return <section className="card">{t("studies.view.loading", { id })}</section>;
   const p = s.progress;
   const pct = p.sessions_total ? (100 * p.sessions_done) / p.sessions_total : 0;
   const outcomes = s.outcomes;
   const arms = s.arms.map((a) => a.name);
   return (
     <section className="card stack" data-testid="study-view">
-      <h2>{s.name} <small data-testid="study-status">({s.status})</small></h2>
+      <h2>{s.name} <small data-testid="study-status">({t(`status.${s.status}`, { defaultValue: s.status })})</small></h2>
       <div>
-        <progress max={p.sessions_total} value={p.sessions_done} aria-label="sessions done" />{" "}
-        <span data-testid="study-progress">{p.sessions_done} / {p.sessions_total} sessions</span>
-        {p.rate_sessions_per_s ? ` · ${fmt(p.rate_sessions_per_s * 60)} sessions/min` : ""}
-        {p.eta_s && s.status === "running" ? ` · about ${Math.ceil(p.eta_s / 60)} min left` : ""}
-        {p.sessions_failed ? ` · ${p.sessions_failed} not completed` : ""}
+        <progress max={p.sessions_total} value={p.sessions_done} aria-label={t("studies.view.progressLabel")} />{" "}
+        <span data-testid="study-progress">
+          {t("studies.view.progress", { done: p.sessions_done, total: p.sessions_total })}
+        </span>
+        {p.rate_sessions_per_s ? ` · ${t("studies.view.rate", { rate: fmt(p.rate_sessions_per_s * 60) })}` : ""}
+        {p.eta_s && s.status === "running" ? ` · ${t("studies.view.eta", { minutes: Math.ceil(p.eta_s / 60) })}` : ""}
+        {p.sessions_failed ? ` · ${t("studies.view.failed", { n: p.sessions_failed })}` : ""}
         <span className="sr-only">{Math.round(pct)} %</span>
       </div>
       <div className="row">
-        {s.status === "running" && <button type="button" onClick={() => control.mutate("pause")}>Pause</button>}
-        {s.status === "paused" && <button type="button" onClick={() => control.mutate("resume")}>Resume</button>}
+        {s.status === "running" && <button type="button" onClick={() => control.mutate("pause")}>{t("studies.view.pause")}</button>}
+        {s.status === "paused" && <button type="button" onClick={() => control.mutate("resume")}>{t("studies.view.resume")}</button>}
         {(s.status === "running" || s.status === "paused") && (
-          <button type="button" onClick={() => control.mutate("cancel")}>Cancel</button>
+          <button type="button" onClick={() => control.mutate("cancel")}>{t("studies.view.cancel")}</button>
         )}
-        <a href={studyUrls.resultsCsv(id)}>Results CSV</a>
-        <a href={studyUrls.dictionaryCsv(id)}>Data dictionary</a>
+        <a href={studyUrls.resultsCsv(id)}>{t("studies.view.resultsCsv")}</a>
+        <a href={studyUrls.dictionaryCsv(id)}>{t("studies.view.dictionaryCsv")}</a>
       </div>
       {control.error && <p role="alert" className="error">{control.error.message}</p>}
       {results.data && (
@@ -433,6 +442,7 @@ function StudyView({ id }: { id: number }) {
 
 /** Mean per arm over sessions (0 = baseline) with its 95 % CI band. */
 function OutcomeChart({ outcome, arms, rows }: { outcome: string; arms: string[]; rows: OutcomeSummary[] }) {
+  const { t } = useTranslation();
   const W = 420, H = 200, L = 50, B = 30, T = 20;
   const have = rows.filter((r) => r.mean !== null);
   if (!have.length) return null;
@@ -444,14 +454,16 @@ function OutcomeChart({ outcome, arms, rows }: { outcome: string; arms: string[]
   const unit = rows[0]?.unit ?? "";
   return (
     <figure data-testid={`study-chart-${outcome}`}>
-      <figcaption>{outcome} {unit && `(${unit})`}: mean and 95 % CI per arm</figcaption>
-      <svg width={W} height={H} role="img" aria-label={`${outcome} over sessions`}>
+      <figcaption>
+        {unit ? t("studies.chart.captionUnit", { outcome, unit }) : t("studies.chart.caption", { outcome })}
+      </figcaption>
+      <svg width={W} height={H} role="img" aria-label={t("studies.chart.label", { outcome })}>
         <line x1={L} y1={H - B} x2={W - 10} y2={H - B} stroke="#888" />
         <line x1={L} y1={T} x2={L} y2={H - B} stroke="#888" />
         <text x={4} y={T + 4} fontSize={10}>{fmt(hi)}</text>
         <text x={4} y={H - B} fontSize={10}>{fmt(lo)}</text>
         {Array.from({ length: kMax + 1 }, (_, k) => (
-          <text key={k} x={x(k) - 3} y={H - 12} fontSize={10}>{k === 0 ? "base" : k}</text>
+          <text key={k} x={x(k) - 3} y={H - 12} fontSize={10}>{k === 0 ? t("studies.chart.baselineTick") : k}</text>
         ))}
         {arms.map((arm, i) => {
           const pts = rows.filter((r) => r.arm === arm && r.mean !== null).sort((a, b) => a.session - b.session);
@@ -476,15 +488,26 @@ function OutcomeChart({ outcome, arms, rows }: { outcome: string; arms: string[]
 
 /** Differences between arms (each against the reference), with 95 % CI and Welch's p. */
 function ForestPlot({ rows }: { rows: Comparison[] }) {
+  const { t } = useTranslation();
   const shown = rows.filter((r) => r.difference !== null);
   if (!shown.length) return null;
   const W = 420, row = 22, L = 10;
   return (
     <figure data-testid="study-forest">
-      <figcaption>Differences between arms (95 % CI; {shown[0]?.test})</figcaption>
+      <figcaption>{t("studies.forest.caption", { test: shown[0]?.test ?? "" })}</figcaption>
       <table>
         <thead>
-          <tr><th>Outcome</th><th>Measure</th><th>Arm − reference</th><th>Difference</th><th>95 % CI</th><th>p</th><th /></tr>
+          <tr>
+            <th>{t("studies.forest.outcome")}</th>
+            <th>{t("studies.forest.measure")}</th>
+            <th>{t("studies.forest.arms")}</th>
+            <th>{t("studies.forest.difference")}</th>
+            <th>{t("studies.forest.ci")}</th>
+            <th>{t("studies.forest.p")}</th>
+            <th>
+              <span className="sr-only">{t("studies.forest.plot")}</span>
+            </th>
+          </tr>
         </thead>
         <tbody>
           {shown.map((r, i) => {
