@@ -200,6 +200,14 @@ def test_therapist_runs_a_preset_session_end_to_end(
         " && Number(c.getAttribute('data-x-ticks')) >= 3)"
     )
     assert page.get_by_test_id("all-channels").get_attribute("open") is None
+    # the metrics (identification errors included) fold away below the lead charts
+    fold = page.get_by_test_id("trial-metrics-fold")
+    assert fold.get_attribute("open") is None
+    assert page.evaluate(
+        "() => Boolean(document.querySelector('[data-testid=trial-lead]')"
+        ".compareDocumentPosition(document.querySelector('[data-testid=trial-metrics-fold]'))"
+        " & Node.DOCUMENT_POSITION_FOLLOWING)"
+    )
     scroll = page.evaluate(
         "() => document.documentElement.scrollWidth - document.documentElement.clientWidth"
     )

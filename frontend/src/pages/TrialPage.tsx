@@ -171,7 +171,7 @@ function TrialBody({ sessionId, index }: { sessionId: number; index: number }) {
         <h1 id="trial-title">
           {t("trial.title", { n: index + 1 })} <span className="muted">{session.data?.kind} · {trial.label}</span>
         </h1>
-        <table className="table compact" data-testid="trial-metrics">
+        <table className="table compact" data-testid="trial-headline">
           <tbody>
             <tr>
               <th scope="row">{t("trial.rms")}</th>
@@ -183,19 +183,6 @@ function TrialBody({ sessionId, index }: { sessionId: number; index: number }) {
               <th scope="row">{t("trial.duration")}</th>
               <td className="num">{fmtNum(trial.duration_s, 2)} s</td>
             </tr>
-            {metrics.map(([k, v]) => {
-              const m = declared.get(k);
-              return (
-                <tr key={k}>
-                  <th scope="row" title={m?.meaning || k}>
-                    {m?.label ?? k}
-                  </th>
-                  <td className="num">
-                    {fmtNum(v, 4)} {m && m.unit !== "1" ? m.unit : ""}
-                  </td>
-                </tr>
-              );
-            })}
           </tbody>
         </table>
         {trial.timing && (
@@ -216,6 +203,28 @@ function TrialBody({ sessionId, index }: { sessionId: number; index: number }) {
         </p>
       )}
       {samples.data && <LeadCharts samples={samples.data} />}
+      {metrics.length > 0 && (
+        <details className="card fold" data-testid="trial-metrics-fold">
+          <summary>{t("trial.allMetrics", { n: metrics.length })}</summary>
+          <table className="table compact" data-testid="trial-metrics">
+            <tbody>
+              {metrics.map(([k, v]) => {
+                const m = declared.get(k);
+                return (
+                  <tr key={k}>
+                    <th scope="row" title={m?.meaning || k}>
+                      {m?.label ?? k}
+                    </th>
+                    <td className="num">
+                      {fmtNum(v, 4)} {m && m.unit !== "1" ? m.unit : ""}
+                    </td>
+                  </tr>
+                );
+              })}
+            </tbody>
+          </table>
+        </details>
+      )}
       {samples.data && Extra && (
         <section className="card" aria-labelledby="station-plots">
           <h2 id="station-plots">{t("trial.stationPlots")}</h2>
