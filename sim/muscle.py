@@ -95,6 +95,31 @@ class ForceLengthVelocity:
             f_v = min(self.eccentric_max, 1.0 - (self.eccentric_max - 1.0) * math.tanh(5.0 * v))
         return float(f_l * f_v)
 
+    def array(
+        self, angle_rad: npt.ArrayLike, shortening_velocity_rad_s: npt.ArrayLike
+    ) -> npt.NDArray[np.float64]:
+        """:meth:`__call__` elementwise over arrays of the same shape, the same floats.
+
+        The arithmetic is numpy's (IEEE, elementwise, the same operations in the
+        same order); ``exp`` and ``tanh`` are :mod:`math`'s, element by element,
+        because numpy's SIMD versions may differ from them in the last bit.
+        """
+        angle = np.asarray(angle_rad, dtype=np.float64)
+        rate = np.asarray(shortening_velocity_rad_s, dtype=np.float64)
+        if angle.shape != rate.shape:
+            raise ValueError("angle_rad and shortening_velocity_rad_s must have the same shape")
+        x = (angle - self.optimal_angle_rad) / self.width_rad
+        f_l = np.array([math.exp(t) for t in (-x * x).ravel().tolist()]).reshape(angle.shape)
+        v = rate / self.max_velocity_rad_s
+        concentric = v >= 0
+        f_v = np.empty_like(v)
+        vc = v[concentric]
+        f_v[concentric] = np.maximum(0.0, (1.0 - vc) / (1.0 + vc / self.curvature))
+        ve = v[~concentric]
+        tanh = np.array([math.tanh(t) for t in (5.0 * ve).tolist()])
+        f_v[~concentric] = np.minimum(self.eccentric_max, 1.0 - (self.eccentric_max - 1.0) * tanh)
+        return np.asarray(f_l * f_v, dtype=np.float64)
+
 
 @dataclass(frozen=True)
 class PassiveJoint:

@@ -44,6 +44,7 @@ import numpy as np
 import numpy.typing as npt
 from scipy.linalg import expm
 
+from sim.muscle import ForceLengthVelocity
 from sim.plants.arm5 import joint_dof_indices, joint_qpos_indices
 
 __all__ = ["N_STATES", "ActivationDynamics", "Exo3dClosedLoop", "MuscleModel"]
@@ -299,6 +300,88 @@ class Exo3dClosedLoop:
         return xs
 
     # ------------------------------------------------------------------ eqs. (16)-(17)
+    def _fm_along(
+        self, q: FloatArray, qd: FloatArray, jb: npt.NDArray[np.intp], jd: npt.NDArray[np.intp]
+    ) -> tuple[FloatArray, FloatArray]:
+        """``F_m`` (n, 2) along a trial and its central differences (n, 2, 16) in the state.
+
+        The same floats as :meth:`jacobians` sample by sample: an array
+        :class:`~sim.muscle.ForceLengthVelocity` is evaluated on the whole
+        trial at once (:meth:`~sim.muscle.ForceLengthVelocity.array`), any
+        other callable sample by sample.
+        """
+        n = q.shape[0]
+        fm = np.ones((n, 2))
+        dfm_dx = np.zeros((n, 2, N_STATES))
+        h = 1e-5
+        for k, m in enumerate(self.muscles):
+            f = m.force_length_velocity
+            if f is None:
+                continue
+            s = float(self._sign[k])
+            a, r = q[:, k], s * qd[:, k]
+            if isinstance(f, ForceLengthVelocity):
+                fm[:, k] = f.array(a, r)
+                dfm_dx[:, k, jb[k]] = (f.array(a + h, r) - f.array(a - h, r)) / (2 * h)
+                dfm_dx[:, k, jd[k]] = s * (f.array(a, r + h) - f.array(a, r - h)) / (2 * h)
+                continue
+            for i, (ai, ri) in enumerate(zip(a.tolist(), r.tolist(), strict=True)):
+                fm[i, k] = f(ai, ri)
+                dfm_dx[i, k, jb[k]] = (f(ai + h, ri) - f(ai - h, ri)) / (2 * h)
+                dfm_dx[i, k, jd[k]] = s * (f(ai, ri + h) - f(ai, ri - h)) / (2 * h)
+        return fm, dfm_dx
+
+    def _transitions(self, s: FloatArray, ctrl: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """MuJoCo's transition over each period, ``ds' = A_s ds + B_s dctrl`` (ctrl held).
+
+        Parameters
+        ----------
+        s : (n, nq + nv) array
+            ``qpos`` and ``qvel`` at the start of each period.
+        ctrl : (n, nu) array
+            The actuator controls held over each period.
+
+        Returns
+        -------
+        a_s : (n, nq + nv, nq + nv) array
+        b_s : (n, nq + nv, 2) array
+            Only the FES actuators' columns.
+
+        Notes
+        -----
+        ``mjd_transitionFD`` at every sub-step of the period, with ``mj_step``
+        between sub-steps, written straight into preallocated arrays; the
+        sub-step Jacobians are chained after the loop, over the whole trial at
+        once. The step after a period's last Jacobian is skipped: the next
+        period starts from its recorded state. (That step also left the
+        constraint solver's warm start for the next period; the results are the
+        same without it, bit for bit, with the joint limits engaged too:
+        ``tests/sim/test_linearize_equal.py``.)
+        """
+        n, ns = s.shape
+        nq, nsub, nu = self.nq, self.nsub, self.model.nu
+        model, d = self.model, self.data
+        qpos, qvel, d_ctrl = d.qpos, d.qvel, d.ctrl
+        a_j = np.empty((nsub, n, ns, ns))
+        b_j = np.empty((nsub, n, ns, nu))
+        transition, step = mujoco.mjd_transitionFD, mujoco.mj_step
+        last = nsub - 1
+        for i in range(n):
+            qpos[:] = s[i, :nq]
+            qvel[:] = s[i, nq:]
+            d_ctrl[:] = ctrl[i]
+            for sub in range(nsub):
+                transition(model, d, 1e-6, False, a_j[sub, i], b_j[sub, i], None, None)
+                if sub < last:
+                    step(model, d)
+        fes = self.fes_ids
+        a_s = a_j[0]
+        b_s = b_j[0][:, :, fes]
+        for sub in range(1, nsub):
+            a_s = np.matmul(a_j[sub], a_s)
+            b_s = np.matmul(a_j[sub], b_s) + b_j[sub][:, :, fes]
+        return a_s, b_s
+
     def jacobians(
         self, x: npt.ArrayLike, v: npt.ArrayLike, i: int
     ) -> tuple[FloatArray, FloatArray]:
@@ -423,19 +506,7 @@ class Exo3dClosedLoop:
                 + lad.c_prev * x_arr[:, 14 + k]
                 + lad.c_now * w[:, k]
             )
-        fm = np.ones((n, 2))
-        dfm_dx = np.zeros((n, 2, N_STATES))
-        h = 1e-5
-        for k, m in enumerate(self.muscles):
-            f = m.force_length_velocity
-            if f is None:
-                continue
-            s = float(self._sign[k])
-            for i in range(n):
-                a, r = float(q[i, k]), s * float(qd[i, k])
-                fm[i, k] = f(a, r)
-                dfm_dx[i, k, jb[k]] = (f(a + h, r) - f(a - h, r)) / (2 * h)
-                dfm_dx[i, k, jd[k]] = s * (f(a, r + h) - f(a, r - h)) / (2 * h)
+        fm, dfm_dx = self._fm_along(q, qd, jb, jd)
         inside = ((mean > 0.0) & (mean < 1.0)).astype(np.float64)
         mean_c = np.clip(mean, 0.0, 1.0)
         total_dm_dx = dm_dx[None] + dm_dw[None, :, None] * dw_dx
@@ -443,28 +514,10 @@ class Exo3dClosedLoop:
             :, :, None
         ] * dfm_dx
         dctrl_dv = (peak * fm * inside * dm_dw)[:, :, None] * dw_dv
-        ctrl = np.clip(peak * mean_c * fm, 0.0, None)
-        # MuJoCo transition over each period: ds' = As ds + Bs dctrl (ctrl held)
-        d = self.data
-        a_s = np.zeros((n, ns, ns))
-        b_s = np.zeros((n, ns, 2))
-        a_j = np.zeros((ns, ns))
-        b_j = np.zeros((ns, self.model.nu))
-        for i in range(n):
-            d.qpos[:] = x_arr[i, :nq]
-            d.qvel[:] = x_arr[i, nq:ns]
-            d.ctrl[self.fes_ids] = ctrl[i]
-            d.ctrl[self.vol_ids] = self.drive[i]
-            a_tot = np.eye(ns)
-            b_tot = np.zeros((ns, 2))
-            for _ in range(self.nsub):
-                mujoco.mjd_transitionFD(self.model, d, 1e-6, False, a_j, b_j, None, None)
-                a_tot = a_j @ a_tot
-                b_tot = a_j @ b_tot + b_j[:, self.fes_ids]
-                if self.nsub > 1:
-                    mujoco.mj_step(self.model, d)
-            a_s[i] = a_tot
-            b_s[i] = b_tot
+        ctrl = np.repeat(self.data.ctrl[None], n, axis=0)  # any other actuator as it is
+        ctrl[:, self.fes_ids] = np.clip(peak * mean_c * fm, 0.0, None)
+        ctrl[:, self.vol_ids] = self.drive[:n]
+        a_s, b_s = self._transitions(x_arr[:, :ns], ctrl)
         a_full = np.zeros((n, N_STATES, N_STATES))
         b_full = np.zeros((n, N_STATES, 2))
         a_full[:, :ns, :ns] = a_s
