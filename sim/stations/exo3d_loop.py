@@ -287,16 +287,19 @@ class Exo3dClosedLoop:
         xs = np.zeros((n, N_STATES))
         xs[:, self.qidx] = q
         xs[:, self.nq + self.didx] = qd
-        z = np.zeros(4)
-        wp = np.zeros(2)
-        for i in range(n):
-            xs[i, 10:14] = z
-            xs[i, 14:16] = wp
-            for k, lad in enumerate(self.lad):
-                z[2 * k : 2 * k + 2] = (
-                    lad.phi @ z[2 * k : 2 * k + 2] + lad.g_prev * wp[k] + lad.g_now * w[i, k]
-                )
-            wp = w[i].copy()
+        xs[1:, 14:16] = w[:-1]  # the previous period's activations
+        for k, lad in enumerate(self.lad):
+            # z' = phi z + g_prev w_prev + g_now w, summed in that order; only the
+            # 2 x 2 product is left in the loop (numpy's, as before: it rounds
+            # differently from plain floats)
+            by_prev = lad.g_prev[None, :] * xs[:, 14 + k, None]
+            by_now = lad.g_now[None, :] * w[:, k, None]
+            phi = lad.phi
+            z = np.zeros(2)
+            rows = xs[:, 10 + 2 * k : 12 + 2 * k]
+            for i in range(n):
+                rows[i] = z
+                z = phi @ z + by_prev[i] + by_now[i]
         return xs
 
     # ------------------------------------------------------------------ eqs. (16)-(17)

@@ -128,6 +128,30 @@ def _reference_linearize(
     return a_full, b_full
 
 
+def _reference_states_from_trial(
+    loop: Exo3dClosedLoop, qpos: npt.ArrayLike, qvel: npt.ArrayLike, activations: npt.ArrayLike
+) -> np.ndarray:
+    """``Exo3dClosedLoop.states_from_trial`` as it was before issue 20's speed-up."""
+    q = np.asarray(qpos, dtype=np.float64)
+    qd = np.asarray(qvel, dtype=np.float64)
+    w = np.asarray(activations, dtype=np.float64)
+    n = q.shape[0]
+    xs = np.zeros((n, N_STATES))
+    xs[:, loop.qidx] = q
+    xs[:, loop.nq + loop.didx] = qd
+    z = np.zeros(4)
+    wp = np.zeros(2)
+    for i in range(n):
+        xs[i, 10:14] = z
+        xs[i, 14:16] = wp
+        for k, lad in enumerate(loop.lad):
+            z[2 * k : 2 * k + 2] = (
+                lad.phi @ z[2 * k : 2 * k + 2] + lad.g_prev * wp[k] + lad.g_now * w[i, k]
+            )
+        wp = w[i].copy()
+    return xs
+
+
 def _assert_equal_per_sample(new: np.ndarray, ref: np.ndarray, what: str) -> None:
     assert new.shape == ref.shape, what
     gap = np.abs(new - ref).max(axis=(1, 2))
@@ -142,9 +166,17 @@ def _fresh(loop: Exo3dClosedLoop) -> Exo3dClosedLoop:
     return loop
 
 
+_Trial = tuple[Exo3dClosedLoop, np.ndarray, np.ndarray]
+_Recorded = tuple[np.ndarray, np.ndarray, np.ndarray]
+
+
 @pytest.fixture(scope="module")
-def issue_sized_trial() -> tuple[Exo3dClosedLoop, np.ndarray, np.ndarray]:
-    """The loop, states and references of the fidelity bench's participant 0's first update."""
+def captured() -> tuple[_Trial, _Recorded, np.ndarray]:
+    """The fidelity bench's participant 0's first Newton update: what went in and out.
+
+    The loop with the states and references ``linearize`` got, the recorded angles,
+    rates and activations ``states_from_trial`` got, and the states it gave.
+    """
     protocol = Exo3dFesProtocol(
         trials=1,
         task="front",
@@ -159,22 +191,56 @@ def issue_sized_trial() -> tuple[Exo3dClosedLoop, np.ndarray, np.ndarray]:
         seed=0,
     )
     station = Exo3dFesStation(protocol, participant(0), seed=0)
-    captured: list[tuple[Exo3dClosedLoop, np.ndarray, np.ndarray]] = []
+    trials: list[_Trial] = []
+    recorded: list[_Recorded] = []
+    states: list[np.ndarray] = []
     real = Exo3dClosedLoop.linearize
+    real_states = Exo3dClosedLoop.states_from_trial
 
     def linearize(
         self: Exo3dClosedLoop, xs: npt.ArrayLike, v: npt.ArrayLike
     ) -> tuple[np.ndarray, np.ndarray]:
-        captured.append((self, np.array(xs, dtype=np.float64), np.array(v, dtype=np.float64)))
+        trials.append((self, np.array(xs, dtype=np.float64), np.array(v, dtype=np.float64)))
         return real(self, xs, v)
 
+    def states_from_trial(
+        self: Exo3dClosedLoop, q: npt.ArrayLike, qd: npt.ArrayLike, w: npt.ArrayLike
+    ) -> np.ndarray:
+        recorded.append(tuple(np.array(a, dtype=np.float64) for a in (q, qd, w)))  # type: ignore[arg-type]
+        states.append(real_states(self, q, qd, w))
+        return states[-1]
+
     exo3d_loop.Exo3dClosedLoop.linearize = linearize  # type: ignore[method-assign]
+    exo3d_loop.Exo3dClosedLoop.states_from_trial = states_from_trial  # type: ignore[method-assign]
     try:
         run_session(station, BatchSink())
     finally:
         exo3d_loop.Exo3dClosedLoop.linearize = real  # type: ignore[method-assign]
-    assert len(captured) == 1
+        exo3d_loop.Exo3dClosedLoop.states_from_trial = real_states  # type: ignore[method-assign]
+    assert len(trials) == len(recorded) == 1
+    return trials[0], recorded[0], states[0]
+
+
+@pytest.fixture(scope="module")
+def issue_sized_trial(captured: tuple[_Trial, _Recorded, np.ndarray]) -> _Trial:
+    """The loop, states and references of that update's ``linearize``."""
     return captured[0]
+
+
+def test_states_from_trial_equal_the_sample_by_sample_reference_bit_for_bit(
+    captured: tuple[_Trial, _Recorded, np.ndarray],
+) -> None:
+    (loop, xs, _), (q, qd, w), states = captured
+    assert np.array_equal(states, xs)  # what linearize got
+    ref = _reference_states_from_trial(loop, q, qd, w)
+    assert np.array_equal(states, ref)
+    assert np.abs(ref[:, 10:14]).max() > 0.01  # the activation dynamics ran
+    rng = np.random.default_rng(5)
+    w_random = rng.uniform(0.0, 1.0, w.shape)
+    assert np.array_equal(
+        loop.states_from_trial(q, qd, w_random),
+        _reference_states_from_trial(loop, q, qd, w_random),
+    )
 
 
 def test_linearize_equals_the_sample_by_sample_reference_on_the_issue_sized_trial(
