@@ -6,6 +6,8 @@ over samples, every sub-step's ``mjd_transitionFD`` chained sample by sample, ``
 after every sub-step (the last one's state discarded). Every ``A(t)`` and ``B(t)`` of the
 new one must equal it within :data:`RTOL` of that sample's largest entry, on the
 fidelity bench's issue-sized trial (20 s at 40 Hz, 801 samples). Measured: bit for bit.
+:func:`_reference_states_from_trial` is the states' loop as it was; the states that go
+into the linearization must equal it bit for bit.
 """
 
 from __future__ import annotations
