@@ -67,6 +67,8 @@ from sim.station import BaseStation, Tick, TrialResult
 
 SITE_CODE = "DEMO"
 SESSIONS = 18
+#: planar_hybrid: patients more impaired than this train with the robot assisting
+ASSIST_ABOVE_IMPAIRMENT = 0.5
 INTERIM_AFTER = 9
 SIMULATED = "simulated (rehab demo)"
 #: protocol values for every kind that has the field: 10 trials of ~8 s each per session,
@@ -172,6 +174,13 @@ def _protocol_for(kind: str, p: VirtualPatient, impairment: float, seed: int) ->
         proto["seed"] = seed
     if "max_pulse_width_us" in fields and declared.muscles:  # a kind that stimulates
         proto["max_pulse_width_us"] = float(p.max_pulse_width_us)
+    if "load_kind" in fields and "mode" in fields:
+        # the robot's load as a therapist would set it (the demo's choice, not a paper's):
+        # active against the load for a patient with most of their capacity, active with
+        # the robot assisting along the path for a weaker one (a patient at capacity 0.4
+        # cannot move against 10 N: the trials end in protective stops)
+        proto["mode"] = "active"
+        proto["load_kind"] = "resist" if p.impairment <= ASSIST_ABOVE_IMPAIRMENT else "assist"
     return proto
 
 
