@@ -3,7 +3,7 @@
 #     echo "$v=$(openssl rand -hex 32)"; done > .env
 #   docker compose up --build --scale worker=3
 # Same code as `make run`; REHAB_DATABASE_URL and REHAB_REDIS_URL switch it to
-# PostgreSQL, RedisHuey and the Redis Streams bus.
+# PostgreSQL, PriorityRedisHuey (queue "rehab-priority") and the Redis Streams bus.
 #
 # Secrets: REHAB_SECRET_KEY, REHAB_AUDIT_KEY and POSTGRES_PASSWORD come from the
 # environment or the `.env` file beside this one (never committed, mode 0600); compose
