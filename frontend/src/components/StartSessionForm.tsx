@@ -3,7 +3,7 @@
 // Which fields are clinical is declared in `sim` (GET /api/presets), per kind; the
 // virtual patient's own fields carry the schema mark group "simulation". For a
 // population patient those are not asked at all: the form shows the patient's draw.
-import { useMemo, useState, type FormEvent } from "react";
+import { useMemo, useState, type FormEvent, type ReactElement } from "react";
 import { useTranslation } from "react-i18next";
 import { useNavigate } from "react-router-dom";
 import type { Pacing, ProtocolInfo, SessionRead, StationPresets } from "../api/client";
@@ -321,15 +321,7 @@ function ProtocolFields({
           <option value={CUSTOM}>{t("start.custom")}</option>
         </select>
       </div>
-      <div className="form-grid" data-testid="clinical-fields">
-        {clinical.map(input)}
-      </div>
-      {research.length > 0 && (
-        <details className="fold" data-testid="research-fields">
-          <summary>{t("start.research", { n: research.length })}</summary>
-          <div className="form-grid">{research.map(input)}</div>
-        </details>
-      )}
+      <ProtocolFieldGroups clinical={clinical} research={research} input={input} />
       {population && <VirtualPatientSummary draw={population} />}
       {simulation.length > 0 && (
         <details className="fold" data-testid="simulation-fields">
@@ -353,6 +345,33 @@ function ProtocolFields({
         </button>
       </div>
     </form>
+  );
+}
+
+/** A protocol's clinical fields, then its research (controller) fields folded away: the
+ * start form's layout, shared with the Studies page's arms. */
+export function ProtocolFieldGroups({
+  clinical,
+  research,
+  input,
+}: {
+  clinical: FieldSpec[];
+  research: FieldSpec[];
+  input: (f: FieldSpec) => ReactElement;
+}) {
+  const { t } = useTranslation();
+  return (
+    <>
+      <div className="form-grid" data-testid="clinical-fields">
+        {clinical.map(input)}
+      </div>
+      {research.length > 0 && (
+        <details className="fold" data-testid="research-fields">
+          <summary>{t("start.research", { n: research.length })}</summary>
+          <div className="form-grid">{research.map(input)}</div>
+        </details>
+      )}
+    </>
   );
 }
 

@@ -2,7 +2,7 @@ import { useMemo, useState } from "react";
 import { useTranslation } from "react-i18next";
 import type { ProtocolInfo, StationPresets } from "../api/client";
 import { useMe, usePresets, useProtocols } from "../api/queries";
-import { ProtocolInput, valuesFor } from "../components/StartSessionForm";
+import { ProtocolFieldGroups, ProtocolInput, valuesFor } from "../components/StartSessionForm";
 import { fieldsFromSchema, isSimulationField, parseValues, type FieldSpec } from "../protocolSchema";
 import {
   studyUrls,
@@ -99,15 +99,7 @@ function ArmProtocolForm({
   return (
     <fieldset className="stack" data-testid="study-arm-protocol">
       <legend>{t("studies.armProtocol", { name: arm.name })}</legend>
-      <div className="form-grid" data-testid="clinical-fields">
-        {clinical.map(input)}
-      </div>
-      {research.length > 0 && (
-        <details className="fold" data-testid="research-fields">
-          <summary>{t("start.research", { n: research.length })}</summary>
-          <div className="form-grid">{research.map(input)}</div>
-        </details>
-      )}
+      <ProtocolFieldGroups clinical={clinical} research={research} input={input} />
     </fieldset>
   );
 }
