@@ -234,21 +234,37 @@ class PlanarFesProtocol(BaseProtocol):
         max_length=4,
         description="Tasks trained with assistance, each a block of the assisted trials.",
     )
-    ilc_law: Literal["phase_lead", "adjoint", "norm_optimal"] = Field(
-        "phase_lead",
-        description="ILC update: phase-lead (eq. 9), adjoint (eq. 10) or norm-optimal (S7-S10).",
+    ilc_law: Literal["phase_lead", "adjoint", "norm_optimal", "p_type", "robust_norm_optimal"] = (
+        Field(
+            "phase_lead",
+            description="ILC update: phase-lead (eq. 9), adjoint (eq. 10), norm-optimal "
+            "(S7-S10), P-type (u + L e, no lead) or robust norm-optimal (norm-optimal step "
+            "times beta).",
+        )
     )
     ilc_gain: float = Field(
         0.2,
         gt=0.0,
         le=2.0,
-        description="Learning gain: L of eq. 9 or K of eq. 10 (unused by norm-optimal).",
+        description="Learning gain: L of eq. 9 and of P-type, or K of eq. 10 (unused by the "
+        "norm-optimal laws).",
     )
     ilc_lead_samples: int = Field(
         35, ge=0, le=200, description="Phase lead lambda of eq. 9, samples at 40 Hz."
     )
     norm_optimal_q: float = Field(
-        30.0, gt=0.0, le=1e4, description="Norm-optimal error weight Q (R = 1), 1/rad^2."
+        30.0,
+        gt=0.0,
+        le=1e4,
+        description="Norm-optimal error weight Q (R = 1), 1/rad^2; also of robust norm-optimal.",
+    )
+    robust_beta: float = Field(
+        0.5,
+        gt=0.0,
+        le=1.0,
+        description="Robust norm-optimal relaxation beta in (0, 1]: the share of the "
+        "norm-optimal step taken each trial (1 = plain norm-optimal; smaller tolerates "
+        "more model error, learns slower).",
     )
     assist_as_needed: bool = Field(
         True,

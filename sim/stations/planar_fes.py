@@ -20,11 +20,16 @@ Per control period (40 Hz, the stimulation pulse rate) in an assisted trial:
    :math:`B_f, M_f` about the forearm; physics advances one period.
 
 After each assisted trial the chosen law updates ``v``: phase-lead (9),
-adjoint (10) or norm-optimal (S8)-(S10), the model-based two on the discrete
-closed loop :func:`sim.control.linearizing.closed_loop_model` built from the
-identified LAD. With ``assist_as_needed`` the gain is scaled by the observed
-error and the feedforward fades towards the plain reference while the error
-is below target, so stimulation falls as the patient's own effort rises.
+adjoint (10) or norm-optimal (S8)-(S10), or one of the baselines of
+:mod:`sim.ilc_extra` (P-type ``v + L e``; robust norm-optimal, the norm-optimal
+step times ``beta``), the model-based ones on the discrete closed loop
+:func:`sim.control.linearizing.closed_loop_model` built from the identified
+LAD. Every law goes through the same update (:meth:`PlanarFesStation._learn`):
+assist-as-needed scaling of the step, the shift bound about the task's
+reference, and the supervisor's pulse-width limit on the stimulation it asks
+for. With ``assist_as_needed`` the gain is scaled by the observed error and the
+feedforward fades towards the plain reference while the error is below target,
+so stimulation falls as the patient's own effort rises.
 
 Session plan (one :class:`~sim.station.TrialPlan` per trial, fixed at
 construction and kept in the controller state): ``identification`` (isometric staircase test, arm
@@ -47,6 +52,7 @@ from sim.control.linearizing import LinearizingController, closed_loop_model
 from sim.control.pd import PDController
 from sim.identify import fit_hammerstein, identification_error, settling_time_s, staircase
 from sim.ilc import Adjoint, NormOptimal, PhaseLead
+from sim.ilc_extra import PType, RobustNormOptimal
 from sim.kinds import StationKind, quantities
 from sim.muscle import ForceLengthVelocity, HammersteinMuscle, PassiveJoint
 from sim.patient import ArmAnthropometrics, PlanarPatient, RecoveryState
@@ -110,6 +116,8 @@ SHOULDER_KV, SHOULDER_DV = 15.0, 2.0
 SHOULDER_PASSIVE_NM_PER_RAD, SHOULDER_REST_RAD = 2.0, 0.87
 #: Fade of the feedforward per trial while the error is below target (assist as needed).
 AAN_FADE = 0.2
+#: The update laws ``PlanarFesProtocol.ilc_law`` selects.
+IlcLaw = PhaseLead | Adjoint | NormOptimal | PType | RobustNormOptimal
 _PHASES = ("wait", "move", "hold")
 
 
@@ -339,7 +347,7 @@ class PlanarFesStation(BaseStation):
         self._set_model(params)
         self._refs: dict[tuple[int, str], PlanarReference] = {}
         self._v: dict[str, FloatArray] = {}
-        self._laws: dict[str, PhaseLead | Adjoint | NormOptimal] = {}
+        self._laws: dict[str, IlcLaw] = {}
         self._applied_pw = 0.0
         self._excitation = np.zeros(0)
         self._ref = self._reference(20, "slow")
@@ -384,17 +392,25 @@ class PlanarFesStation(BaseStation):
             self._refs[key] = planar_reference(self.kin, angle_deg, MOVEMENT_S[speed])
         return self._refs[key]
 
-    def _law(self, key: str, n: int) -> PhaseLead | Adjoint | NormOptimal:
+    def _law(self, key: str, n: int) -> IlcLaw:
+        """The protocol's law for task ``key`` (trials of ``n`` samples), built once per model."""
         law = self._laws.get(key)
         if law is None:
             p = self.protocol
             if p.ilc_law == "phase_lead":
                 law = PhaseLead(p.ilc_gain, p.ilc_lead_samples)
+            elif p.ilc_law == "p_type":
+                law = PType(p.ilc_gain)
             elif p.ilc_law == "adjoint":
                 law = Adjoint(self.nominal_plant, p.ilc_gain, n_samples=n)
             else:
                 a, b, c, d = self.nominal_plant.at(0)
-                law = NormOptimal(a, b, c, d, p.norm_optimal_q, 1.0, n_samples=n)
+                if p.ilc_law == "robust_norm_optimal":
+                    law = RobustNormOptimal(
+                        a, b, c, d, p.norm_optimal_q, 1.0, beta=p.robust_beta, n_samples=n
+                    )
+                else:
+                    law = NormOptimal(a, b, c, d, p.norm_optimal_q, 1.0, n_samples=n)
             self._laws[key] = law
         return law
 
