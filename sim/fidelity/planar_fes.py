@@ -9,7 +9,11 @@ fast 10 s), ``TRIALS`` trials of phase-lead ILC (eq. 9, L = 0.2, lambda = 35)
 and, separately, of adjoint ILC (eq. 10, K = 0.2), PD K_p = 10, K_d = 2, no
 assist-as-needed scaling, 30 s rest between trials (fatigue recovers partly).
 Norm-optimal ILC (S7-S10, Q = 30, R = 1) runs as a third condition beside
-them; the paper's planar study did not use it.
+them, and the two baselines of :mod:`sim.ilc_extra` as a fourth and fifth
+(:data:`BASELINE_LAWS`: P-type ``v + L e``, L = 0.2, i.e. phase lead without the
+lead; robust norm-optimal, the Q = 30 step times beta = 0.5); the paper's
+planar study used none of the three. :func:`cohort_baseline_figures` gives the
+baselines' rows of the cohort bench (:mod:`sim.fidelity.cohort`).
 
 Voluntary participation is 0: the paper's subjects were not shown the
 trajectory before or during the test, so they cannot track the moving spot
@@ -20,10 +24,10 @@ K_p / (K_p + eta K_v), and so slows phase-lead learning to 1 - L P(1) per
 trial. Assumptions (not from the paper): 0.05 Nm low-pass involuntary torque
 noise (not repeating), encoder noise 2 mrad.
 
-Reported: RMS error per trial and the last trial's mean (sd) beside Table 1;
-the share of subjects whose adjoint RMS is within 10 % of the final trial's from
-trial 5 on (Fig. 11: "convergence within five trials"; the old rule, falling
-monotonically over trials 1-5, beside it); phase-lead minimum RMS (Fig. 8:
+Reported: RMS error per trial and the last trial's mean (sd) beside Table 1,
+for every law; the share of subjects whose adjoint RMS is within 10 % of the
+final trial's from trial 5 on (Fig. 11: "convergence within five trials"; the
+old rule, falling monotonically over trials 1-5, beside it); phase-lead minimum RMS (Fig. 8:
 3.2 mm); first- and last-trial pulse width and saturation (Fig. 10), split into
 the 5 s wait and the movement, with the mean FES torque; the fitted
 IRC and LAD against the true ones; the cost of one norm-optimal update (N = 500)
@@ -40,14 +44,14 @@ from typing import Any
 
 import numpy as np
 
-from sim.fidelity.cohort import CONVERGENCE, convergence_trial
+from sim.fidelity.cohort import CONVERGENCE, ci95, convergence_trial
 from sim.ilc import NormOptimal
 from sim.patient import ArmAnthropometrics
 from sim.protocol import PlanarFesProtocol
 from sim.station import TrialResult, run_trial
 from sim.stations.planar_fes import WAIT_S, PlanarFesStation
 
-__all__ = ["SUBJECTS", "TRIALS", "run"]
+__all__ = ["BASELINE_LAWS", "SUBJECTS", "TRIALS", "cohort_baseline_figures", "run"]
 
 SUBJECTS = 10
 TRIALS = 10
@@ -61,11 +65,29 @@ TABLE_1 = {
 }
 PARTICIPATION = 0.0
 REST_S = 30.0
+#: Baselines of :mod:`sim.ilc_extra`, selectable in the station (not in paper 003): the
+#: protocol fields of each. P-type's L is phase lead's (lambda = 0); the robust law's Q is
+#: norm-optimal's, its beta the default of ``RobustNormOptimal``.
+BASELINE_LAWS: dict[str, dict[str, Any]] = {
+    "p_type": {"ilc_gain": 0.2},
+    "robust_norm_optimal": {"norm_optimal_q": 30.0, "robust_beta": 0.5},
+}
+#: What each baseline is, for the figures' definitions.
+BASELINE_DEFINITIONS = {
+    "p_type": "P-type ILC, v_{k+1}(t) = v_k(t) + L e_k(t), "
+    f"L = {BASELINE_LAWS['p_type']['ilc_gain']:g} (sim.ilc_extra.PType; paper 003's eq. 9 "
+    "with lambda = 0)",
+    "robust_norm_optimal": "robust norm-optimal ILC, v_{k+1} = v_k + beta (G^T Q G + R)^-1 "
+    f"G^T Q e_k, Q = {BASELINE_LAWS['robust_norm_optimal']['norm_optimal_q']:g}, R = 1, "
+    f"beta = {BASELINE_LAWS['robust_norm_optimal']['robust_beta']:g}, G the nominal closed "
+    "loop from the identified model (sim.ilc_extra.RobustNormOptimal)",
+}
 LAWS = {
     "phase_lead": {"ilc_gain": 0.2, "ilc_lead_samples": 35},
     "adjoint": {"ilc_gain": 0.2},
     # not in paper 003's planar study; its 3-D Newton ILC uses Q = 30 I, R = I inside
     "norm_optimal": {"norm_optimal_q": 30.0},
+    **BASELINE_LAWS,
 }
 #: The laws of the paper's planar results (Figs. 8-11, Table 1): the pulse-width figures.
 PAPER_LAWS = ("phase_lead", "adjoint")
@@ -250,6 +272,16 @@ def run(subjects: int = SUBJECTS) -> dict[str, dict[str, Any]]:
             by_trial=[float(np.mean([r[i] for r in nopt])) for i in range(TRIALS)],
             note="Q = 30, R = 1 on the nominal closed loop; not in the paper's planar study",
         )
+        for law, definition in BASELINE_DEFINITIONS.items():
+            runs = rms[(law, cond)]
+            metrics[f"{law}_last_rms_mm_{cond}"] = _stat(
+                [r[-1] for r in runs],
+                "mm",
+                by_trial=[float(np.mean([r[i] for r in runs])) for i in range(TRIALS)],
+                definition=f"RMS error of the last of {TRIALS} trials (whole trial), mm; "
+                + definition,
+                note="a baseline of sim/ilc_extra.py, not in the paper's planar study",
+            )
         metrics[f"first_trial_rms_mm_{cond}"] = _stat([r[0] for r in adj + pl], "mm")
     metrics["pulse_width_first_trial_us"] = _stat(pw_first, "us")
     metrics["pulse_width_last_trial_us"] = _stat(pw_last, "us")
@@ -290,3 +322,55 @@ def run(subjects: int = SUBJECTS) -> dict[str, dict[str, Any]]:
     }
     metrics["subjects"] = {"value": float(subjects), "unit": "1", "paper": 10.0}
     return metrics
+
+
+def cohort_baseline_figures(
+    rows: list[dict[str, Any]], trials: int, window: str
+) -> dict[str, dict[str, Any]]:
+    """The cohort rows of :data:`BASELINE_LAWS`: last-trial RMS per task, beside adjoint's.
+
+    ``rows`` are the cohort's patients, each with ``{law}_{speed}_{angle}`` series
+    (``movement`` and ``whole`` RMS per trial, mm) for every baseline and for
+    ``adjoint`` (Table 1's law); ``window`` the cohort's definition of the samples.
+    No published value (the paper used neither law): the figure reports our mean and
+    95 % CI, the paired difference from adjoint on the same patients and its CI
+    (``vs_adjoint_mm``), and the convergence trial by :data:`CONVERGENCE`.
+    """
+    figs: dict[str, dict[str, Any]] = {}
+    for law, definition in BASELINE_DEFINITIONS.items():
+        for speed, angle in CONDITIONS:
+            cond = f"{speed}_{angle}"
+            series = [r[f"{law}_{cond}"] for r in rows]
+            adjoint = [r[f"adjoint_{cond}"] for r in rows]
+            move = [s["movement"][-1] for s in series]
+            whole = [s["whole"][-1] for s in series]
+            figs[f"{law}_last_rms_mm_{cond}"] = {
+                "definition": {
+                    "paper": "not in paper 003 (its planar study used phase-lead and adjoint "
+                    "ILC): a baseline beside Table 1's adjoint rows",
+                    "law": definition,
+                    "samples": "RMS of the hand's distance to the moving spot, mm; " + window,
+                    "trials": f"the last of {trials} trials, one per patient, {speed} "
+                    f"{angle} deg; the same patients, identified models and PD as adjoint's",
+                    "vs_adjoint_mm": "per patient, this law's last-trial RMS minus adjoint's "
+                    "(K = 0.2), movement only",
+                    "convergence": CONVERGENCE + " (movement only)",
+                    "unit_of_n": "subjects",
+                },
+                **ci95(move),
+                "unit": "mm",
+                "whole_trial": ci95(whole),
+                "paper": None,
+                "test": "none",
+                "verdict": "no published value",
+                "vs_adjoint_mm": ci95(
+                    [m - a["movement"][-1] for m, a in zip(move, adjoint, strict=True)]
+                ),
+                "convergence_trial": ci95(
+                    [float(convergence_trial(s["movement"])) for s in series]
+                ),
+                "by_trial": [
+                    float(np.mean([s["movement"][i] for s in series])) for i in range(trials)
+                ],
+            }
+    return figs
