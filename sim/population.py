@@ -89,6 +89,13 @@ INVOLUNTARY_NOISE_RANGE_NM = {"unimpaired": (0.05, 0.6), "chronic_stroke": (0.1,
 #: and relative sd of the peak torque.
 DRIFT_THRESHOLD_SD_US = 6.0
 DRIFT_PEAK_SD = 0.08
+#: A population patient's arm in ``exo3d_fes`` departs from Winter / de Leva's tables
+#: (the tables are population means, a person is not): the relative sd of each
+#: segment's mass, centre-of-mass distance and inertia per kg, clipped at 2.5 sd
+#: (:meth:`sim.plants.arm5.ArmDynamics.perturbed`). Unsourced defaults.
+ARM_MASS_SD = 0.12
+ARM_COM_SD = 0.06
+ARM_INERTIA_SD = 0.10
 
 
 @dataclass(frozen=True)

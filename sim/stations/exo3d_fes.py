@@ -4,13 +4,16 @@ The plant (:mod:`sim.plants.arm5`, eq. 11) is the "true" patient: its
 Hammerstein muscles (anterior deltoid on joint b, triceps on joint e; IRC, LAD
 with delay, ``F_m`` and fatigue), its anterior deltoid axis, spastic reflexes and
 voluntary effort differ from what the controller knows. The controller knows
-the *identified* model: muscle parameters with identification error, the
+the *identified* model: Hammerstein fits of isometric staircase tests on the
+plant's muscles (:meth:`Exo3dFesStation.record_identification`), the
 deltoid axis fitted from elbow positions under deltoid stimulation
 (:meth:`Exo3dFesStation.identify_deltoid_axis`), the arm's segment masses and the
 relaxed elbow tone fitted to static holds and a slow excitation
 (:meth:`Exo3dFesStation.record_arm_identification`, :func:`sim.identify.fit_arm`),
-nominal patient effort. For a population patient these come from the session's own
-tests alone (:meth:`Exo3dFesStation.identification_data`).
+no voluntary help on b and e. For every patient, a population patient or a legacy one
+(the protocol's impairment, a clinical patient, the fidelity bench's participants),
+these come from the session's own tests alone
+(:meth:`Exo3dFesStation.identification_data`).
 
 Per control period (40 Hz, the stimulation pulse rate) the station
 
@@ -82,7 +85,14 @@ from sim.plants.arm5 import (
     set_voluntary_impedance,
     spring_support_fraction,
 )
-from sim.population import PRESETS, MuscleTruth, from_record
+from sim.population import (
+    ARM_COM_SD,
+    ARM_INERTIA_SD,
+    ARM_MASS_SD,
+    PRESETS,
+    MuscleTruth,
+    from_record,
+)
 from sim.protocol import Exo3dFesProtocol
 from sim.runner import run_batch as run_plan
 from sim.safety import SafetyEvent, SafetyLimits, SafetySupervisor
@@ -120,11 +130,14 @@ ILC_MASK = (0.0, 1.0, 0.0, 0.0, 1.0)
 ILC_CUTOFF_HZ = 0.5
 #: Physics step of the controller's model of the arm, s (the plant uses 2.5 ms).
 MODEL_TIMESTEP_S = 0.0125
-#: Spread of the true patient around the nominal values (defaults): relative SD
-#: of peak torques and LAD frequency, SD of the deltoid axis tilt (rad), and the
-#: relative identification error of the muscle model.
+#: Spread of a legacy true patient around the nominal values (defaults): relative SD
+#: of peak torques and LAD frequency, and SD of the deltoid axis tilt (rad).
 TRUE_SPREAD = 0.15
 AXIS_TILT_SD_RAD = 0.08
+#: No longer used by the station: a legacy patient's muscle models are fitted to its
+#: own identification test (the torque sensor noise and the fit set their error), no
+#: longer the true parameters times this relative spread. Kept only because
+#: sim.analysis.sensitivity still patches it as a factor (which now moves nothing).
 IDENTIFICATION_ERROR = 0.08
 #: The controllers' force-length-velocity factor F_m of each muscle (defaults).
 NOMINAL_FM = {
@@ -156,11 +169,6 @@ ARM_EXCITATION_S = 30.0
 ANGLE_SENSOR_NOISE_RAD = 0.001
 MIN_ARM_VAF_PERCENT = 80.0
 ARM_MASS_RANGE = (0.25, 4.0)
-#: A population patient's arm departs from Winter / de Leva's tables (no source; the
-#: relative sd of each segment's mass, COM distance and inertia per kg; defaults).
-ARM_MASS_SD = 0.12
-ARM_COM_SD = 0.06
-ARM_INERTIA_SD = 0.10
 #: Longest delay the controllers' model keeps, s: the discrete closed loop of eq. (12)
 #: holds at most one control period of delay (longer identified delays are cut to this).
 MAX_MODEL_DELAY_S = 0.9 * CONTROL_PERIOD_S
@@ -370,27 +378,20 @@ class Exo3dFesStation(BaseStation):
         )
 
         # ---- what the controller knows (identified model)
-        #: the isometric tests the muscle models were identified from (population patient)
+        #: the isometric tests the muscle models were identified from: the session's own
+        #: (recorded on the plant) for every patient, population or legacy, or the ones
+        #: the context gives back; the controllers never read the plant's parameters
         self.identification_recordings: dict[str, IsometricRecording] = {}
         self.identification_fits: dict[str, HammersteinFit] = {}
         self._events: list[SafetyEvent] = []
-        if self._truths is None:
-            self.identified = {
-                name: {
-                    k: (v * _spread(truth, IDENTIFICATION_ERROR) if k != "delay_s" else v)
-                    for k, v in params.items()
-                }
-                for name, params in self._true_params.items()
-            }
         given = context.get("identification_recordings") or {}
-        if self._truths is not None:
-            muscles_given = {n: r for n, r in given.items() if n in ("deltoid", "triceps")}
-            self.identification_recordings = (
-                {n: IsometricRecording.from_dict(r) for n, r in muscles_given.items()}
-                if muscles_given
-                else self.record_identification(patient_seed)
-            )
-            self.identified = self._identify(self.identification_recordings)
+        muscles_given = {n: r for n, r in given.items() if n in ("deltoid", "triceps")}
+        self.identification_recordings = (
+            {n: IsometricRecording.from_dict(r) for n, r in muscles_given.items()}
+            if muscles_given
+            else self.record_identification(patient_seed)
+        )
+        self.identified = self._identify(self.identification_recordings)
         self.identified = {n: self._within_limit(n, p) for n, p in self.identified.items()}
         self.id_deltoid = HammersteinMuscle.from_params(self.identified["deltoid"])
         self.id_triceps = HammersteinMuscle.from_params(self.identified["triceps"])
@@ -795,18 +796,12 @@ class Exo3dFesStation(BaseStation):
     def _nominal_patient(self) -> VirtualPatient:
         """The patient the controllers' closed loop (eq. 12) assumes.
 
-        A population patient: no voluntary help on b and e (its capacity and
-        participation are hidden; the ILC learns what help there is) and the relaxed
-        elbow tone the arm test identified. A legacy patient: the protocol's impairment
-        and tone (that patient is the protocol's).
+        Every patient, population or legacy: no voluntary help on b and e (the
+        patient's capacity and participation are hidden; the ILC learns what help
+        there is) and the relaxed elbow tone the arm test identified. A legacy
+        patient's impairment and tone are the protocol's, but they are the plant's
+        own parameters all the same: the controllers do not read them.
         """
-        if self._truths is None:
-            return VirtualPatient(
-                self.effort_impairment,
-                0,
-                trial_variation=0.0,
-                tone_stiffness_nm_per_rad=self.protocol.elbow_tone_nm_per_rad,
-            )
         fit = self.arm_fit
         return VirtualPatient(
             1.0,
@@ -918,11 +913,13 @@ class Exo3dFesStation(BaseStation):
         saturation: list[SafetyEvent] = []
         if self._label == "unassisted":
             wanted = {name: 0.0 for name in wanted}
-        elif (
+        elif not self.supervisor.latched and (
             wanted["pw_deltoid_us"] >= self._pw_ceiling[0]
             or wanted["pw_triceps_us"] >= self._pw_ceiling[1]
         ):
-            # the identified model asks for all the stimulation the limit allows (or more)
+            # the identified model asks for all the stimulation the limit allows (or more);
+            # not counted once the supervisor has latched (an e-stop or a trip: nothing is
+            # given, and the arm falling without FES is no saturation of the model)
             self._saturated += 1
             if self._saturated == 1:
                 saturation.append(

@@ -172,15 +172,17 @@ def test_a_bad_arm_recording_is_an_identification_failure_not_an_exception(
 
 
 def test_a_model_above_the_300_us_limit_is_a_saturation_event_not_a_value_error() -> None:
-    # legacy patient 28: its deltoid's identified saturation (true x identification
-    # spread) lands above 300 us (it raised ValueError before)
-    protocol = Exo3dFesProtocol(trials=1, movement_s=2.0, padding_s=0.5, impairment=1.0)
-    station = Exo3dFesStation(protocol, ArmAnthropometrics(), 28)
-    capped = [e for e in station._events if e.cause == "saturation"]
-    assert capped and capped[0].detail.startswith("deltoid: identified saturation 30")
+    # every patient's muscle models are fitted now, and the fit keeps saturation at most
+    # 300 us itself (a legacy patient's true x spread landed above it and raised
+    # ValueError before); a model from anywhere else above 300 us is capped with an event
+    station = _exo({"deltoid": {"saturation_us": 300.0, "threshold_us": 80.0}}, impairment=1.0)
     assert all(p["saturation_us"] <= 300.0 for p in station.identified.values())
-    result, events = run_trial(station, 0)
-    assert "saturation" in {e.cause for e in events}
+    above = {**station.identified["deltoid"], "saturation_us": 320.0, "threshold_us": 310.0}
+    capped = station._within_limit("deltoid", above)
+    assert capped["saturation_us"] == 300.0 and capped["threshold_us"] == 280.0
+    events = [e for e in station._events if e.cause == "saturation"]
+    assert events and events[-1].detail.startswith("deltoid: identified saturation 320.0")
+    result, _ = run_trial(station, 0)
     assert np.isfinite(result.rms_error)
     assert 0.0 <= result.metrics["saturated_share"] <= 1.0
 
@@ -244,7 +246,8 @@ def test_the_virtual_patients_fields_carry_the_simulation_mark() -> None:
         return {k for k, v in props.items() if v.get("group") == "simulation"}
 
     assert marked(Exo3dFesProtocol) == {"impairment", "spasticity", "elbow_tone_nm_per_rad"}
-    assert marked(PlanarFesProtocol) == {"impairment"}
+    # planar_fes: a population patient's participation replaces the protocol's too
+    assert marked(PlanarFesProtocol) == {"impairment", "participation"}
     assert marked(PlanarHybridProtocol) == {"spasticity"}
     # still accepted: an old stored protocol loads
     assert Exo3dFesProtocol.model_validate({"impairment": 0.3, "spasticity": 0.1}).impairment == 0.3
