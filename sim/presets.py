@@ -18,7 +18,23 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-__all__ = ["CLINICAL_FIELDS", "PRESETS", "SIMULATION_FIELDS", "Preset", "presets_for"]
+from pydantic import BaseModel
+
+from sim.protocol import (
+    SIMULATION_GROUP,
+    Exo3dFesProtocol,
+    PlanarFesProtocol,
+    PlanarHybridProtocol,
+)
+
+__all__ = [
+    "CLINICAL_FIELDS",
+    "PRESETS",
+    "SIMULATION_FIELDS",
+    "Preset",
+    "presets_for",
+    "simulation_fields",
+]
 
 
 @dataclass(frozen=True)
@@ -64,11 +80,27 @@ CLINICAL_FIELDS: dict[str, tuple[str, ...]] = {
     ),
 }
 
-#: Per kind, the virtual patient's own parameters (when its protocol still has them).
+
+def simulation_fields(protocol: type[BaseModel]) -> tuple[str, ...]:
+    """The fields of a protocol class its schema marks ``group: simulation``, in its order.
+
+    The mark (:data:`sim.protocol.SIMULATION_GROUP`) is the one source: the dashboard's
+    start form reads it from the JSON schema, :data:`SIMULATION_FIELDS` from here.
+    """
+    return tuple(
+        name
+        for name, info in protocol.model_fields.items()
+        if isinstance(info.json_schema_extra, Mapping)
+        and info.json_schema_extra.get("group") == SIMULATION_GROUP["group"]
+    )
+
+
+#: Per kind, the virtual patient's own parameters (when its protocol still has them): the
+#: fields its protocol's schema marks ``group: simulation``, derived, never listed twice.
 SIMULATION_FIELDS: dict[str, tuple[str, ...]] = {
-    "exo3d_fes": ("seed", "impairment", "spasticity", "elbow_tone_nm_per_rad"),
-    "planar_fes": ("seed", "impairment", "participation"),
-    "planar_hybrid": ("seed", "spasticity"),
+    "exo3d_fes": simulation_fields(Exo3dFesProtocol),
+    "planar_fes": simulation_fields(PlanarFesProtocol),
+    "planar_hybrid": simulation_fields(PlanarHybridProtocol),
 }
 
 PRESETS: tuple[Preset, ...] = (

@@ -299,7 +299,11 @@ class PlanarFesProtocol(BaseProtocol):
         json_schema_extra=SIMULATION_GROUP,
     )
     participation: float = Field(
-        1.0, ge=0.0, le=1.0, description="How much the virtual patient tries to follow, 0-1."
+        1.0,
+        ge=0.0,
+        le=1.0,
+        description="How much the virtual patient tries to follow, 0-1.",
+        json_schema_extra=SIMULATION_GROUP,
     )
     rest_s: float = Field(10.0, ge=0.0, le=300.0, description="Rest between trials, s.")
     seed: int = Field(0, ge=0, le=SEED_MAX, description="Seed of the virtual patient's randomness.")

@@ -38,3 +38,16 @@ def test_preset_names_unique_per_kind() -> None:
 
 def test_presets_for_unknown_kind_is_empty() -> None:
     assert presets_for("no_such_kind") == []
+
+
+def test_simulation_fields_are_the_schemas_simulation_marks() -> None:
+    # one source: the JSON schema the start form reads marks exactly these fields
+    for name, fields in SIMULATION_FIELDS.items():
+        schema = get_kind(name).protocol.model_json_schema()
+        marked = tuple(
+            key for key, prop in schema["properties"].items() if prop.get("group") == "simulation"
+        )
+        assert fields == marked, name
+        assert fields, name
+    # planar_fes: a population patient's participation replaces the protocol's
+    assert "participation" in SIMULATION_FIELDS["planar_fes"]
