@@ -36,7 +36,7 @@ WORKDIR /app
 COPY alembic.ini ./
 COPY migrations/ migrations/
 USER rehab:rehab
-EXPOSE 8000
+EXPOSE 8000 8001
 # readiness, not liveness: the database, the queue (and Redis) answer and a worker was heard
 # from. This is the API's check; the worker service in docker-compose.yml sets its own.
 HEALTHCHECK --interval=10s --timeout=5s --start-period=30s --retries=5 \

@@ -65,8 +65,13 @@ services:
     stop_grace_period: 10s
     environment:
       <<: *app-env
+    # 8001: the control gateway, a child of `rehab api` serving only session control, so
+    # that the dashboard's e-stop does not queue behind reads (README, "Safety"). Behind a
+    # proxy on another address, set REHAB_CONTROL_ORIGINS (the dashboard's origin) and
+    # REHAB_CONTROL_PUBLIC_URL (the gateway as the browser sees it).
     ports:
       - "8000:8000"
+      - "8001:8001"
     volumes:
       - apidata:/data
     depends_on:

@@ -40,6 +40,7 @@ from backend.identification.router import router as identification_router
 from backend.observability import RequestContext, configure_logging
 from backend.patients.router import router as patients_router
 from backend.reports.router import router as reports_router
+from backend.sessions.gateway import discovery_router as gateway_discovery
 from backend.sessions.router import router as sessions_router
 from backend.sites.router import router as sites_router
 from backend.studies.router import router as studies_router
@@ -127,6 +128,7 @@ def create_app(*, start_reaper: bool = True) -> FastAPI:
     api.include_router(audit_router)
     api.include_router(reports_router)
     api.include_router(studies_router)
+    api.include_router(gateway_discovery)
     app.include_router(api)
     app.include_router(viewer_router)
     app.include_router(display_router)

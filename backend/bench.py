@@ -178,11 +178,18 @@ class Readers:
 
 
 def estop_latencies(
-    c: httpx.Client, pid: int, n: int, dep: Deployment | None = None, readers: int = 0
+    c: httpx.Client,
+    pid: int,
+    n: int,
+    dep: Deployment | None = None,
+    readers: int = 0,
+    via: str = "gateway",
 ) -> tuple[list[float], list[float], float]:
     """ms from sending the e-stop request to the session process zeroing the commands,
     and (second list) from the session process receiving it to the commands zeroed;
-    with ``readers`` concurrent clients reading meanwhile (their reads per second last)."""
+    with ``readers`` concurrent clients reading the API meanwhile (their reads per second
+    last). ``via``: ``gateway``, the control gateway (the dashboard's e-stop path) when
+    the deployment runs one, else ``api``, the API's own control route."""
     from contextlib import nullcontext
 
     # long enough that every e-stop, reset and resume lands within it, however slow
@@ -192,11 +199,14 @@ def estop_latencies(
     inside: list[float] = []
     rng = random.Random(1)
     load = Readers(dep, sid, readers, c.headers) if dep is not None and readers else None
-    with load if load is not None else nullcontext():
+    gateway = dep is not None and dep.control_url is not None and via == "gateway"
+    own = dep.control_client(c.headers) if gateway and dep is not None else None
+    control = own if own is not None else c
+    with load if load is not None else nullcontext(), own if own is not None else nullcontext():
         for _ in range(n):
             time.sleep(0.05 + rng.random() * 0.05)  # land anywhere within a control period
             sent = time.time()
-            r = c.post(f"/api/sessions/{sid}/control", json={"command": "estop"})
+            r = control.post(f"/api/sessions/{sid}/control", json={"command": "estop"})
             r.raise_for_status()
             zeroed = float(r.headers["X-Commands-Zeroed-At"])
             out.append((zeroed - sent) * 1000.0)
@@ -229,7 +239,9 @@ def measure(dep: Deployment, n_estop: int, suffix: str, metrics: dict[str, Any])
             "unit": "x",
             "sd": round(sd, 1),
         }
-    sent_to_zero, received_to_zero, _ = estop_latencies(c, pid, n_estop)
+    # through the control gateway, the dashboard's e-stop path (when the deployment runs one)
+    via = "control gateway" if dep.control_url else "api route"
+    sent_to_zero, received_to_zero, _ = estop_latencies(c, pid, n_estop, dep=dep)
     lat = np.array(sent_to_zero)
     metrics[f"estop_latency_p50_ms{suffix}"] = {
         "value": round(float(np.percentile(lat, 50)), 2),
@@ -238,6 +250,7 @@ def measure(dep: Deployment, n_estop: int, suffix: str, metrics: dict[str, Any])
     metrics[f"estop_latency_p99_ms{suffix}"] = {
         "value": round(float(np.percentile(lat, 99)), 2),
         "unit": "ms",
+        "via": via,
         "target": ESTOP_TARGET_MS,
         "bound": ESTOP_BOUND_MS,
     }
@@ -246,16 +259,23 @@ def measure(dep: Deployment, n_estop: int, suffix: str, metrics: dict[str, Any])
         "value": round(float(np.percentile(received_to_zero, 99)), 3),
         "unit": "ms",
     }
-    loaded, _, reads_per_s = estop_latencies(c, pid, n_estop, dep=dep, readers=LOAD_READERS)
-    metrics[f"estop_latency_p99_ms{suffix}_loaded"] = {
-        "value": round(float(np.percentile(loaded, 99)), 2),
-        "unit": "ms",
-        "p50": round(float(np.percentile(loaded, 50)), 2),
-        "readers": LOAD_READERS,
-        "reads_per_s_meanwhile": round(reads_per_s, 1),
-        "target": ESTOP_TARGET_MS,
-        "bound": ESTOP_BOUND_MS,
-    }
+    # the same 20 readers of the API; the e-stop through the gateway, then (the fallback
+    # when the gateway does not answer) through the API's own route
+    routes = [("", "gateway")] if dep.control_url else []
+    for key, route in [*routes, ("_api_route" if routes else "", "api")]:
+        loaded, _, reads_per_s = estop_latencies(
+            c, pid, n_estop, dep=dep, readers=LOAD_READERS, via=route
+        )
+        metrics[f"estop_latency_p99_ms{suffix}_loaded{key}"] = {
+            "value": round(float(np.percentile(loaded, 99)), 2),
+            "unit": "ms",
+            "p50": round(float(np.percentile(loaded, 50)), 2),
+            "via": "control gateway" if route == "gateway" else "api route",
+            "readers": LOAD_READERS,
+            "reads_per_s_meanwhile": round(reads_per_s, 1),
+            "target": ESTOP_TARGET_MS,
+            "bound": ESTOP_BOUND_MS,
+        }
 
 
 def live_sessions_capacity(

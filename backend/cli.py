@@ -87,7 +87,7 @@ def _bootstrap_admin() -> Path | None:
 
 def cmd_serve(args: argparse.Namespace) -> int:
     from backend.config import get_settings
-    from backend.worker.serving import WorkerChild, serve
+    from backend.worker.serving import Child, serve
 
     settings = get_settings()  # refuses a weak secret in production before anything starts
     from backend.sites.time_zones import valid_time_zone
@@ -101,10 +101,20 @@ def cmd_serve(args: argparse.Namespace) -> int:
     sys.setswitchinterval(0.0005)
     migrate()
     _bootstrap_admin()
-    worker: WorkerChild | None = None
+    host, port = args.host or settings.host, args.port or settings.port
+    worker: Child | None = None
+    gateway: Child | None = None
     if settings.start_worker and not args.no_worker:
-        worker = WorkerChild([sys.executable, "-m", "backend.cli", "worker"], dict(os.environ))
+        worker = Child([sys.executable, "-m", "backend.cli", "worker"], dict(os.environ))
         worker.start()
+    if settings.control_gateway:
+        # the API's port and address go along: the gateway admits the dashboard's origin
+        env = {**os.environ, "REHAB_HOST": host, "REHAB_PORT": str(port)}
+        settings.control_port = settings.control_port or port + 1  # GET /api/control-gateway
+        env["REHAB_CONTROL_PORT"] = str(settings.control_port)
+        argv = [sys.executable, "-m", "backend.cli", "control-gateway"]
+        gateway = Child(argv, env, name="control-gateway")
+        gateway.start()
     try:
         from backend.app import create_app
 
@@ -114,11 +124,36 @@ def cmd_serve(args: argparse.Namespace) -> int:
         gc.collect()
         gc.freeze()
     except BaseException:
-        if worker is not None:
-            worker.stop()
+        for child in (worker, gateway):
+            if child is not None:
+                child.stop()
         raise
     # a signal reaches the worker at once (its sessions stop), then the API drains
-    serve(app, host=args.host or settings.host, port=args.port or settings.port, worker=worker)
+    serve(app, host=host, port=port, worker=worker, gateway=gateway)
+    return 0
+
+
+def cmd_control_gateway(args: argparse.Namespace) -> int:
+    """Session control in a process of its own (``backend.sessions.gateway``)."""
+    import uvicorn
+
+    from backend.config import get_settings
+
+    settings = get_settings()
+    sys.setswitchinterval(0.0005)
+    from backend.sessions.gateway import create_gateway_app
+
+    app = create_gateway_app()
+    gc.collect()
+    gc.freeze()
+    uvicorn.run(
+        app,
+        host=args.host or settings.host,
+        port=args.port or settings.control_bind_port,
+        log_level="info",
+        log_config=None,
+        timeout_graceful_shutdown=1,
+    )
     return 0
 
 
@@ -349,6 +384,15 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--host", default=None)
     a.add_argument("--port", type=int, default=None)
     a.set_defaults(func=cmd_api)
+
+    g = sub.add_parser(
+        "control-gateway",
+        help="session control (the e-stop) in a process of its own; "
+        "`serve` and `api` start one on REHAB_CONTROL_PORT",
+    )
+    g.add_argument("--host", default=None)
+    g.add_argument("--port", type=int, default=None, help="default REHAB_CONTROL_PORT")
+    g.set_defaults(func=cmd_control_gateway)
 
     w = sub.add_parser("worker", help="a Huey consumer running sessions")
     w.add_argument("--threads", type=int, default=None, help="sessions at once")

@@ -32,6 +32,23 @@ class Settings(BaseSettings):
     secret_key: str = DEFAULT_SECRET
     host: str = "127.0.0.1"
     port: int = 8000
+    # -- the control gateway (README, "Safety": the e-stop's own process)
+    control_gateway: bool = Field(
+        default=True, description="`rehab serve` / `rehab api` start the control gateway child"
+    )
+    control_port: int | None = Field(
+        default=None, ge=1, le=65535, description="the control gateway's port; default port + 1"
+    )
+    control_origins: str = Field(
+        default="",
+        description="comma-separated dashboard origins the gateway admits (CORS); "
+        "default the API's own address",
+    )
+    control_public_url: str = Field(
+        default="",
+        description="the gateway's address as the browser sees it (behind a proxy); "
+        "default the dashboard's host with the control port",
+    )
     token_ttl_s: int = Field(default=12 * 3600, gt=0)
     cookie_secure: bool = False
     #: the live-session capacity of a quiet 2-core machine (``rehab bench``: 4 live exo3d_fes
@@ -132,6 +149,10 @@ class Settings(BaseSettings):
         if self.viser_bind_host in ("0.0.0.0", "::"):
             return socket.gethostname()
         return self.viser_bind_host
+
+    @property
+    def control_bind_port(self) -> int:
+        return self.control_port if self.control_port is not None else self.port + 1
 
     @property
     def sqlalchemy_url(self) -> str:

@@ -13,6 +13,7 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import httpx
 
@@ -33,6 +34,8 @@ class Deployment:
     api: subprocess.Popen[bytes]
     admin: tuple[str, str]
     workers: list[subprocess.Popen[bytes]] = field(default_factory=list)
+    #: the control gateway's base address (``rehab serve`` / ``rehab api`` start it)
+    control_url: str | None = None
 
     @property
     def log(self) -> Path:
@@ -46,6 +49,12 @@ class Deployment:
         r.raise_for_status()
         c.headers["Authorization"] = f"Bearer {r.json()['access_token']}"
         return c
+
+    def control_client(self, headers: Any = None) -> httpx.Client:
+        """An HTTP client of the control gateway, with ``headers`` (a logged-in client's)."""
+        if self.control_url is None:
+            raise RuntimeError("this deployment runs no control gateway")
+        return httpx.Client(base_url=self.control_url, headers=headers, timeout=30)
 
     def stop(self) -> None:
         procs = [*self.workers, self.api]
@@ -92,6 +101,9 @@ def start(
     if redis_url:
         env["REHAB_REDIS_URL"] = redis_url
     env.update(extra_env or {})
+    gateway = env.get("REHAB_CONTROL_GATEWAY", "true").lower() not in ("0", "false", "no")
+    if gateway and "REHAB_CONTROL_PORT" not in env:
+        env["REHAB_CONTROL_PORT"] = str(free_port())
     py = [sys.executable, "-m", "backend.cli"]
     subprocess.run([*py, "migrate"], env=env, check=True, cwd=ROOT, capture_output=True)
     if create_admin:
@@ -111,6 +123,8 @@ def start(
         stderr=subprocess.STDOUT,
     )
     dep = Deployment(f"http://127.0.0.1:{port}", data_dir, env, api, admin)
+    if gateway:
+        dep.control_url = f"http://127.0.0.1:{env['REHAB_CONTROL_PORT']}"
     for i in range(0 if serve else workers):
         wenv = dict(env, REHAB_WORKER_ID=f"worker-{i}-{port}")
         dep.workers.append(
@@ -123,9 +137,10 @@ def start(
             )
         )
     deadline = time.monotonic() + health_timeout_s
+    bases = [dep.base_url, *([dep.control_url] if dep.control_url else [])]
     while time.monotonic() < deadline:
         try:
-            if httpx.get(f"{dep.base_url}/api/health", timeout=2).status_code == 200:
+            if all(httpx.get(f"{b}/api/health", timeout=2).status_code == 200 for b in bases):
                 return dep
         except httpx.HTTPError:
             pass

@@ -3,10 +3,12 @@
 - ``rehab worker``: on SIGTERM or SIGINT the worker first protective-stops every
   session under it (:func:`backend.worker.supervisor.shutdown_all`: each ends
   ``interrupted``, cause "server shutdown"), then lets the queue's own stop run.
-- ``rehab serve``: the API in this process, the worker a child. A signal goes to the
-  worker at once (its sessions stop while the API drains), the API stops without
-  re-raising the signal (uvicorn does, which used to skip the worker's stop), and a
-  worker that dies is restarted with back-off.
+- ``rehab serve``: the API in this process, the worker and the control gateway
+  (``backend.sessions.gateway``) children. A signal goes to the worker at once (its
+  sessions stop while the API drains), the API stops without re-raising the signal
+  (uvicorn does, which used to skip the worker's stop), and a child that dies is
+  restarted with back-off. The gateway gets the signal beside the worker: every
+  session under the server is being protective-stopped by then.
 """
 
 from __future__ import annotations
@@ -53,15 +55,16 @@ def stop_sessions_first(consumer: Any) -> None:
     consumer._set_signal_handlers = install_both
 
 
-class WorkerChild:
-    """The worker child of ``rehab serve``, restarted with back-off when it dies."""
+class Child:
+    """A child of ``rehab serve`` (the worker, the control gateway), restarted with
+    back-off when it dies."""
 
-    def __init__(self, argv: list[str], env: dict[str, str]) -> None:
-        self.argv, self.env = argv, env
+    def __init__(self, argv: list[str], env: dict[str, str], name: str = "worker") -> None:
+        self.argv, self.env, self.name = argv, env, name
         self.proc: subprocess.Popen[bytes] | None = None
         self.restarts = 0
         self._stopping = threading.Event()
-        self._thread = threading.Thread(target=self._watch, name="worker-watch", daemon=True)
+        self._thread = threading.Thread(target=self._watch, name=f"{name}-watch", daemon=True)
 
     def start(self) -> None:
         self.proc = subprocess.Popen(self.argv, env=self.env)
@@ -76,7 +79,9 @@ class WorkerChild:
             if self._stopping.is_set():
                 return
             wait = RESTART_BACKOFF_S[min(failures, len(RESTART_BACKOFF_S) - 1)]
-            log.error("worker exited with code %s; restarting in %.0f s", proc.returncode, wait)
+            log.error(
+                "%s exited with code %s; restarting in %.0f s", self.name, proc.returncode, wait
+            )
             if self._stopping.wait(wait):
                 return
             failures += 1
@@ -84,7 +89,7 @@ class WorkerChild:
             self.proc = subprocess.Popen(self.argv, env=self.env)
 
     def signal_stop(self) -> None:
-        """Tell the worker to stop its sessions and exit (once; does not wait)."""
+        """Tell the child to stop (the worker: its sessions first) and exit; does not wait."""
         if self._stopping.is_set():
             return
         self._stopping.set()
@@ -93,7 +98,7 @@ class WorkerChild:
             proc.send_signal(signal.SIGTERM)
 
     def stop(self) -> None:
-        """Stop the worker and wait for it (its sessions commit and end first)."""
+        """Stop the child and wait for it (the worker's sessions commit and end first)."""
         self.signal_stop()
         proc = self.proc
         if proc is None:
@@ -101,7 +106,7 @@ class WorkerChild:
         try:
             proc.wait(WORKER_STOP_WAIT_S)
         except subprocess.TimeoutExpired:
-            log.error("worker did not stop in %.0f s; killing it", WORKER_STOP_WAIT_S)
+            log.error("%s did not stop in %.0f s; killing it", self.name, WORKER_STOP_WAIT_S)
             proc.kill()
             proc.wait()
 
@@ -130,8 +135,11 @@ class ApiServer(uvicorn.Server):
                 signal.signal(sig, handler)
 
 
-def serve(app: Any, *, host: str, port: int, worker: WorkerChild | None) -> None:
-    """Run the API until a signal; the worker gets it first and is waited for last."""
+def serve(
+    app: Any, *, host: str, port: int, worker: Child | None, gateway: Child | None = None
+) -> None:
+    """Run the API until a signal; the worker and the control gateway get it first and
+    are waited for last."""
     config = uvicorn.Config(
         app,
         host=host,
@@ -143,11 +151,17 @@ def serve(app: Any, *, host: str, port: int, worker: WorkerChild | None) -> None
         # live sockets of held sessions must not keep a stopping server up
         timeout_graceful_shutdown=3,
     )
-    server = ApiServer(config, on_signal=worker.signal_stop if worker else lambda: None)
+    children = [c for c in (worker, gateway) if c is not None]
+
+    def on_signal() -> None:
+        for child in children:
+            child.signal_stop()
+
+    server = ApiServer(config, on_signal=on_signal)
     started = time.monotonic()
     try:
         server.run()
     finally:
-        if worker is not None:
-            worker.stop()
+        for child in children:
+            child.stop()
         log.info("rehab serve stopped after %.0f s", time.monotonic() - started)

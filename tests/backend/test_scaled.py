@@ -111,5 +111,29 @@ def test_live_telemetry_and_estop_over_redis(scaled: Server) -> None:
     )
 
 
+def test_estop_through_the_control_gateway_and_a_logout_reaches_it_over_redis(
+    scaled: Server,
+) -> None:
+    c = scaled.client()
+    sid = start_session(c, create_patient(c, "S-GW"), "live", trials=1, movement_s=20.0)
+    wait_for(lambda: session(c, sid)["current_trial"] is not None, timeout=60, what="running")
+    with scaled.control_client(c.headers) as g:
+        r = g.post(f"/api/sessions/{sid}/control", json={"command": "estop"})
+        assert r.status_code == 200 and r.json()["status"] == "estopped", r.text
+        assert r.json()["ack"]["zeroed_at"] is not None
+        # the gateway caches the token (scaled: revocations come over Redis) ...
+        assert g.post(f"/api/sessions/{sid}/control", json={"command": "stop"}).status_code == 200
+        assert c.post("/api/auth/logout").status_code == 204
+        # ... and the logout on the API reaches it: well within the cache's 10 s TTL, so
+        # by the revocation message, not by the entry ageing out
+        wait_for(
+            lambda: (
+                g.post("/api/sessions/999999/control", json={"command": "estop"}).status_code == 401
+            ),
+            timeout=5,
+            what="the revocation at the gateway",
+        )
+
+
 def test_killed_session_process_on_postgres_is_interrupted_and_resumes(scaled: Server) -> None:
     kill_session_process_then_resume(scaled, scaled.env["REHAB_DATABASE_URL"], "S-KILL")

@@ -252,8 +252,18 @@ export const api = {
       }),
     );
   },
+  /**
+   * Pause, resume, stop, reset or e-stop a session. An e-stop goes to the control
+   * gateway first (a process of its own that dashboard reads cannot slow), and to the
+   * API's own route when the gateway does not answer or refuses: an e-stop is never
+   * lost to the gateway being down or misconfigured.
+   */
   async control(id: number, command: ControlCommand): Promise<SessionControlRead> {
     const body: ControlRequest = { command };
+    if (command === "estop") {
+      const viaGateway = await estopViaGateway(id, body);
+      if (viaGateway !== null) return viaGateway;
+    }
     return unwrap(
       await client.POST("/api/sessions/{session_id}/control", {
         params: { path: { session_id: id } },
@@ -262,6 +272,39 @@ export const api = {
     );
   },
 };
+
+let gatewayUrl: Promise<string | null> | null = null;
+
+/** The control gateway's address (asked once per page load), or null when there is none. */
+export function controlGateway(): Promise<string | null> {
+  gatewayUrl ??= client
+    .GET("/api/control-gateway")
+    .then((r) => r.data?.url ?? null)
+    .catch(() => null);
+  return gatewayUrl;
+}
+
+/** The e-stop through the gateway; null when it did not answer 2xx (use the API route). */
+async function estopViaGateway(
+  id: number,
+  body: ControlRequest,
+): Promise<SessionControlRead | null> {
+  const base = await controlGateway();
+  if (base === null) return null;
+  const headers: Record<string, string> = { "Content-Type": "application/json" };
+  const csrf = readCookie(CSRF_COOKIE);
+  if (csrf) headers["X-CSRF-Token"] = csrf;
+  try {
+    const response = await fetch(
+      `${base}/api/sessions/${encodeURIComponent(String(id))}/control`,
+      { method: "POST", credentials: "include", headers, body: JSON.stringify(body) },
+    );
+    if (!response.ok) return null;
+    return (await response.json()) as SessionControlRead;
+  } catch {
+    return null; // not reachable (down, blocked, CORS): the API's route answers
+  }
+}
 
 /** ws:// or wss:// URL of a session's live stream on this origin. */
 export function liveSocketUrl(sessionId: number): string {

@@ -12,6 +12,7 @@ import {
   ApiError,
   api,
   client,
+  controlGateway,
   liveSocketUrl,
   type ControlCommand,
   type LoginRequest,
@@ -254,6 +255,7 @@ export function useSessionEvents(id: number) {
 
 export function useControl(id: number) {
   const qc = useQueryClient();
+  void controlGateway(); // known before the first e-stop, not looked up during it
   return useMutation<SessionControlRead, ApiError, ControlCommand>({
     mutationFn: (command) => api.control(id, command),
     onSuccess: (session) => {

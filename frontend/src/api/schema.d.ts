@@ -966,6 +966,27 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/control-gateway": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Control Gateway
+         * @description The control gateway's address, for the dashboard's e-stop (no login needed: it is
+         *     an address, and the gateway checks every command as the API does).
+         */
+        get: operations["controlGateway"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
     "/api/sessions/{session_id}/display-token": {
         parameters: {
             query?: never;
@@ -1297,6 +1318,17 @@ export interface components {
              * @description e-stop: its audit row was written after delivery, or (database down) is held in memory and written when the database returns
              */
             audit?: ("written" | "queued") | null;
+        };
+        /**
+         * ControlGatewayRead
+         * @description Where the dashboard sends session control first.
+         */
+        ControlGatewayRead: {
+            /**
+             * Url
+             * @description the control gateway's base address (its routes are the API's, under /api); null when this installation runs none: use the API's own control route
+             */
+            url: string | null;
         };
         /**
          * ControlRequest
@@ -6915,6 +6947,44 @@ export interface operations {
                 };
                 content: {
                     "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description A client error: an RFC 9457 problem document */
+            "4XX": {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description A server error: an RFC 9457 problem document */
+            "5XX": {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+        };
+    };
+    controlGateway: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ControlGatewayRead"];
                 };
             };
             /** @description A client error: an RFC 9457 problem document */
