@@ -67,8 +67,14 @@ from sim.station import BaseStation, Tick, TrialResult
 
 SITE_CODE = "DEMO"
 SESSIONS = 18
-#: planar_hybrid: patients more impaired than this train with the robot assisting
-ASSIST_ABOVE_IMPAIRMENT = 0.5
+#: planar_hybrid: a patient whose baseline FMA-UE total is at most this (of 66) trains with
+#: the robot assisting along the path, a patient above it actively against the load. 28 is
+#: the top of the "severe" level of chronic stroke in Woytowicz et al. (2017, Arch Phys Med
+#: Rehabil 98:456-462; three levels: severe 0-28, moderate 29-42, mild 43-66): a patient
+#: there has little active movement out of synergy, and the demo's DEMO-03 (baseline 23)
+#: against 10 N left the workspace or the path in every trial (no trial of 180 completed).
+#: A therapist knows the score the baseline assessment recorded, not the drawn impairment.
+ASSIST_AT_OR_BELOW_FMA_UE = 28
 INTERIM_AFTER = 9
 SIMULATED = "simulated (rehab demo)"
 #: protocol values for every kind that has the field: 10 trials of ~8 s each per session,
@@ -162,7 +168,19 @@ def _progress(out: TextIO, done: int, total: int, what: str, started: float) -> 
     out.flush()
 
 
-def _protocol_for(kind: str, p: VirtualPatient, impairment: float, seed: int) -> dict[str, Any]:
+def baseline_fma_ue(*, db: Session, patient_id: int) -> int | None:
+    """The patient's baseline FMA-UE total as recorded (the latest baseline one), if any."""
+    from backend.assessments import service as assessments
+
+    rows = assessments.list_for_patient(
+        db=db, patient_id=patient_id, instrument="fmaue", phase="baseline"
+    )
+    return int(rows[-1][1].total) if rows else None
+
+
+def _protocol_for(
+    kind: str, p: VirtualPatient, impairment: float, seed: int, baseline_fma: int | None
+) -> dict[str, Any]:
     declared = get_kind(kind)
     fields = declared.protocol.model_fields
     proto = {key: v for key, v in DEMO_PROTOCOL.items() if key in fields}
@@ -175,12 +193,14 @@ def _protocol_for(kind: str, p: VirtualPatient, impairment: float, seed: int) ->
     if "max_pulse_width_us" in fields and declared.muscles:  # a kind that stimulates
         proto["max_pulse_width_us"] = float(p.max_pulse_width_us)
     if "load_kind" in fields and "mode" in fields:
-        # the robot's load as a therapist would set it (the demo's choice, not a paper's):
-        # active against the load for a patient with most of their capacity, active with
-        # the robot assisting along the path for a weaker one (a patient at capacity 0.4
-        # cannot move against 10 N: the trials end in protective stops)
+        # the robot's load as a therapist would set it (the demo's choice, not a paper's),
+        # from the baseline FMA-UE the therapist recorded: active against the load above
+        # ASSIST_AT_OR_BELOW_FMA_UE, active with the robot assisting along the path at or
+        # below it (and when no baseline score was recorded: nothing says the patient can
+        # move against the load)
         proto["mode"] = "active"
-        proto["load_kind"] = "resist" if p.impairment <= ASSIST_ABOVE_IMPAIRMENT else "assist"
+        resist = baseline_fma is not None and baseline_fma > ASSIST_AT_OR_BELOW_FMA_UE
+        proto["load_kind"] = "resist" if resist else "assist"
     return proto
 
 
@@ -403,6 +423,7 @@ def run_demo(*, db: Session, out: TextIO = sys.stdout, patients: int = 5) -> dic
             on=(first_day - timedelta(days=1)).date(),
             phase="baseline",
         )
+        baseline_fma = baseline_fma_ue(db=db, patient_id=patient.id)
         self_recovering = False  # the station models recovery itself (RecoveryState)
         measured: float | None = None
         for k in range(SESSIONS):
@@ -414,7 +435,7 @@ def run_demo(*, db: Session, out: TextIO = sys.stdout, patients: int = 5) -> dic
                     patient_id=patient.id,
                     kind=kind,
                     pacing="batch",
-                    protocol=_protocol_for(kind, p, impairment, seed=100 * n + k),
+                    protocol=_protocol_for(kind, p, impairment, 100 * n + k, baseline_fma),
                 ),
                 created_by_id=therapist.id,
             )
