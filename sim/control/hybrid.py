@@ -8,7 +8,9 @@ normal ``n`` (:meth:`sim.paths.PlanarPath.nearest`), the selection matrices
   becomes an equivalent force ``dF_N = K_s dX_N`` (eq. 5) and a joint torque
   ``tau_N = J^T dF_N`` with the Jacobian of eq. (6). ``tau_N`` and its change
   per period are the fuzzy position controller's error and error change
-  (Fig. 3, eq. 7), joint by joint;
+  (Fig. 3, eq. 7), joint by joint; the error change is taken from the joint
+  speeds (``HybridGains.position_change_from_speed``), not from differenced
+  quantised encoder angles;
 * tangential direction (force): the force error ``dF_T = S_T (F_d - F)`` gives
   ``tau_T = J^T dF_T``; a conventional PI (``K_P = 0.6``, ``K_I = 0.06``) with
   the fuzzy PI tuner (eq. 8) turns it into ``tau_F``; the desired force itself
@@ -112,6 +114,7 @@ class HybridGains:
     force_feedforward: bool = True
     k_s_baseline: float = 0.0
     kd_position: float = 0.0
+    position_change_from_speed: bool = True
 
     def __post_init__(self) -> None:
         for name, value in self.__dict__.items():
@@ -232,9 +235,19 @@ class HybridController:
         k_s = g.k_s if self.controller == "fuzzy" or g.k_s_baseline <= 0 else g.k_s_baseline
         fn = -k_s * near.lateral  # dF_N = K_s dX_N along n
         tau_n = (j11 * nx * fn + j21 * ny * fn, j12 * nx * fn + j22 * ny * fn)
+        if g.position_change_from_speed and self.controller == "fuzzy":
+            # the lateral error's rate is n . J theta' (the nearest point's tangent is
+            # normal to n); one period of it, through the same K_s and J^T n
+            v_n = nx * (j11 * dtheta[0] + j12 * dtheta[1]) + ny * (
+                j21 * dtheta[0] + j22 * dtheta[1]
+            )
+            dfn = -k_s * v_n * self.period_s
+            changes = (j11 * nx * dfn + j21 * ny * dfn, j12 * nx * dfn + j22 * ny * dfn)
+        else:
+            changes = (tau_n[0] - self._last_tau_n[0], tau_n[1] - self._last_tau_n[1])
         tau_p = [0.0, 0.0]
         for k in range(2):
-            change = tau_n[k] - self._last_tau_n[k]
+            change = changes[k]
             self._last_tau_n[k] = tau_n[k]
             if self.controller == "fuzzy":
                 u = self._flc(g.position_error_scale * tau_n[k], g.position_change_scale * change)
