@@ -207,6 +207,12 @@ def _planar_fes_patient(job: tuple[int, str, int]) -> dict[str, Any]:
     for speed in ("slow", "fast"):
         for angle in (20, 40):
             result[f"adjoint_{speed}_{angle}"] = series("adjoint", speed, angle, ilc_gain=0.2)
+    from sim.fidelity.planar_fes import BASELINE_LAWS
+
+    for law, fields in BASELINE_LAWS.items():  # sim/ilc_extra.py's laws, beside Table 1's
+        for speed in ("slow", "fast"):
+            for angle in (20, 40):
+                result[f"{law}_{speed}_{angle}"] = series(law, speed, angle, **fields)
     for lam in LAMBDAS:
         result[f"phase_lead_lambda_{lam}"] = series(
             "phase_lead", "slow", 20, ilc_gain=0.2, ilc_lead_samples=lam
@@ -502,7 +508,7 @@ def _figure(
 
 
 def _planar_fes_figures(rows: list[dict[str, Any]], trials: int) -> dict[str, dict[str, Any]]:
-    from sim.fidelity.planar_fes import TABLE_1
+    from sim.fidelity.planar_fes import TABLE_1, cohort_baseline_figures
 
     figs: dict[str, dict[str, Any]] = {}
     window = (
@@ -663,6 +669,7 @@ def _planar_fes_figures(rows: list[dict[str, Any]], trials: int) -> dict[str, di
             "verdict": "agree" if ci["ci_high"] < 0.0 else "disagree",
         },
     )
+    figs.update(cohort_baseline_figures(rows, trials, window))
     return figs
 
 
