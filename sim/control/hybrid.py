@@ -18,7 +18,9 @@ normal ``n`` (:meth:`sim.paths.PlanarPath.nearest`), the selection matrices
   force error alone: ``HybridGains.force_feedforward`` False removes it);
 * friction compensation adds eq. (4) with the nominal ``b_f``, ``tau_c`` (the
   Coulomb sign smoothed over a small speed band) for the joint speeds of the
-  end point's motion along the path (see ``HybridGains.friction_along_path``).
+  end point's motion along the path (see ``HybridGains.friction_along_path``);
+  of the viscous term only ``HybridGains.friction_viscous_share`` (a quarter), so
+  the joint keeps some of its own damping.
 
 The baseline (``controller="pi"``) replaces the fuzzy position controller by a
 conventional PI on ``tau_N`` with the same gains as the force loop, and turns
@@ -97,6 +99,30 @@ class HybridGains:
         the force error alone: False is that form. With the force loop off
         (``step(force_loop=False)``) the feedforward is the only tangential
         command, so False leaves the tangential direction undriven there.
+    position_change_from_speed : bool
+        Take the change of ``tau_N`` per period (the fuzzy position controller's
+        EC) from the measured joint speeds: ``J^T n (-K_s) (n . J theta') T``,
+        the lateral error's rate (the distance to the nearest path point changes
+        at the normal part of the end-point velocity) over one period. False:
+        the difference of two successive ``tau_N``, which come from quantised
+        encoder angles; with a 2048-count encoder one count moves the end point
+        1.4 mm, a change of about 0.4 on the fuzzy universe (1.7 Nm of output)
+        every time the count flips. The PID baseline's derivative keeps the
+        difference (``tests/sim/test_baselines.py`` pins it).
+    friction_viscous_share : float
+        Share of ``friction_b_f`` compensated (0-1). All of it (1) cancels the
+        joints' viscous damping along the path: the sampled force loop then has
+        no damping left (linearly unstable at every contact stiffness) and the
+        robot's Coulomb friction alone decides whether a contact oscillation
+        grows, so the loop diverged at K_E 30 and 300 N/m but not at 100. The
+        robot's friction also drifts from trial to trial (relative sd up to 0.25
+        in the population), so compensating all of the session's fit is negative
+        damping in about half of the trials. Measured on the station's loop with
+        its identified friction (PI, 10 N on a spring along the tangent, 8 s):
+        share 1 diverges at K_E 30 and 300 N/m, 0.5 holds 30-100 and oscillates
+        at 300 (late error 8.6 N), 0.25 holds 30-300 and turns unstable near
+        450 N/m, close to the uncompensated loop's sampled limit
+        (``tests/sim/test_planar_hybrid_friction_loop.py``).
     """
 
     k_s: float = 250.0
@@ -115,12 +141,17 @@ class HybridGains:
     k_s_baseline: float = 0.0
     kd_position: float = 0.0
     position_change_from_speed: bool = True
+    friction_viscous_share: float = 0.25
 
     def __post_init__(self) -> None:
         for name, value in self.__dict__.items():
             values = value if isinstance(value, tuple) else (value,)
             if not all(v >= 0 for v in values):
                 raise ValueError(f"{name} must be >= 0, got {value!r}")
+        if not self.friction_viscous_share <= 1.0:
+            raise ValueError(
+                f"friction_viscous_share must be <= 1, got {self.friction_viscous_share!r}"
+            )
 
 
 @dataclass
@@ -290,7 +321,8 @@ class HybridController:
         band = max(g.friction_speed_band, 1e-9)
         for k in range(2):
             v = speeds[k]
-            tau[k] += g.friction_b_f * v + g.friction_tau_c * math.tanh(v / band)
+            tau[k] += g.friction_viscous_share * g.friction_b_f * v
+            tau[k] += g.friction_tau_c * math.tanh(v / band)
             tau[k] = min(max(tau[k], -MAX_JOINT_TORQUE_NM), MAX_JOINT_TORQUE_NM)
         return HybridOutput(
             tau=np.array(tau),

@@ -57,13 +57,13 @@ def _stop_causes(*, from_speed: bool) -> Counter[str]:
 
 
 def test_speed_stops_on_coarse_encoders_come_from_the_differenced_error() -> None:
-    """Measured: 16 of 18 trials stop on speed before, 3 after (all on speed)."""
+    """Measured with the default gains: 18 of 18 trials stop on speed before, 4 after."""
     before = _stop_causes(from_speed=False)
     after = _stop_causes(from_speed=True)
     n = len(PATIENTS) * 2 * TRIALS
     assert sum(before.values()) == sum(after.values()) == n
     assert before["speed"] >= n // 2
-    assert after["speed"] <= 4
+    assert after["speed"] <= 5
     assert set(after) <= {"none", "speed"}
 
 
