@@ -69,6 +69,12 @@ cookie_scheme = APIKeyCookie(
     description=f"the `{SESSION_COOKIE}` cookie set at login; unsafe methods also need the "
     f"`{CSRF_HEADER}` header (the `{CSRF_COOKIE}` cookie's value)",
 )
+#: the OpenAPI security requirement of a route that takes either (what ``BearerDep`` and
+#: ``CookieDep`` declare), for a route that reads them itself
+LOGIN_SECURITY: list[dict[str, list[str]]] = [
+    {bearer_scheme.scheme_name: []},
+    {cookie_scheme.scheme_name: []},
+]
 BearerDep = Annotated[HTTPAuthorizationCredentials | None, Depends(bearer_scheme)]
 CookieDep = Annotated[str | None, Depends(cookie_scheme)]
 

@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 from functools import lru_cache
-from typing import Annotated
+from typing import Annotated, Any, cast
 
 import anyio
 import anyio.to_thread
 from fastapi import Depends, Path, Request
-from sqlalchemy import Engine, Select, create_engine, select
+from sqlalchemy import Engine, Select, bindparam, create_engine, select
 from sqlalchemy.exc import OperationalError
 from sqlalchemy.orm import Session
 
@@ -19,11 +19,11 @@ from backend.db import get_sessionmaker
 from backend.deps import (
     Access,
     AccessDep,
-    BearerDep,
-    CookieDep,
     SessionDep,
     authorize,
+    bearer_scheme,
     check_csrf,
+    cookie_scheme,
     deny,
     get_access,
     lookup_login,
@@ -141,14 +141,47 @@ SessionRowDep = Annotated[RehabSession, Depends(valid_session)]
 STATE_READERS = 8
 _state_readers: anyio.CapacityLimiter | None = None
 
+#: what ``GET /sessions/{id}`` reads: the columns of ``SessionRead`` (``viewer_address``
+#: for its ``viewer_url``), the way to the session for the e-stop path
+#: (``estop.remember``) and the patient's site and study for the access check, in one
+#: statement built once. Not the row's learning memory (``controller_state``, the npz
+#: bytes a live session rewrites after every trial) nor anything else nobody reads.
+_STATE_COLUMNS = (
+    RehabSession.id,
+    RehabSession.patient_id,
+    RehabSession.kind,
+    RehabSession.pacing,
+    RehabSession.protocol,
+    RehabSession.status,
+    RehabSession.trials_total,
+    RehabSession.trials_done,
+    RehabSession.current_trial,
+    RehabSession.viewer_address,
+    RehabSession.error_unit,
+    RehabSession.created_at,
+    RehabSession.started_at,
+    RehabSession.finished_at,
+    RehabSession.worker_id,
+    RehabSession.lease_until,
+    RehabSession.detail,
+    RehabSession.control_address,
+    RehabSession.control_secret,
+)
+_STATE: Select[Any] = (
+    select(*_STATE_COLUMNS, Patient.site_id, Patient.study_id)
+    .join(Patient, Patient.id == RehabSession.patient_id)
+    .where(RehabSession.id == bindparam("session_id"))
+)
 
-async def session_state(
-    session_id: SessionIdPath, request: Request, bearer: BearerDep, cookie: CookieDep
-) -> SessionRead:
-    """``GET /sessions/{id}`` in one thread and one database session: the login (cached),
-    the access decision and the session with its site in one query. The dashboards poll
-    it; the chain of ordinary dependencies would hop threads once per dependency."""
+
+async def session_state_json(session_id: int, request: Request) -> bytes:
+    """``GET /sessions/{id}``: the session's JSON, in one thread and one database
+    connection: the login (cached), the access decision and the session with its site
+    in one query. The dashboards poll it; the route resolves no dependency but its path
+    parameter (the credentials are read here by the same security schemes)."""
     global _state_readers
+    bearer = await bearer_scheme(request)
+    cookie = await cookie_scheme(request)
     token, via_cookie = request_token(request, bearer, cookie)
     if _state_readers is None:
         _state_readers = anyio.CapacityLimiter(STATE_READERS)
@@ -175,8 +208,8 @@ def _reads_engine(url: str) -> Engine | None:
 
 def _permitted_state(
     session_id: int, request: Request, token: str, via_cookie: bool
-) -> SessionRead | None:
-    """The read of a session the (cached) login may read; None leaves everything else
+) -> bytes | None:
+    """The JSON of a session the (cached) login may read; None leaves everything else
     (a login not in the cache, a session absent or out of reach: audited) to the
     ordinary path."""
     engine = _reads_engine(get_settings().sqlalchemy_url)
@@ -186,25 +219,33 @@ def _permitted_state(
     check_csrf(request, login, via_cookie)
     for attempt in (1, 2):
         try:
-            with Session(engine) as db:
-                found = db.execute(_with_site(session_id)).first()
+            with engine.connect() as conn:
+                found = conn.execute(_STATE, {"session_id": session_id}).first()
                 if found is None:
                     return None
-                row, site_id, study_id = found
-                access = get_access(login.user, db)
-                if not access.allowed("read", site_id):
-                    return None
-                read = service.session_read(row)
-                live = row.status in lifecycle.ACTIVE_STATUSES
-                estop.remember(row, site_id, read if live else None, study_id=study_id)
-                return read
+                # a researcher's granted sites: one more query, on the same connection
+                with Session(bind=conn) as db:
+                    access = get_access(login.user, db)
         except OperationalError as exc:
             if attempt == 2 or not exc.connection_invalidated:
                 raise
+            continue
+        if not access.allowed("read", found.site_id):
+            return None
+        read = service.session_read(found)
+        live = found.status in lifecycle.ACTIVE_STATUSES
+        # the row's columns that ``remember`` reads: id, status, control address, secret
+        estop.remember(
+            cast(RehabSession, found),
+            found.site_id,
+            read if live else None,
+            study_id=found.study_id,
+        )
+        return read.model_dump_json().encode()
     return None
 
 
-def _session_state(session_id: int, request: Request, token: str, via_cookie: bool) -> SessionRead:
+def _session_state(session_id: int, request: Request, token: str, via_cookie: bool) -> bytes:
     fast = _permitted_state(session_id, request, token, via_cookie)
     if fast is not None:
         return fast
@@ -218,7 +259,4 @@ def _session_state(session_id: int, request: Request, token: str, via_cookie: bo
         check_csrf(request, login, via_cookie)
         access = get_access(db.merge(login.user, load=False), db)
         row, read = readable_session(db=db, access=access, session_id=session_id)
-        return read if read is not None else service.session_read(row)
-
-
-SessionStateDep = Annotated[SessionRead, Depends(session_state)]
+        return (read if read is not None else service.session_read(row)).model_dump_json().encode()

@@ -16,6 +16,7 @@ from backend.auth import cache as token_cache
 from backend.auth.service import hash_token
 from backend.db import get_sessionmaker
 from backend.deps import (
+    LOGIN_SECURITY,
     AccessDep,
     BearerDep,
     Clinician,
@@ -40,10 +41,11 @@ from backend.http_cache import (
 )
 from backend.patients.deps import PatientDep, patient_for
 from backend.sessions import estop, lifecycle, live, service
+from backend.sessions.deps import SessionIdPath as StateIdPath
 from backend.sessions.deps import (
     SessionRowDep,
-    SessionStateDep,
     authorize_control,
+    session_state_json,
     session_with_place,
 )
 from backend.sessions.schemas import (
@@ -106,12 +108,21 @@ def create_session(
     return service.session_read(row)
 
 
-@router.get("/sessions/{session_id}", response_model=SessionRead, responses=ONE_OBJECT)
-async def get_session(read: SessionStateDep) -> Response:
+@router.get(
+    "/sessions/{session_id}",
+    response_model=SessionRead,
+    responses=ONE_OBJECT,
+    # the credentials are read in ``session_state_json`` by the same two schemes that
+    # ``BearerDep`` and ``CookieDep`` declare: the document says so as for every route
+    openapi_extra={"security": LOGIN_SECURITY},
+)
+async def get_session(session_id: StateIdPath, request: Request) -> Response:
     """Status, progress and the viewer address of one session (never cached: `no-store`)."""
-    # serialised once, here: the model was built from the row a moment ago
+    # serialised once, in the read's thread: the model was built from the row there
     return Response(
-        read.model_dump_json(), media_type="application/json", headers={"Cache-Control": NO_STORE}
+        await session_state_json(session_id, request),
+        media_type="application/json",
+        headers={"Cache-Control": NO_STORE},
     )
 
 

@@ -6,7 +6,7 @@ import json
 from typing import Any
 
 from pydantic import BaseModel, ValidationError
-from sqlalchemy import func, select
+from sqlalchemy import Row, func, select
 from sqlalchemy.orm import Session
 
 from backend.config import get_settings
@@ -65,7 +65,9 @@ def validate_protocol(kind: str, protocol: dict[str, Any]) -> BaseModel:
     return validated
 
 
-def session_read(row: RehabSession) -> SessionRead:
+def session_read(row: RehabSession | Row[Any]) -> SessionRead:
+    """The API's view of a session: of its ORM row, or of a row of the same columns
+    (``backend.sessions.deps``: the state read selects only what this reads)."""
     viewer = (
         f"/viser/{row.id}/"
         if row.viewer_address and row.status in lifecycle.LIVE_STATUSES
