@@ -567,6 +567,36 @@ def _planar_fes_figures(rows: list[dict[str, Any]], trials: int) -> dict[str, di
             share_converged_within_5_whole_trial=float(np.mean([n <= 5 for n in n_whole])),
             paper_note="value: the mean convergence trial n; the test is on the share n <= 5",
         )
+        # the paper: model error, noise and disturbances "degrade the property of monotonic
+        # error convergence" (no share given); ours: a trial's RMS above the one before it
+        series = [r[f"adjoint_{speed}_{a}"] for r in rows for a in (20, 40)]
+        not_mono = [
+            float(any(b > a for a, b in zip(s_["movement"], s_["movement"][1:], strict=False)))
+            for s_ in series
+        ]
+        not_mono_whole = [
+            float(any(b > a for a, b in zip(s_["whole"], s_["whole"][1:], strict=False)))
+            for s_ in series
+        ]
+        share = share_test([bool(x) for x in not_mono], 1.0)
+        figs[f"adjoint_not_monotone_share_{speed}"] = _figure(
+            {
+                "paper": "paper 003 (planar, adjoint): model uncertainty, unmodelled dynamics, "
+                "non-repeating disturbances and noise 'degrade the property of monotonic error "
+                "convergence'; no share is published",
+                "samples": "per-trial RMS error, mm; " + window,
+                "trials": f"trials 1-{trials}; not monotone: some trial's RMS above the one "
+                "before it",
+                "unit_of_n": "subject-tasks",
+            },
+            "share",
+            not_mono,
+            not_mono_whole,
+            None,
+            {"test": "none", "verdict": "no published value"},
+            share_ci_low=share["ci_low"],
+            share_ci_high=share["ci_high"],
+        )
         last_move = [r[f"adjoint_{speed}_{a}"]["movement"][-1] for r in rows for a in (20, 40)]
         last_whole = [r[f"adjoint_{speed}_{a}"]["whole"][-1] for r in rows for a in (20, 40)]
         test10 = share_test([x < 10.0 for x in last_move], 1.0)
