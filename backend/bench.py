@@ -288,6 +288,8 @@ def live_sessions_capacity(
 
     import websockets
 
+    from backend.viewer.router import VISER_SUBPROTOCOL
+
     per_step: dict[str, Any] = {}
     capacity = 0
     dep = start(tmp, admin=ADMIN, extra_env={"REHAB_WORKER_THREADS": str(max(steps))})
@@ -299,6 +301,7 @@ def live_sessions_capacity(
         token = c.headers["Authorization"].split(" ", 1)[1]
         ws_base = dep.base_url.replace("http://", "ws://")
         period_ms = 25.0
+        received: list[int] = []  # per session of a step: its sockets' fewest messages
         for k in steps:
             sids = [
                 _session(c, pid, "live", trials=1, movement_s=8.0, padding_s=1.0) for _ in range(k)
@@ -308,26 +311,45 @@ def live_sessions_capacity(
 
             async def watch(sid: int) -> None:
                 headers = {"Authorization": f"Bearer {token}"}
-                sockets = []
-                for url in (f"{ws_base}/api/sessions/{sid}/live", f"{ws_base}/viser/{sid}/"):
-                    with contextlib.suppress(OSError, websockets.WebSocketException):
-                        sockets.append(await websockets.connect(url, additional_headers=headers))
+                # both attached, or the figure is not what it says: a failure here is raised
+                # (the viewer's socket is the API's viser proxy, with viser's subprotocol)
+                sockets = [
+                    await websockets.connect(
+                        f"{ws_base}/api/sessions/{sid}/live", additional_headers=headers
+                    ),
+                    await websockets.connect(
+                        f"{ws_base}/viser/{sid}",
+                        additional_headers=headers,
+                        subprotocols=[websockets.Subprotocol(VISER_SUBPROTOCOL)],
+                        max_size=None,
+                    ),
+                ]
+                counts = [0, 0]
+
+                async def drain(i: int) -> None:
+                    # read every message as a browser would (none piles up in the proxy)
+                    with contextlib.suppress(websockets.WebSocketException):
+                        async for _msg in sockets[i]:
+                            counts[i] += 1
+
+                readers = [asyncio.create_task(drain(i)) for i in range(2)]
                 try:
                     deadline = time.monotonic() + 60
                     while time.monotonic() < deadline:
-                        for ws in sockets:
-                            with contextlib.suppress(TimeoutError, websockets.WebSocketException):
-                                await asyncio.wait_for(ws.recv(), 0.05)
+                        await asyncio.sleep(0.5)
                         s = await asyncio.to_thread(lambda: c.get(f"/api/sessions/{sid}").json())
                         if not s["active"]:
-                            return
+                            break
                 finally:
                     for ws in sockets:
                         await ws.close()
+                    await asyncio.gather(*readers)
+                received.append(min(counts))
 
             async def watch_all(ids: list[int]) -> None:
                 await asyncio.gather(*(watch(sid) for sid in ids))
 
+            received.clear()
             asyncio.run(watch_all(sids))
             worst_p99 = 0.0
             missed = 0.0
@@ -338,7 +360,12 @@ def live_sessions_capacity(
                     worst_p99 = max(worst_p99, float(timing.get("lateness_p99_ms", 1e9)))
                     missed += float(timing.get("missed_deadlines", 1e9))
             ok = worst_p99 < 0.1 * period_ms and missed == 0
-            per_step[str(k)] = {"worst_p99_lateness_ms": round(worst_p99, 3), "missed": missed}
+            per_step[str(k)] = {
+                "worst_p99_lateness_ms": round(worst_p99, 3),
+                "missed": missed,
+                # fewest messages one session's telemetry or viewer socket carried
+                "fewest_messages_per_socket": min(received),
+            }
             if not ok:
                 break
             capacity = k
