@@ -160,3 +160,34 @@ def test_serve_restarts_a_killed_gateway_and_a_signal_leaves_none(tmp_path: Path
     with pytest.raises(ProcessLookupError):
         os.kill(int(second), 0)
     assert _gateway_pid(str(srv.control_url)) is None
+
+
+def _discovery(monkeypatch: pytest.MonkeyPatch, url: str, **settings: Any) -> str | None:
+    from starlette.requests import Request
+
+    from backend.sessions import gateway
+
+    monkeypatch.setattr(gateway, "get_settings", lambda: Settings(**settings))
+    host = url.split("://", 1)[1].split("/", 1)[0]
+    scope = {
+        "type": "http",
+        "method": "GET",
+        "scheme": url.split("://", 1)[0],
+        "path": "/api/control-gateway",
+        "query_string": b"",
+        "headers": [(b"host", host.encode())],
+        "server": (host.rsplit(":", 1)[0], 80),
+    }
+    return gateway.control_gateway(Request(scope)).url
+
+
+def test_the_discovery_follows_the_settings(monkeypatch: pytest.MonkeyPatch) -> None:
+    seen = "http://clinic.local:8000/api/control-gateway"
+    assert _discovery(monkeypatch, seen, port=8000) == "http://clinic.local:8001"
+    assert _discovery(monkeypatch, seen, port=8000, control_port=9100) == (
+        "http://clinic.local:9100"
+    )
+    assert _discovery(monkeypatch, seen, control_gateway=False) is None
+    assert _discovery(
+        monkeypatch, seen, control_public_url="https://clinic.example/control/"
+    ) == ("https://clinic.example/control")
