@@ -19,8 +19,9 @@ normal ``n`` (:meth:`sim.paths.PlanarPath.nearest`), the selection matrices
 * friction compensation adds eq. (4) with the nominal ``b_f``, ``tau_c`` (the
   Coulomb sign smoothed over a small speed band) for the joint speeds of the
   end point's motion along the path (see ``HybridGains.friction_along_path``);
-  of the viscous term only ``HybridGains.friction_viscous_share`` (a quarter), so
-  the joint keeps some of its own damping.
+  the viscous term on the joint speeds low-passed over 0.5 s
+  (``HybridGains.friction_viscous_time_s``), so the joints keep their own damping
+  at the force loop's oscillation frequencies.
 
 The baseline (``controller="pi"``) replaces the fuzzy position controller by a
 conventional PI on ``tau_N`` with the same gains as the force loop, and turns
@@ -110,19 +111,24 @@ class HybridGains:
         every time the count flips. The PID baseline's derivative keeps the
         difference (``tests/sim/test_baselines.py`` pins it).
     friction_viscous_share : float
-        Share of ``friction_b_f`` compensated (0-1). All of it (1) cancels the
-        joints' viscous damping along the path: the sampled force loop then has
-        no damping left (linearly unstable at every contact stiffness) and the
-        robot's Coulomb friction alone decides whether a contact oscillation
-        grows, so the loop diverged at K_E 30 and 300 N/m but not at 100. The
-        robot's friction also drifts from trial to trial (relative sd up to 0.25
-        in the population), so compensating all of the session's fit is negative
-        damping in about half of the trials. Measured on the station's loop with
-        its identified friction (PI, 10 N on a spring along the tangent, 8 s):
-        share 1 diverges at K_E 30 and 300 N/m, 0.5 holds 30-100 and oscillates
-        at 300 (late error 8.6 N), 0.25 holds 30-300 and turns unstable near
-        450 N/m, close to the uncompensated loop's sampled limit
-        (``tests/sim/test_planar_hybrid_friction_loop.py``).
+        Share of ``friction_b_f`` compensated (0-1; default all of it).
+    friction_viscous_time_s : float
+        Time constant of the first-order low-pass on the joint speeds the
+        viscous compensation uses, s (0: the speeds as measured). Compensating
+        ``b_f`` times the measured speed cancels the joints' viscous damping
+        along the path: the sampled force loop then has no damping left
+        (linearly unstable at every contact stiffness) and the robot's Coulomb
+        friction alone decides whether a contact oscillation grows, so the
+        station's loop with its identified friction diverged on a contact spring
+        at K_E 30 and 300 N/m but held at 100. On the low-passed speed the
+        compensation still takes the friction of the steady motion away but
+        leaves the damping at the loop's oscillation frequencies (0.5 s: a
+        corner at 0.3 Hz): the PI loop holds from 30 to 450 N/m and diverges
+        from 600, about the uncompensated loop's sampled limit (474 N/m
+        predicted, 580 simulated, without Coulomb friction). A quarter of the measured
+        speed instead (share 0.25, no filter) held up to 300 N/m but left three
+        quarters of the friction to the subject (worst active force error
+        1.27 N against 1.09 N) (``tests/sim/test_planar_hybrid_friction_loop.py``).
     """
 
     k_s: float = 250.0
@@ -141,7 +147,8 @@ class HybridGains:
     k_s_baseline: float = 0.0
     kd_position: float = 0.0
     position_change_from_speed: bool = True
-    friction_viscous_share: float = 0.25
+    friction_viscous_share: float = 1.0
+    friction_viscous_time_s: float = 0.5
 
     def __post_init__(self) -> None:
         for name, value in self.__dict__.items():
@@ -222,6 +229,7 @@ class HybridController:
             tuner.reset()
         self._last_tau_n = [0.0, 0.0]
         self._pos_integral = [0.0, 0.0]
+        self._slow_speeds = [0.0, 0.0]
         self.index = int(index)
 
     def step(
@@ -321,7 +329,12 @@ class HybridController:
         band = max(g.friction_speed_band, 1e-9)
         for k in range(2):
             v = speeds[k]
-            tau[k] += g.friction_viscous_share * g.friction_b_f * v
+            if g.friction_viscous_time_s > 0.0:
+                a = self.period_s / (g.friction_viscous_time_s + self.period_s)
+                self._slow_speeds[k] += a * (v - self._slow_speeds[k])
+                tau[k] += g.friction_viscous_share * g.friction_b_f * self._slow_speeds[k]
+            else:
+                tau[k] += g.friction_viscous_share * g.friction_b_f * v
             tau[k] += g.friction_tau_c * math.tanh(v / band)
             tau[k] = min(max(tau[k], -MAX_JOINT_TORQUE_NM), MAX_JOINT_TORQUE_NM)
         return HybridOutput(

@@ -7,8 +7,10 @@ along the path (the fit is good: within a few per cent of the test's true fricti
 the linear sampled loop has no damping at any K_E (spectral radius above 1 from 30 N/m
 up) and whether an oscillation grows is left to the robot's Coulomb friction, a slow
 undamped oscillation at 30 N/m (envelope growth +0.03/s), decaying at 100, the sampled
-loop's own divergence from about 150 N/m. The controller now compensates a quarter of
-the viscous friction (``HybridGains.friction_viscous_share``).
+loop's own divergence from about 150 N/m. The controller now compensates the viscous
+friction on the joint speeds low-passed over 0.5 s (``HybridGains.friction_viscous_time_s``):
+the steady motion's friction is still taken away, the damping at the loop's oscillation
+frequencies stays.
 """
 
 from __future__ import annotations
@@ -40,7 +42,7 @@ def identified() -> HybridGains:
 
 
 def test_full_viscous_compensation_leaves_the_loop_undamped(identified: HybridGains) -> None:
-    full = replace(identified, friction_viscous_share=1.0)
+    full = replace(identified, friction_viscous_time_s=0.0)
     verdicts = {k_e: station_contact(k_e, full).diverged for k_e in (30.0, 100.0, 300.0)}
     assert verdicts == {30.0: True, 100.0: False, 300.0: True}  # the issue's pattern
     # linearly no damping left at any K_E; uncompensated the loop is stable there
@@ -53,7 +55,7 @@ def test_full_viscous_compensation_leaves_the_loop_undamped(identified: HybridGa
 def test_the_station_loop_is_stable_at_30_100_300_with_identified_friction(
     identified: HybridGains, controller: str
 ) -> None:
-    assert identified.friction_viscous_share == 0.25
+    assert identified.friction_viscous_time_s == 0.5
     for k_e in (30.0, 100.0, 300.0):
         run = station_contact(k_e, identified, controller=controller)
         assert not run.diverged, (k_e, run.growth_per_s)
@@ -63,9 +65,11 @@ def test_the_station_loop_is_stable_at_30_100_300_with_identified_friction(
 def test_the_boundary_is_monotone_and_near_the_uncompensated_limit(
     identified: HybridGains,
 ) -> None:
-    """Above the sampled limit (474 N/m predicted, 580 simulated) it diverges, and stays so."""
-    verdicts = [station_contact(k_e, identified).diverged for k_e in (100.0, 300.0, 600.0, 1000.0)]
-    assert verdicts == [False, False, True, True]
+    """PI: stable up to 450 N/m, diverged from 600 (the uncompensated loop's sampled limit
+    without Coulomb friction: 474 N/m predicted, 580 simulated)."""
+    k_es = (100.0, 300.0, 450.0, 600.0, 1000.0, 2000.0)
+    verdicts = [station_contact(k_e, identified).diverged for k_e in k_es]
+    assert verdicts == [False, False, False, True, True, True]
 
 
 def test_the_share_is_bounded() -> None:

@@ -57,7 +57,7 @@ def _stop_causes(*, from_speed: bool) -> Counter[str]:
 
 
 def test_speed_stops_on_coarse_encoders_come_from_the_differenced_error() -> None:
-    """Measured with the default gains: 18 of 18 trials stop on speed before, 4 after."""
+    """Measured with the default gains: 18 of 18 trials stop on speed before, 3 after."""
     before = _stop_causes(from_speed=False)
     after = _stop_causes(from_speed=True)
     n = len(PATIENTS) * 2 * TRIALS

@@ -124,8 +124,13 @@ def test_one_joint_model_of_fig4_sampled_matches_its_own_simulation() -> None:
     assert df["stable_sampled"] == {"1.0": True, "100.0": False, "1000000.0": False}
 
 
-def test_the_station_as_run_has_no_damping_left_along_the_path() -> None:
-    """Friction compensation cancels the viscous friction: linearly unstable at any K_E."""
+def test_full_friction_compensation_leaves_no_damping_along_the_path() -> None:
+    """Compensating all the viscous friction cancels it: linearly unstable at any K_E.
+
+    The analysis's ``compensation=True`` is that full compensation; the station
+    compensates a quarter (``HybridGains.friction_viscous_share``, measured in
+    tests/sim/test_planar_hybrid_friction_loop.py).
+    """
     assert station_spectral_radius(30.0, compensation=True) > 1.0
     assert station_spectral_radius(30.0, compensation=False) < 1.0
 
