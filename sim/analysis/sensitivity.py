@@ -87,7 +87,6 @@ PARAMETERS: dict[str, tuple[Factor, ...]] = {
     "exo3d_fes": (
         Factor("deltoid_peak_torque_nm", 5.0, 15.0, True, "anterior deltoid peak, x0.5-x1.5 of 10"),
         Factor("triceps_peak_torque_nm", 3.0, 9.0, True, "triceps peak, x0.5-x1.5 of 6"),
-        Factor("identification_error", 0.0, 0.16, False, "muscle model's relative sd, 0-2x 0.08"),
         Factor("axis_tilt_sd_rad", 0.0, 0.16, False, "deltoid axis tilt sd, 0-2x 0.08"),
         Factor("torque_sensor_noise_nm", 0.01, 0.1, True, "arm test's torque sensor noise sd"),
         Factor("support_fraction", 0.6, 1.0, False, "springs' share of the arm's weight (0.8)"),
@@ -333,7 +332,6 @@ def evaluate_exo3d_fes(values: Mapping[str, float], trials: int = 6) -> dict[str
         ex,
         DELTOID_PEAK_TORQUE_NM=values["deltoid_peak_torque_nm"],
         TRICEPS_PEAK_TORQUE_NM=values["triceps_peak_torque_nm"],
-        IDENTIFICATION_ERROR=values["identification_error"],
         AXIS_TILT_SD_RAD=values["axis_tilt_sd_rad"],
         TORQUE_SENSOR_NOISE_NM=values["torque_sensor_noise_nm"],
         ILC_CUTOFF_HZ=values["ilc_cutoff_hz"],
