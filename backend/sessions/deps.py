@@ -2,14 +2,16 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from datetime import datetime
 from functools import lru_cache
-from typing import Annotated, Any, cast
+from typing import Annotated, Any, NamedTuple, cast
 
 import anyio
 import anyio.to_thread
 from fastapi import Depends, Path, Request
 from sqlalchemy import Engine, Select, bindparam, create_engine, select
-from sqlalchemy.exc import OperationalError
+from sqlalchemy.exc import DBAPIError, OperationalError
 from sqlalchemy.orm import Session
 
 from backend.auth import cache as token_cache
@@ -206,6 +208,81 @@ def _reads_engine(url: str) -> Engine | None:
     )
 
 
+class _StateRow(NamedTuple):
+    """One row of ``_STATE``, its columns by name as ``service.session_read`` and
+    ``estop.remember`` read them (a ``RehabSession`` to them: they read only these)."""
+
+    id: int
+    patient_id: int
+    kind: str
+    pacing: str
+    protocol: dict[str, Any]
+    status: str
+    trials_total: int
+    trials_done: int
+    current_trial: int | None
+    viewer_address: str | None
+    error_unit: str
+    created_at: datetime
+    started_at: datetime | None
+    finished_at: datetime | None
+    worker_id: str | None
+    lease_until: datetime | None
+    detail: str | None
+    control_address: str | None
+    control_secret: str | None
+    site_id: int | None
+    study_id: int | None
+
+
+if _StateRow._fields != tuple(c.key for c in _STATE.selected_columns):
+    raise RuntimeError("_StateRow does not name the columns of _STATE in order")
+
+
+@lru_cache(maxsize=2)
+def _state_statement(engine: Engine) -> tuple[str, tuple[Callable[[Any], Any] | None, ...]]:
+    """``_STATE`` compiled once for the engine's dialect, and each column's result
+    processing as SQLAlchemy applies it (``UTCDateTime``: aware UTC datetimes)."""
+    dialect = engine.dialect
+    processors = tuple(
+        c.type.dialect_impl(dialect).result_processor(dialect, None)
+        for c in _STATE.selected_columns
+    )
+    return str(_STATE.compile(dialect=dialect)), processors
+
+
+def _fetch_state(engine: Engine, session_id: int) -> _StateRow | None:
+    """``_STATE`` for one session on the driver's cursor: the statement was compiled
+    once, the driver prepares it on each connection, and no result object is built
+    (that was half of the read's cost in this thread). Errors are SQLAlchemy's, as
+    from ``Connection.execute`` (a lost connection is invalidated), and the statement
+    events fire as they do there."""
+    sql, processors = _state_statement(engine)
+    params = {"session_id": session_id}
+    with engine.connect() as conn:
+        dbapi_conn = conn.connection.dbapi_connection
+        assert dbapi_conn is not None
+        cursor = dbapi_conn.cursor()
+        try:
+            # the engine's statement events fire as for ``execute`` (statement counts)
+            conn.dispatch.before_cursor_execute(conn, cursor, sql, params, None, False)
+            cursor.execute(sql, params)
+            conn.dispatch.after_cursor_execute(conn, cursor, sql, params, None, False)
+            values = cursor.fetchone()
+        except engine.dialect.loaded_dbapi.Error as exc:
+            lost = engine.dialect.is_disconnect(exc, dbapi_conn, None)
+            if lost:
+                conn.invalidate(exc)
+            raise DBAPIError.instance(
+                sql, params, exc, engine.dialect.loaded_dbapi.Error, connection_invalidated=lost
+            ) from exc
+        finally:
+            cursor.close()
+    if values is None:
+        return None
+    return _StateRow(*(v if p is None else p(v) for p, v in zip(processors, values, strict=True)))
+
+
 def _permitted_state(
     session_id: int, request: Request, token: str, via_cookie: bool
 ) -> bytes | None:
@@ -217,32 +294,31 @@ def _permitted_state(
     if engine is None or login is None:
         return None
     check_csrf(request, login, via_cookie)
+    found: _StateRow | None = None
     for attempt in (1, 2):
         try:
-            with engine.connect() as conn:
-                found = conn.execute(_STATE, {"session_id": session_id}).first()
-                if found is None:
-                    return None
-                # a researcher's granted sites: one more query, on the same connection
-                with Session(bind=conn) as db:
-                    access = get_access(login.user, db)
+            found = _fetch_state(engine, session_id)
+            break
         except OperationalError as exc:
             if attempt == 2 or not exc.connection_invalidated:
                 raise
-            continue
-        if not access.allowed("read", found.site_id):
-            return None
-        read = service.session_read(found)
-        live = found.status in lifecycle.ACTIVE_STATUSES
-        # the row's columns that ``remember`` reads: id, status, control address, secret
-        estop.remember(
-            cast(RehabSession, found),
-            found.site_id,
-            read if live else None,
-            study_id=found.study_id,
-        )
-        return read.model_dump_json().encode()
-    return None
+    if found is None:
+        return None
+    with Session(engine) as db:  # a connection only for a researcher's granted sites
+        access = get_access(login.user, db)
+    if not access.allowed("read", found.site_id):
+        return None
+    # both read only the row's columns by name: ``_STATE`` has every one they read
+    row = cast(RehabSession, found)
+    read = service.session_read(row)
+    live = found.status in lifecycle.ACTIVE_STATUSES
+    estop.remember(
+        row,
+        found.site_id,
+        read if live else None,
+        study_id=found.study_id,
+    )
+    return read.model_dump_json().encode()
 
 
 def _session_state(session_id: int, request: Request, token: str, via_cookie: bool) -> bytes:
