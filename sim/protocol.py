@@ -86,6 +86,15 @@ class BaseProtocol(BaseModel):
     )
 
 
+#: ``ilc_warm_start`` of the FES protocols: what it does, for the start form
+ILC_WARM_START_DESCRIPTION = (
+    "Start the ILC from the stimulation learned for this patient in the last completed (or "
+    "interrupted) session of this kind, per task, when the task's reference is the same "
+    "(same samples, within 0.05 rad); otherwise, or when off, from zero (PD feedback alone "
+    "on the first trial). Only the learned input carries over; the safety limits still clip it."
+)
+
+
 class Exo3dFesProtocol(BaseProtocol):
     """Protocol of the ``exo3d_fes`` station (paper 003, 3-D system)."""
 
@@ -152,6 +161,9 @@ class Exo3dFesProtocol(BaseProtocol):
         ge=0,
         le=200,
         description="Phase lead lambda of the ILC update, samples at 40 Hz.",
+    )
+    ilc_warm_start: bool = Field(
+        True, title="ILC warm start", description=ILC_WARM_START_DESCRIPTION
     )
     max_pulse_width_us: float = Field(
         300.0,
@@ -251,6 +263,9 @@ class PlanarFesProtocol(BaseProtocol):
     )
     ilc_lead_samples: int = Field(
         35, ge=0, le=200, description="Phase lead lambda of eq. 9, samples at 40 Hz."
+    )
+    ilc_warm_start: bool = Field(
+        True, title="ILC warm start", description=ILC_WARM_START_DESCRIPTION
     )
     norm_optimal_q: float = Field(
         30.0,

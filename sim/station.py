@@ -23,7 +23,8 @@ its metrics, in the underscore hooks:
 - ``_begin(plan)``, ``_tick() -> Tick``, ``_end(plan) -> TrialResult`` for a trial;
 - ``_zero_commands()`` and ``applied_commands()`` for the e-stop (called under the
   tick lock);
-- ``_get_memory()`` / ``_set_memory(state)`` for its learning memory;
+- ``_get_memory()`` / ``_set_memory(state)`` for its learning memory, and
+  ``_warm_start_memory(state)`` for what of it a later session starts from;
 - ``_pose_at(data, samples, i)`` (and optionally ``_pose_kinematics(data)``) for
   poses.
 
@@ -49,6 +50,9 @@ from sim.safety import SafetyEvent, SafetySupervisor
 
 __all__ = [
     "BLOCKS",
+    "REFERENCE_PREFIX",
+    "WARM_START_CONTEXT_KEY",
+    "WARM_START_REFERENCE_TOLERANCE_RAD",
     "BaseStation",
     "BodyPose",
     "SafetyEvent",
@@ -56,10 +60,23 @@ __all__ = [
     "TrialPlan",
     "TrialResult",
     "body_poses_of",
+    "carried_input",
     "run_trial",
+    "warm_start_from_context",
 ]
 
 FloatArray = npt.NDArray[np.float64]
+
+#: the key of a station's context that carries an earlier session's :meth:`get_state`
+#: (the application's choice of session: the patient's last one of the kind with trials)
+WARM_START_CONTEXT_KEY = "ilc_memory"
+#: how far a task's reference may differ, sample by sample, from the one the learned input
+#: was learned on and still be "the same task", rad: a population patient's workspace (and
+#: with it the exoskeleton's reference) moves by 0.004-0.02 rad from one session to the next
+#: as the patient recovers; another task differs by tenths of a radian
+WARM_START_REFERENCE_TOLERANCE_RAD = 0.05
+#: the prefix of the memory arrays that name the reference each task's input belongs to
+REFERENCE_PREFIX = "ilc_reference_"
 
 #: where a trial sits in its session: an identification test, the unassisted tracking
 #: tests at the start and the end, and the trials in between
@@ -246,6 +263,9 @@ class BaseStation(abc.ABC):
         self._tripped = False
         self._finish_now = False
         self._replay: Any = None
+        #: what the learning starts from, one sentence per task (:meth:`warm_start`); set by
+        #: a station that learns, for the application to record with the session
+        self.warm_start_notes: list[str] = []
 
     # ---------------------------------------------------------------- optional hooks
     @property
@@ -396,19 +416,28 @@ class BaseStation(abc.ABC):
 
     def set_state(self, state: Mapping[str, npt.ArrayLike]) -> None:
         """Restore what :meth:`get_state` gave; refuses arrays that are not finite."""
-        arrays: dict[str, FloatArray] = {}
-        for name, value in state.items():
-            arr = np.array(value, dtype=np.float64)
-            if not np.all(np.isfinite(arr)):
-                raise ValueError(f"{name} must be finite")
-            arrays[name] = arr
-        self._set_memory(arrays)
+        self._set_memory(_finite_arrays(state))
+
+    def warm_start(self, state: Mapping[str, npt.ArrayLike]) -> list[str]:
+        """Start this session's learning from what :meth:`get_state` gave in an earlier one.
+
+        Unlike :meth:`set_state` (a resume of the same session), only the learned input
+        of each task whose reference is the same as today's carries over: not the plan,
+        the trial count, the muscles' fatigue or anything the safety supervisor holds.
+        Returns one sentence per task saying whether it carried over and, if not, why
+        (the application records them). Refuses arrays that are not finite.
+        """
+        return self._warm_start_memory(_finite_arrays(state))
 
     def _get_memory(self) -> dict[str, FloatArray]:
         return {}
 
     def _set_memory(self, state: dict[str, FloatArray]) -> None:  # noqa: B027 (an optional hook)
         """A station without learning memory starts every trial afresh."""
+
+    def _warm_start_memory(self, state: dict[str, FloatArray]) -> list[str]:
+        """A station without learning memory has nothing to carry across sessions."""
+        return []
 
     # ---------------------------------------------------------------- poses
     def body_poses(self) -> list[BodyPose]:
@@ -438,6 +467,80 @@ class BaseStation(abc.ABC):
     @abc.abstractmethod
     def reference_position(self) -> FloatArray:
         """Where the reference sphere is now (world frame, m)."""
+
+
+def _finite_arrays(state: Mapping[str, npt.ArrayLike]) -> dict[str, FloatArray]:
+    """``state`` as float arrays (copies); a value that is not finite is refused."""
+    arrays: dict[str, FloatArray] = {}
+    for name, value in state.items():
+        arr = np.array(value, dtype=np.float64)
+        if not np.all(np.isfinite(arr)):
+            raise ValueError(f"{name} must be finite")
+        arrays[name] = arr
+    return arrays
+
+
+def warm_start_from_context(
+    station: BaseStation, context: Mapping[str, Any], *, enabled: bool, tasks: Iterable[str]
+) -> list[str]:
+    """Start ``station``'s learning from the earlier session its context carries, if asked.
+
+    ``tasks`` are the keys of the tasks the session trains (for the notes when nothing
+    carries over). Returns one sentence per task (see :meth:`BaseStation.warm_start`).
+    """
+    names = ", ".join(tasks)
+    if not enabled:
+        return [f"ILC cold start on {names}: ilc_warm_start is off"]
+    previous = context.get(WARM_START_CONTEXT_KEY)
+    if not previous:
+        return [f"ILC cold start on {names}: no earlier session's learned input was given"]
+    return station.warm_start(previous)
+
+
+def carried_input(
+    task: str,
+    state: Mapping[str, FloatArray],
+    v_name: str,
+    reference: FloatArray,
+    max_shift: float,
+) -> tuple[FloatArray | None, str]:
+    """Today's ILC input of ``task`` from an earlier session's memory, and why (or why not).
+
+    The input carries over when the memory names the reference it was learned on
+    (``REFERENCE_PREFIX + task``) and that reference has today's samples and lies within
+    :data:`WARM_START_REFERENCE_TOLERANCE_RAD` of ``reference``. What carries over is the
+    learned shift ``v - reference`` (clipped to ``max_shift``), put on today's reference:
+    the stimulation the ILC learned, not yesterday's small drift of the workspace.
+    Returns (None, why) when it does not carry over.
+    """
+    cold = f"ILC cold start on {task}: "
+    v = state.get(v_name)
+    previous = state.get(REFERENCE_PREFIX + task)
+    if v is None or previous is None:
+        trained = sorted(
+            k.removeprefix(REFERENCE_PREFIX) for k in state if k.startswith(REFERENCE_PREFIX)
+        )
+        if not trained:
+            return None, cold + "the earlier session's memory names no task reference"
+        return None, cold + "the earlier session trained another task (" + ", ".join(trained) + ")"
+    if previous.shape != reference.shape or v.shape != reference.shape:
+        return None, cold + (
+            f"the earlier session's reference had {previous.shape[0]} samples, "
+            f"today's has {reference.shape[0]}"
+        )
+    drift = float(np.max(np.abs(reference - previous))) if reference.size else 0.0
+    if drift > WARM_START_REFERENCE_TOLERANCE_RAD:
+        return None, cold + (
+            f"the earlier session's reference differs from today's by up to {drift:.3f} rad "
+            f"(more than {WARM_START_REFERENCE_TOLERANCE_RAD:g})"
+        )
+    shift = np.clip(v - previous, -max_shift, max_shift)
+    largest = float(np.max(np.abs(shift))) if shift.size else 0.0
+    return reference + shift, (
+        f"ILC warm start on {task}: the earlier session's learned input carried over "
+        f"(largest reference shift {largest:.3f} rad; its reference within {drift:.3f} rad "
+        "of today's)"
+    )
 
 
 def run_trial(station: BaseStation, index: int) -> tuple[TrialResult, list[SafetyEvent]]:

@@ -2,15 +2,21 @@
 
 from __future__ import annotations
 
+import io
 from datetime import datetime
 from typing import Any
 
-from sqlalchemy import select
+import numpy as np
+from sqlalchemy import and_, or_, select
 from sqlalchemy.orm import Session
 
 from backend.db import utcnow
 from backend.identification.models import MuscleModel, RecoveryRecord
 from sim.kinds import get_kind
+from sim.station import WARM_START_CONTEXT_KEY
+
+#: the session event that says what a session's learning started from (one per task)
+WARM_START_EVENT = "ilc_warm_start"
 
 
 def list_for_patient(*, db: Session, patient_id: int) -> list[MuscleModel]:
@@ -62,13 +68,57 @@ def save_recovery(
     row.session_id = session_id
 
 
+def previous_learning(
+    *, db: Session, patient_id: int, kind: str, exclude_session_id: int | None = None
+) -> tuple[int, dict[str, np.ndarray]] | None:
+    """The patient's last session of ``kind`` with learned controller memory, and that memory.
+
+    The last started session that completed, or was interrupted after at least one trial,
+    and stored its controllers' memory (``Station.get_state()`` after its last trial);
+    ``exclude_session_id`` (the session being set up) is never its own predecessor.
+    None when there is none. A station decides what of it carries over (the ILC warm start).
+    """
+    from backend.sessions.models import RehabSession
+
+    stmt = select(RehabSession).where(
+        RehabSession.patient_id == patient_id,
+        RehabSession.kind == kind,
+        RehabSession.controller_state.is_not(None),
+        RehabSession.started_at.is_not(None),
+        or_(
+            RehabSession.status == "completed",
+            and_(RehabSession.status == "interrupted", RehabSession.trials_done > 0),
+        ),
+    )
+    if exclude_session_id is not None:
+        stmt = stmt.where(RehabSession.id != exclude_session_id)
+    row = db.scalar(stmt.order_by(RehabSession.started_at.desc(), RehabSession.id.desc()).limit(1))
+    if row is None or not row.controller_state:
+        return None
+    with np.load(io.BytesIO(row.controller_state), allow_pickle=False) as npz:
+        return row.id, {k: np.asarray(npz[k]) for k in npz.files}
+
+
 def station_context(
-    *, db: Session, patient_id: int, kind: str, now: datetime | None = None
+    *,
+    db: Session,
+    patient_id: int,
+    kind: str,
+    now: datetime | None = None,
+    session_id: int | None = None,
 ) -> dict[str, Any]:
     """What a station may use about the patient: recovery, per stimulated muscle the latest
     model with its age (``muscle_models``; ``muscle_model`` is the kind's first muscle's),
-    and for a simulated patient its virtual patient (``virtual_patient``)."""
+    for a simulated patient its virtual patient (``virtual_patient``), and the controllers'
+    memory of the patient's last session of the kind (``ilc_memory``, with the session in
+    ``ilc_memory_session_id``; see :func:`previous_learning`) that a learning station
+    starts from when its protocol says so. ``session_id`` is the session being set up."""
     context: dict[str, Any] = {}
+    previous = previous_learning(
+        db=db, patient_id=patient_id, kind=kind, exclude_session_id=session_id
+    )
+    if previous is not None:
+        context[f"{WARM_START_CONTEXT_KEY}_session_id"], context[WARM_START_CONTEXT_KEY] = previous
     models: dict[str, dict[str, Any]] = {}
     for muscle in get_kind(kind).muscles:
         model = latest(db=db, patient_id=patient_id, muscle=muscle)

@@ -30,6 +30,11 @@ k is ``c_k = c_0 + r_p (1 - c_0) (1 - exp(-k / 8))`` with ``c_0 = 1 - impairment
 ``impairment = 1 - c_k`` where its protocol has that field. Assessment totals:
 ``FMA-UE = 4 + 60 c^1.2`` and ``ARAT = 57 c^2`` (rounded, +-1 seeded noise).
 
+Learning: each session's ILC starts from the input the patient's previous session of the
+kind learned (protocol ``ilc_warm_start``, on by default; the sink stores the controllers'
+memory after every trial as the worker does, ``station_context`` hands it to the next
+session, and an ``ilc_warm_start`` session event says per task what carried over and why).
+
 Sessions are dated on a simulated schedule (three a week, ending today); trial
 counts and durations are chosen so that the whole demo takes a few minutes on two
 cores (see ``DEMO_PROTOCOL``).
@@ -56,7 +61,7 @@ from backend.auth.models import User
 from backend.db import utcnow
 from backend.sessions import lifecycle
 from backend.sessions.models import RehabSession, SessionEvent
-from backend.worker.session_process import store_patient_outputs, trial_row
+from backend.worker.session_process import encode_state, store_patient_outputs, trial_row
 from sim.kinds import get_kind, kinds
 from sim.patient import ArmAnthropometrics
 from sim.population import PatientDraw, draw
@@ -243,6 +248,9 @@ class _DemoSink(SessionSink):
             session_id=row.id,
         )
         row.trials_done = result.index + 1
+        # the controllers' memory after the trial, as the worker stores it: the next
+        # session's ILC warm start (station_context) starts from it
+        row.controller_state = encode_state(station.get_state())
         self.db.commit()
         self.last = result
 
@@ -261,7 +269,9 @@ def run_session(
     from backend.patients import service as patients_service
 
     kind = get_kind(row.kind)
-    context = identification.station_context(db=db, patient_id=row.patient_id, kind=row.kind)
+    context = identification.station_context(
+        db=db, patient_id=row.patient_id, kind=row.kind, session_id=row.id
+    )
     patient = patients_service.get(db=db, patient_id=row.patient_id)
     record = patients_service.virtual_patient(patient) if patient is not None else None
     if record is not None:
@@ -282,6 +292,12 @@ def run_session(
         event_kind="started",
         at=day,
     )
+    for note in station.warm_start_notes:  # what its learning starts from, as the worker says
+        db.add(
+            SessionEvent(
+                session_id=row.id, kind=identification.WARM_START_EVENT, detail=note, at=day
+            )
+        )
     lifecycle.transition(db=db, session_id=row.id, event="ready")  # nothing to wait for here
     db.refresh(row)
     sink = _DemoSink(db=db, row=row, offset=offset)

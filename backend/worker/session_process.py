@@ -147,9 +147,12 @@ class SessionRun(SessionSink):
             self.patient_id = row.patient_id
             self.kind = row.kind
             context = identification.station_context(
-                db=db, patient_id=row.patient_id, kind=row.kind
+                db=db, patient_id=row.patient_id, kind=row.kind, session_id=self.session_id
             )
         self.station = kind.build(protocol, arm, context=context)
+        # a fresh session records what its learning starts from (the ILC warm start); a
+        # resumed one takes its own memory back, which replaces whatever the context gave
+        warm_start_notes = [] if state_blob else list(self.station.warm_start_notes)
         if state_blob:
             self.station.set_state(decode_state(state_blob))
         planned = self.station.planned_trials
@@ -189,6 +192,14 @@ class SessionRun(SessionSink):
                     ),
                 )
             )
+            for note in warm_start_notes:
+                db.add(
+                    SessionEvent(
+                        session_id=self.session_id,
+                        kind=identification.WARM_START_EVENT,
+                        detail=note,
+                    )
+                )
             db.commit()
             self._become_ready(db)
 

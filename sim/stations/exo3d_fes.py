@@ -98,6 +98,7 @@ from sim.runner import run_batch as run_plan
 from sim.safety import SafetyEvent, SafetyLimits, SafetySupervisor
 from sim.samples import SampleBuffer
 from sim.station import (
+    REFERENCE_PREFIX,
     BaseStation,
     BodyPose,
     FloatArray,
@@ -105,6 +106,8 @@ from sim.station import (
     TrialPlan,
     TrialResult,
     body_poses_of,
+    carried_input,
+    warm_start_from_context,
 )
 from sim.stations.exo3d_loop import Exo3dClosedLoop, MuscleModel
 from sim.trajectories import ReachReference, reach_reference
@@ -134,11 +137,6 @@ MODEL_TIMESTEP_S = 0.0125
 #: of peak torques and LAD frequency, and SD of the deltoid axis tilt (rad).
 TRUE_SPREAD = 0.15
 AXIS_TILT_SD_RAD = 0.08
-#: No longer used by the station: a legacy patient's muscle models are fitted to its
-#: own identification test (the torque sensor noise and the fit set their error), no
-#: longer the true parameters times this relative spread. Kept only because
-#: sim.analysis.sensitivity still patches it as a factor (which now moves nothing).
-IDENTIFICATION_ERROR = 0.08
 #: The controllers' force-length-velocity factor F_m of each muscle (defaults).
 NOMINAL_FM = {
     "deltoid": ForceLengthVelocity(optimal_angle_rad=1.2, width_rad=1.8),
@@ -470,6 +468,8 @@ class Exo3dFesStation(BaseStation):
         self._loop: Exo3dClosedLoop | None = None
 
         self._label = "assisted"
+        #: the key of the trained task (the ILC memory's task)
+        self.trained_task = task_key(protocol.task, protocol.reach_fraction)
         self._v = self.reference.q.copy()
         self._trials_learned = 0
         self._applied_pw = {"pw_deltoid_us": 0.0, "pw_triceps_us": 0.0}
@@ -488,6 +488,11 @@ class Exo3dFesStation(BaseStation):
         self._last_update_s = 0.0
         self._last_update_cpu_s = 0.0
         self.last_newton_inner_iterations: int | None = None
+        #: what the ILC starts from: the learned input of the patient's earlier session
+        #: (``context["ilc_memory"]``, protocol ``ilc_warm_start``) or nothing, and why
+        self.warm_start_notes = warm_start_from_context(
+            self, context, enabled=protocol.ilc_warm_start, tasks=[self.trained_task]
+        )
         self._home()
 
     # ----------------------------------------------------------------- helpers
@@ -1118,6 +1123,8 @@ class Exo3dFesStation(BaseStation):
         fatigue = [m.fatigue.fitness if m.fatigue else 1.0 for m in (self.deltoid, self.triceps)]
         return {
             "ilc_v": self._v.copy(),
+            # the reference ``ilc_v`` was learned on: a later session's warm start checks it
+            REFERENCE_PREFIX + self.trained_task: self.assisted_reference.q.copy(),
             "trials_learned": np.array([float(self._trials_learned)]),
             "muscle_fitness": np.array(fatigue, dtype=np.float64),
         }
@@ -1134,6 +1141,15 @@ class Exo3dFesStation(BaseStation):
             for muscle, mu in zip((self.deltoid, self.triceps), np.ravel(fitness), strict=False):
                 if muscle.fatigue is not None and 0.0 <= float(mu) <= 1.0:
                     muscle.fatigue.fitness = float(mu)
+
+    def _warm_start_memory(self, state: dict[str, FloatArray]) -> list[str]:
+        """The trained task's learned reference shift only: not the trial count or fatigue."""
+        v, note = carried_input(
+            self.trained_task, state, "ilc_v", self.assisted_reference.q, MAX_REFERENCE_SHIFT_RAD
+        )
+        if v is not None:
+            self._v = v
+        return [note]
 
     # ---------------------------------------------------------------- viewer
     def start_poses(self) -> list[BodyPose]:

@@ -72,7 +72,17 @@ from sim.protocol import PlanarFesProtocol
 from sim.runner import run_batch as run_plan
 from sim.safety import SafetyLimits, SafetySupervisor
 from sim.samples import SampleBuffer
-from sim.station import BaseStation, FloatArray, SafetyEvent, Tick, TrialPlan, TrialResult
+from sim.station import (
+    REFERENCE_PREFIX,
+    BaseStation,
+    FloatArray,
+    SafetyEvent,
+    Tick,
+    TrialPlan,
+    TrialResult,
+    carried_input,
+    warm_start_from_context,
+)
 
 __all__ = [
     "KIND",
@@ -347,6 +357,9 @@ class PlanarFesStation(BaseStation):
         self._set_model(params)
         self._refs: dict[tuple[int, str], PlanarReference] = {}
         self._v: dict[str, FloatArray] = {}
+        #: per task, the elbow reference its ``_v`` was learned on (a later session's warm
+        #: start checks that the task is still the same)
+        self._v_reference: dict[str, FloatArray] = {}
         self._laws: dict[str, IlcLaw] = {}
         self._applied_pw = 0.0
         self._excitation = np.zeros(0)
@@ -359,6 +372,12 @@ class PlanarFesStation(BaseStation):
         self._last_trial_index = -1
         mujoco.mj_resetDataKeyframe(self.model, self.data, self.model.key("home").id)
         mujoco.mj_forward(self.model, self.data)
+        #: what the ILC starts from on each trained task: the learned input of the patient's
+        #: earlier session (``context["ilc_memory"]``, protocol ``ilc_warm_start``) or
+        #: nothing, and why
+        self.warm_start_notes = warm_start_from_context(
+            self, context, enabled=protocol.ilc_warm_start, tasks=self._trained_tasks()
+        )
 
     # ----------------------------------------------------------------- setup
     @property
@@ -445,6 +464,7 @@ class PlanarFesStation(BaseStation):
             self.data.qpos[:] = [self._ref.shoulder[0], self._ref.elbow[0]]
             if plan.label == "assisted" and plan.task not in self._v:
                 self._v[plan.task] = self._ref.elbow.copy()
+                self._v_reference[plan.task] = self._ref.elbow.copy()
         self._set_robot_assist(plan.label == "assisted")
         self.data.ctrl[:] = 0.0
         self.data.ctrl[self._act["robot_shoulder"]] = self.data.qpos[0]
@@ -734,6 +754,8 @@ class PlanarFesStation(BaseStation):
         }
         for key, v in self._v.items():
             state[f"ilc_v_{key}"] = v.copy()
+        for key, ref in self._v_reference.items():
+            state[REFERENCE_PREFIX + key] = ref.copy()
         return state
 
     def _set_memory(self, state: dict[str, FloatArray]) -> None:
@@ -754,13 +776,37 @@ class PlanarFesStation(BaseStation):
             fast=fast_s, slow=slow_s, trials=int(trials), sessions=int(sessions)
         )
         self._v = {}
+        self._v_reference = {}
         for name, arr in state.items():
-            if name.startswith("ilc_v_"):
-                v = np.asarray(arr, dtype=np.float64)
-                if not np.all(np.isfinite(v)):
-                    raise ValueError(f"{name} must be finite")
-                self._v[name.removeprefix("ilc_v_")] = v.copy()
+            for prefix, memory in (("ilc_v_", self._v), (REFERENCE_PREFIX, self._v_reference)):
+                if name.startswith(prefix):
+                    v = np.asarray(arr, dtype=np.float64)
+                    if not np.all(np.isfinite(v)):
+                        raise ValueError(f"{name} must be finite")
+                    memory[name.removeprefix(prefix)] = v.copy()
         self._trials_learned = int(np.asarray(state.get("trials_learned", [0])).ravel()[0])
+
+    def _trained_tasks(self) -> list[str]:
+        """The keys of the tasks this session's assisted trials train, in plan order."""
+        return list(dict.fromkeys(p.task for p in self.plan if p.label == "assisted"))
+
+    def _warm_start_memory(self, state: dict[str, FloatArray]) -> list[str]:
+        """Each trained task's learned elbow input only: not the plan, model or trial count."""
+        notes: list[str] = []
+        seen: set[str] = set()
+        for p in self.plan:
+            if p.label != "assisted" or p.task in seen:
+                continue
+            seen.add(p.task)
+            ref = self._reference(_angle(p), _speed(p))
+            v, note = carried_input(
+                p.task, state, f"ilc_v_{p.task}", ref.elbow, MAX_REFERENCE_SHIFT_RAD
+            )
+            if v is not None:
+                self._v[p.task] = v
+                self._v_reference[p.task] = ref.elbow.copy()
+            notes.append(note)
+        return notes
 
     # ---------------------------------------------------------------- viewer
     def _pose_kinematics(self, data: Any) -> None:
