@@ -91,7 +91,8 @@ ILC_WARM_START_DESCRIPTION = (
     "Start the ILC from the stimulation learned for this patient in the last completed (or "
     "interrupted) session of this kind, per task, when the task's reference is the same "
     "(same samples, within 0.05 rad); otherwise, or when off, from zero (PD feedback alone "
-    "on the first trial). Only the learned input carries over; the safety limits still clip it."
+    "on the first trial). Only the learned input carries over; the safety limits still clip it. "
+    "Off by default: in the demo it made exo3d_fes's assisted error worse (README)."
 )
 
 
@@ -163,7 +164,7 @@ class Exo3dFesProtocol(BaseProtocol):
         description="Phase lead lambda of the ILC update, samples at 40 Hz.",
     )
     ilc_warm_start: bool = Field(
-        True, title="ILC warm start", description=ILC_WARM_START_DESCRIPTION
+        False, title="ILC warm start", description=ILC_WARM_START_DESCRIPTION
     )
     max_pulse_width_us: float = Field(
         300.0,
@@ -265,7 +266,7 @@ class PlanarFesProtocol(BaseProtocol):
         35, ge=0, le=200, description="Phase lead lambda of eq. 9, samples at 40 Hz."
     )
     ilc_warm_start: bool = Field(
-        True, title="ILC warm start", description=ILC_WARM_START_DESCRIPTION
+        False, title="ILC warm start", description=ILC_WARM_START_DESCRIPTION
     )
     norm_optimal_q: float = Field(
         30.0,

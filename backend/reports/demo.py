@@ -30,10 +30,11 @@ k is ``c_k = c_0 + r_p (1 - c_0) (1 - exp(-k / 8))`` with ``c_0 = 1 - impairment
 ``impairment = 1 - c_k`` where its protocol has that field. Assessment totals:
 ``FMA-UE = 4 + 60 c^1.2`` and ``ARAT = 57 c^2`` (rounded, +-1 seeded noise).
 
-Learning: each session's ILC starts from the input the patient's previous session of the
-kind learned (protocol ``ilc_warm_start``, on by default; the sink stores the controllers'
-memory after every trial as the worker does, ``station_context`` hands it to the next
-session, and an ``ilc_warm_start`` session event says per task what carried over and why).
+Learning: each session's ILC starts from zero (the protocol's ``ilc_warm_start`` is off by
+default; the sink stores the controllers' memory after every trial as the worker does, so
+with it on ``station_context`` hands it to the next session, and an ``ilc_warm_start``
+session event says per task what carried over and why; measured with it on, the
+exoskeleton patients' assisted error rose, README).
 
 Sessions are dated on a simulated schedule (three a week, ending today); trial
 counts and durations are chosen so that the whole demo takes a few minutes on two

@@ -27,6 +27,8 @@ SHORT = {"movement_s": 4.0, "padding_s": 1.0, "rest_s": 0.0}
 
 
 def _run(c: httpx.Client, patient_id: int, trials: int, **protocol: object) -> int:
+    # on unless the test says otherwise (the protocol's default is off)
+    protocol = {"ilc_warm_start": True, **protocol}
     sid = start_session(c, patient_id, "batch", trials=trials, **SHORT, **protocol)
     done = wait_for(
         lambda: session(c, sid)["status"] in ("completed", "failed") and session(c, sid),

@@ -29,9 +29,16 @@ from sim.stations.planar_fes import PlanarFesStation
 
 ARM = ArmAnthropometrics()
 #: a fixed patient: a legacy exoskeleton patient of the protocol's impairment, seed 3
-EXO = Exo3dFesProtocol(movement_s=4.0, padding_s=1.0, trials=3, rest_s=0.0, seed=3)
+EXO = Exo3dFesProtocol(
+    movement_s=4.0, padding_s=1.0, trials=3, rest_s=0.0, seed=3, ilc_warm_start=True
+)
 PLANAR = PlanarFesProtocol(
-    trials=3, rest_s=0.0, unassisted_tracking=False, identification="never", seed=3
+    trials=3,
+    rest_s=0.0,
+    unassisted_tracking=False,
+    identification="never",
+    seed=3,
+    ilc_warm_start=True,
 )
 
 
