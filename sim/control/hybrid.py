@@ -107,8 +107,9 @@ class HybridGains:
         at the normal part of the end-point velocity) over one period. False:
         the difference of two successive ``tau_N``, which come from quantised
         encoder angles; with a 2048-count encoder one count moves the end point
-        1.4 mm, a change of about 0.4 on the fuzzy universe (1.7 Nm of output)
-        every time the count flips. The PID baseline's derivative keeps the
+        up to 1.4 mm, an EC of up to about 0.4 on the fuzzy universe every time
+        the count flips (0.1-0.5 Nm per joint after the normal projection, at
+        rest on the circle). The PID baseline's derivative keeps the
         difference (``tests/sim/test_baselines.py`` pins it).
     friction_viscous_share : float
         Share of ``friction_b_f`` compensated (0-1; default all of it).

@@ -4,12 +4,12 @@ Issue 15: population patients' active circle and figure-eight trials ended in sp
 protective stops (202 of 540 and 125 of 540 at N = 30). The stops follow the encoder
 resolution (2048 counts per revolution: one count is 1.4 mm at the end point): the fuzzy
 position controller's error change (EC) was the difference of two successive ``tau_N``
-computed from quantised angles, so every count flip kicked the controller's output by about
-1.7 Nm; those kicks excite the tangential force loop, whose fuzzy tuner raises ``K_P`` to
-2 ``K_P`` at large force errors, and the oscillation grows into a speed stop (17 Hz, a
-three-period cycle). The station now takes EC from the measured joint speeds
-(``HybridGains.position_change_from_speed``). The stops are counted from the station's own
-safety events.
+computed from quantised angles, so every count flip kicked the controller's output (0.1-0.5
+Nm per joint at rest on the circle); those kicks excite the tangential force loop, whose
+fuzzy tuner raises ``K_P`` to 2 ``K_P`` at large force errors, and the oscillation grows
+into a speed stop (17 Hz, a three-period cycle). The station now takes EC from the
+measured joint speeds (``HybridGains.position_change_from_speed``). The stops are counted
+from the station's own safety events.
 """
 
 from __future__ import annotations
