@@ -17,7 +17,10 @@ A hit costs no query: the copies are attached to the request's database session 
 from __future__ import annotations
 
 import contextlib
+import hashlib
+import hmac
 import logging
+import socket
 import threading
 import time
 from collections import OrderedDict
@@ -121,6 +124,7 @@ def _redis_url() -> str | None:
 def _publish(message: str) -> None:
     url = _redis_url()
     if not url:
+        _tell_gateway(message)
         return
     client = redis.Redis.from_url(url, socket_timeout=0.5, socket_connect_timeout=0.5)
     try:
@@ -129,6 +133,36 @@ def _publish(message: str) -> None:
         log.warning("revocation not published (entries expire within %.0f s): %s", cache.ttl_s, exc)
     finally:
         client.close()
+
+
+def _signed(message: str, key: str) -> bytes:
+    mac = hmac.new(key.encode(), message.encode(), hashlib.sha256).hexdigest()
+    return f"{mac} {message}".encode()
+
+
+def _verified(datagram: bytes, key: str) -> str | None:
+    mac, _, message = datagram.decode(errors="replace").partition(" ")
+    want = hmac.new(key.encode(), message.encode(), hashlib.sha256).hexdigest()
+    return message if hmac.compare_digest(want, mac) else None
+
+
+def _tell_gateway(message: str) -> None:
+    """Embedded mode: the control gateway on this machine hears of it by a datagram (see
+    :class:`LocalRevocationListener`); lost, its entry lives at most ``ttl_s`` more."""
+    from backend.config import get_settings
+
+    settings = get_settings()
+    if not settings.control_gateway:
+        return
+    try:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+            sock.sendto(
+                _signed(message, settings.secret_key), ("127.0.0.1", settings.control_bind_port)
+            )
+    except OSError as exc:
+        log.warning(
+            "revocation not sent to the gateway (expires within %.0f s): %s", cache.ttl_s, exc
+        )
 
 
 def revoke(token_hash: str) -> None:
@@ -187,3 +221,48 @@ class RevocationListener:
             finally:
                 with contextlib.suppress(redis.RedisError, OSError):
                     client.close()
+
+
+class LocalRevocationListener:
+    """Embedded mode, in the control gateway: applies the API's revocations, which come as
+    signed datagrams on loopback (the gateway's port number, UDP). Until it listens (or if
+    it cannot bind) the gateway caches no token: :meth:`start` says which."""
+
+    def __init__(self, port: int, key: str) -> None:
+        self._key = key
+        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._port = port
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="token-revocations", daemon=True)
+
+    def start(self) -> bool:
+        """Listen; False (nothing started) when the port cannot be bound."""
+        try:
+            self._sock.bind(("127.0.0.1", self._port))
+        except OSError as exc:
+            log.warning("no revocation datagrams on port %d: %s", self._port, exc)
+            self._sock.close()
+            return False
+        self._sock.settimeout(0.5)
+        cache.clear()
+        self._thread.start()
+        return True
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+        self._sock.close()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                datagram = self._sock.recv(512)
+            except TimeoutError:
+                continue
+            except OSError:
+                return
+            message = _verified(datagram, self._key)
+            if message is None:
+                log.warning("revocation datagram with a wrong signature ignored")
+                continue
+            apply(message)

@@ -24,8 +24,12 @@ only (``REHAB_CONTROL_ORIGINS``, default the API's own address). A logout must r
 this process's token cache at once:
 
 - scaled (Redis): it listens to the revocation channel, as every API process does;
-- embedded: there is no channel, so this process keeps no token in its cache and looks
-  each one up in the database (SQLite, about 1 ms, on the e-stop path's own pool).
+- embedded: the API sends each revocation to this process as a signed datagram on
+  loopback (UDP, the gateway's port number; ``backend.auth.cache.LocalRevocationListener``).
+  A lost datagram leaves the entry at most the cache's 10 s, the bound scaled mode has when
+  Redis is down. If that port cannot be bound, this process caches no token at all and
+  looks each one up (a SQLite lookup per e-stop, which under load costs the e-stop's tail:
+  p99 33 ms against 12 ms cached, 20 readers on the 2 cores).
 """
 
 from __future__ import annotations
@@ -96,19 +100,23 @@ def create_gateway_app() -> FastAPI:
     """The control gateway's ASGI app (see the module's docstring)."""
     settings = get_settings()
     configure_logging("gateway")
-    if not settings.scaled:
-        # no revocation channel in embedded mode: every token is looked up afresh, so a
-        # logout on the API is in force here at once
-        token_cache.cache.ttl_s = 0.0
 
     @asynccontextmanager
     async def lifespan(_app: FastAPI) -> AsyncIterator[None]:
         configure_logging("gateway")
-        from backend.auth.cache import RevocationListener
+        from backend.auth.cache import LocalRevocationListener, RevocationListener
 
-        revocations = RevocationListener(settings.redis_url) if settings.redis_url else None
-        if revocations is not None:
+        revocations: RevocationListener | LocalRevocationListener | None = None
+        if settings.redis_url:
+            revocations = RevocationListener(settings.redis_url)
             revocations.start()
+        else:
+            local = LocalRevocationListener(settings.control_bind_port, settings.secret_key)
+            if local.start():
+                revocations = local
+            else:
+                # no way to hear of a logout: every token is looked up afresh
+                token_cache.cache.ttl_s = 0.0
         yield
         if revocations is not None:
             revocations.stop()

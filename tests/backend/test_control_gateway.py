@@ -115,11 +115,29 @@ def test_cors_admits_the_dashboard_origin_only(server: Server) -> None:
 def test_a_logout_on_the_api_is_in_force_at_the_gateway_at_once(server: Server) -> None:
     other = server.client()  # a second login of the admin
     with _gateway(server, other.headers) as g:
-        # the token works there: the answer is about the session, not the login
-        assert g.post("/api/sessions/999999/control", json={"command": "estop"}).status_code == 404
+        # the token works there (the answer is about the session, not the login), and
+        # the gateway now holds it in its cache
+        for _ in range(2):
+            r = g.post("/api/sessions/999999/control", json={"command": "estop"})
+            assert r.status_code == 404
         assert other.post("/api/auth/logout").status_code == 204
-        r = g.post("/api/sessions/999999/control", json={"command": "estop"})
-    assert r.status_code == 401, r.text
+        # the API's revocation datagram reaches it: well within the cache's 10 s TTL, so
+        # by the message, not by the entry ageing out
+        wait_for(
+            lambda: g.post("/api/sessions/999999/control", json={"command": "estop"}).status_code
+            == 401,
+            timeout=5,
+            what="the revocation at the gateway",
+        )
+
+
+def test_revocation_datagrams_are_signed() -> None:
+    from backend.auth import cache as token_cache
+
+    signed = token_cache._signed("token:abc", "key-1")
+    assert token_cache._verified(signed, "key-1") == "token:abc"
+    assert token_cache._verified(signed, "key-2") is None
+    assert token_cache._verified(b"0" * 64 + b" token:abc", "key-1") is None
 
 
 def test_allowed_origins_default_to_the_api_address_and_follow_the_setting() -> None:
