@@ -73,6 +73,9 @@ PARAMETERS: dict[str, tuple[Factor, ...]] = {
         Factor("activation_hz", 1.55, 2.8, False, "muscle activation, cat-muscle range"),
         Factor("movement_noise_scale", 0.5, 2.0, True, "active subject's force noise, x"),
         Factor("force_sensor_noise_n", 0.01, 0.2, True, "F/T sensor noise sd"),
+        Factor(
+            "friction_viscous_time_s", 0.1, 2.0, True, "viscous compensation's low-pass (0.5 s)"
+        ),
     ),
     "planar_fes": (
         Factor("robot_shoulder_k_nm_per_rad", 75.0, 300.0, True, "robot shoulder stiffness"),
@@ -212,6 +215,7 @@ def evaluate_planar_hybrid(values: Mapping[str, float], trials: int = 2) -> dict
         k_s_baseline=values["k_s_pi_n_per_m"],
         position_error_scale=values["fuzzy_error_scale"],
         position_change_scale=values["fuzzy_change_scale"],
+        friction_viscous_time_s=values["friction_viscous_time_s"],
     )
 
     def run_mode(**fields: Any) -> float:
