@@ -51,8 +51,9 @@ class Settings(BaseSettings):
     )
     token_ttl_s: int = Field(default=12 * 3600, gt=0)
     cookie_secure: bool = False
-    #: the live-session capacity of a quiet 2-core machine (``rehab bench``: 4 live exo3d_fes
-    #: sessions with viewers keep p99 tick lateness under 10 % of the period, 6 do not)
+    #: the live-session capacity of a quiet 2-core machine in the good ``rehab bench`` runs (4
+    #: live exo3d_fes sessions with viewers keep p99 tick lateness under 10 % of the period, 6
+    #: do not); two other runs had late ticks at 1-2 sessions (README, "Benchmarks")
     worker_threads: int = Field(default=4, ge=1, le=64, description="sessions per worker at once")
     study_sessions_per_worker: int = Field(default=1, ge=1, le=64, description="study sessions")
     start_worker: bool = Field(default=True, description="`rehab serve` starts a worker child")
