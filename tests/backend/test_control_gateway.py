@@ -124,8 +124,9 @@ def test_a_logout_on_the_api_is_in_force_at_the_gateway_at_once(server: Server) 
         # the API's revocation datagram reaches it: well within the cache's 10 s TTL, so
         # by the message, not by the entry ageing out
         wait_for(
-            lambda: g.post("/api/sessions/999999/control", json={"command": "estop"}).status_code
-            == 401,
+            lambda: (
+                g.post("/api/sessions/999999/control", json={"command": "estop"}).status_code == 401
+            ),
             timeout=5,
             what="the revocation at the gateway",
         )
@@ -206,6 +207,6 @@ def test_the_discovery_follows_the_settings(monkeypatch: pytest.MonkeyPatch) -> 
         "http://clinic.local:9100"
     )
     assert _discovery(monkeypatch, seen, control_gateway=False) is None
-    assert _discovery(
-        monkeypatch, seen, control_public_url="https://clinic.example/control/"
-    ) == ("https://clinic.example/control")
+    assert _discovery(monkeypatch, seen, control_public_url="https://clinic.example/control/") == (
+        "https://clinic.example/control"
+    )
