@@ -44,10 +44,10 @@ from fastapi.responses import Response
 from pydantic import BaseModel, Field
 
 from backend import metrics
-from backend.api_docs import CHANGE
+from backend.api_docs import CHANGE, LOGGED_IN
 from backend.auth import cache as token_cache
 from backend.config import Settings, get_settings
-from backend.deps import CSRF_HEADER
+from backend.deps import CSRF_HEADER, CurrentUser
 from backend.observability import REQUEST_ID_HEADER, RequestContext, configure_logging
 from backend.sessions.router import control_session
 from backend.sessions.schemas import SessionControlRead
@@ -81,10 +81,15 @@ class ControlGatewayRead(BaseModel):
 discovery_router = APIRouter(tags=["sessions"])
 
 
-@discovery_router.get("/control-gateway", response_model=ControlGatewayRead)
-def control_gateway(request: Request) -> ControlGatewayRead:
-    """The control gateway's address, for the dashboard's e-stop (no login needed: it is
-    an address, and the gateway checks every command as the API does)."""
+@discovery_router.get("/control-gateway", response_model=ControlGatewayRead, responses=LOGGED_IN)
+def control_gateway(request: Request, _user: CurrentUser) -> ControlGatewayRead:
+    """The control gateway's address, for the dashboard's e-stop (the gateway checks every
+    command as the API does)."""
+    return gateway_address(request)
+
+
+def gateway_address(request: Request) -> ControlGatewayRead:
+    """Where the gateway is, as the browser that sent ``request`` reaches it."""
     settings = get_settings()
     if not settings.control_gateway:
         return ControlGatewayRead(url=None)

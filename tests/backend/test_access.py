@@ -26,6 +26,7 @@ OPEN_TO_ALL = {
     ("GET", "/api/patients"),
     ("GET", "/api/sites"),
     ("GET", "/api/presets"),
+    ("GET", "/api/control-gateway"),  # an address, the same for everyone
     ("GET", "/api/studies"),  # the studies of one's own site (none of site B's)
 }
 ADMIN_ONLY_PREFIXES = ("/api/users", "/api/audit")

@@ -44,7 +44,8 @@ def _gateway(server: Server, headers: Any = None) -> httpx.Client:
 
 
 def test_the_api_says_where_the_gateway_is(server: Server) -> None:
-    r = httpx.get(f"{server.base_url}/api/control-gateway")
+    assert httpx.get(f"{server.base_url}/api/control-gateway").status_code == 401
+    r = server.client().get("/api/control-gateway")
     assert r.status_code == 200
     assert r.json() == {"url": server.control_url}
     health = httpx.get(f"{server.control_url}/api/health").json()
@@ -197,7 +198,7 @@ def _discovery(monkeypatch: pytest.MonkeyPatch, url: str, **settings: Any) -> st
         "headers": [(b"host", host.encode())],
         "server": (host.rsplit(":", 1)[0], 80),
     }
-    return gateway.control_gateway(Request(scope)).url
+    return gateway.gateway_address(Request(scope)).url
 
 
 def test_the_discovery_follows_the_settings(monkeypatch: pytest.MonkeyPatch) -> None:

@@ -975,8 +975,8 @@ export interface paths {
         };
         /**
          * Control Gateway
-         * @description The control gateway's address, for the dashboard's e-stop (no login needed: it is
-         *     an address, and the gateway checks every command as the API does).
+         * @description The control gateway's address, for the dashboard's e-stop (the gateway checks every
+         *     command as the API does).
          */
         get: operations["controlGateway"];
         put?: never;
@@ -6985,6 +6985,33 @@ export interface operations {
                 };
                 content: {
                     "application/json": components["schemas"]["ControlGatewayRead"];
+                };
+            };
+            /** @description not logged in, or the token is invalid, expired or revoked */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description logged in, but the role, the grants or the CSRF header do not allow this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description a needed part (the database, the queue, a worker) does not answer now; maybe Retry-After */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/problem+json": components["schemas"]["Problem"];
                 };
             };
             /** @description A client error: an RFC 9457 problem document */
