@@ -70,11 +70,9 @@ def create_app(*, start_reaper: bool = True) -> FastAPI:
         anchorer = Anchorer(period_s=settings.audit_anchor_period_s)
         anchorer.start()
         # scaled: logouts on the other API processes reach this one's token cache
-        from backend.auth.cache import RevocationListener
+        from backend.auth.cache import listen_for_revocations
 
-        revocations = RevocationListener(settings.redis_url) if settings.redis_url else None
-        if revocations is not None:
-            revocations.start()
+        revocations = listen_for_revocations(settings.redis_url)
         yield
         if reaper is not None:
             reaper.stop()

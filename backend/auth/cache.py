@@ -266,3 +266,25 @@ class LocalRevocationListener:
                 log.warning("revocation datagram with a wrong signature ignored")
                 continue
             apply(message)
+
+
+def listen_for_revocations(
+    redis_url: str | None, *, local_port: int | None = None, key: str = ""
+) -> RevocationListener | LocalRevocationListener | None:
+    """Start hearing other processes' revocations, or None when there are none to hear.
+
+    Scaled (``redis_url``): the Redis channel. Embedded with ``local_port`` (the control
+    gateway): the API's signed datagrams on that port; if it cannot be bound, this
+    process caches no token at all, so a logout is still in force here at once.
+    """
+    if redis_url:
+        listener = RevocationListener(redis_url)
+        listener.start()
+        return listener
+    if local_port is None:
+        return None
+    local = LocalRevocationListener(local_port, key)
+    if local.start():
+        return local
+    cache.ttl_s = 0.0
+    return None

@@ -106,16 +106,20 @@ def station_context(
     kind: str,
     now: datetime | None = None,
     session_id: int | None = None,
+    warm_start: bool = False,
 ) -> dict[str, Any]:
     """What a station may use about the patient: recovery, per stimulated muscle the latest
     model with its age (``muscle_models``; ``muscle_model`` is the kind's first muscle's),
     for a simulated patient its virtual patient (``virtual_patient``), and the controllers'
     memory of the patient's last session of the kind (``ilc_memory``, with the session in
     ``ilc_memory_session_id``; see :func:`previous_learning`) that a learning station
-    starts from when its protocol says so. ``session_id`` is the session being set up."""
+    starts from when its protocol says so (``warm_start``: looked up only then).
+    ``session_id`` is the session being set up."""
     context: dict[str, Any] = {}
-    previous = previous_learning(
-        db=db, patient_id=patient_id, kind=kind, exclude_session_id=session_id
+    previous = (
+        previous_learning(db=db, patient_id=patient_id, kind=kind, exclude_session_id=session_id)
+        if warm_start
+        else None
     )
     if previous is not None:
         context[f"{WARM_START_CONTEXT_KEY}_session_id"], context[WARM_START_CONTEXT_KEY] = previous

@@ -271,7 +271,11 @@ def run_session(
 
     kind = get_kind(row.kind)
     context = identification.station_context(
-        db=db, patient_id=row.patient_id, kind=row.kind, session_id=row.id
+        db=db,
+        patient_id=row.patient_id,
+        kind=row.kind,
+        session_id=row.id,
+        warm_start=bool(getattr(kind.validate(row.protocol), "ilc_warm_start", False)),
     )
     patient = patients_service.get(db=db, patient_id=row.patient_id)
     record = patients_service.virtual_patient(patient) if patient is not None else None

@@ -45,7 +45,6 @@ from pydantic import BaseModel, Field
 
 from backend import metrics
 from backend.api_docs import CHANGE, LOGGED_IN
-from backend.auth import cache as token_cache
 from backend.config import Settings, get_settings
 from backend.deps import CSRF_HEADER, CurrentUser
 from backend.observability import REQUEST_ID_HEADER, RequestContext, configure_logging
@@ -109,19 +108,11 @@ def create_gateway_app() -> FastAPI:
     @asynccontextmanager
     async def lifespan(_app: FastAPI) -> AsyncIterator[None]:
         configure_logging("gateway")
-        from backend.auth.cache import LocalRevocationListener, RevocationListener
+        from backend.auth.cache import listen_for_revocations
 
-        revocations: RevocationListener | LocalRevocationListener | None = None
-        if settings.redis_url:
-            revocations = RevocationListener(settings.redis_url)
-            revocations.start()
-        else:
-            local = LocalRevocationListener(settings.control_bind_port, settings.secret_key)
-            if local.start():
-                revocations = local
-            else:
-                # no way to hear of a logout: every token is looked up afresh
-                token_cache.cache.ttl_s = 0.0
+        revocations = listen_for_revocations(
+            settings.redis_url, local_port=settings.control_bind_port, key=settings.secret_key
+        )
         yield
         if revocations is not None:
             revocations.stop()

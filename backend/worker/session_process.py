@@ -147,7 +147,11 @@ class SessionRun(SessionSink):
             self.patient_id = row.patient_id
             self.kind = row.kind
             context = identification.station_context(
-                db=db, patient_id=row.patient_id, kind=row.kind, session_id=self.session_id
+                db=db,
+                patient_id=row.patient_id,
+                kind=row.kind,
+                session_id=self.session_id,
+                warm_start=bool(getattr(protocol, "ilc_warm_start", False)),
             )
         self.station = kind.build(protocol, arm, context=context)
         # a fresh session records what its learning starts from (the ILC warm start); a

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
@@ -24,16 +23,11 @@ from scipy.linalg import expm
 
 from sim.control.fuzzy import FuzzyPITuner
 
-if TYPE_CHECKING:
-    from sim.analysis.sampled_stability import ContactRun
-    from sim.control.hybrid import HybridGains
-
 __all__ = [
     "ForceLoopParams",
     "StepResponse",
     "describing_function",
     "saturation_df",
-    "station_contact",
     "step_metrics",
     "step_response",
 ]
@@ -242,79 +236,3 @@ def describing_function(
             np.min(np.abs(n_df - minus_inv[None, :]))
         )
     return out
-
-
-def station_contact(
-    k_e: float,
-    gains: HybridGains,
-    *,
-    controller: str = "pi",
-    desired_n: float = 10.0,
-    duration_s: float = 8.0,
-) -> ContactRun:
-    """The station's force loop with the given controller gains against a contact spring.
-
-    :func:`sim.analysis.sampled_stability.simulate_station_contact` builds its own
-    gains (the nominal friction); this runs the same test, the nominal MuJoCo
-    five-bar at the start of the straight path pushing ``desired_n`` on a spring of
-    ``k_e`` N/m along the tangent for ``duration_s``, with ``gains`` as a station
-    gives them to its controller: its identified friction
-    (:class:`sim.stations.planar_hybrid.PlanarHybridStation` ``.controller.gains``)
-    and the share of it compensated. Same verdict: diverged when the force
-    error's envelope grows after 2 s or the error is still above ``desired_n`` at
-    the end.
-    """
-    import mujoco
-
-    from sim.analysis.sampled_stability import ContactRun, _envelope_growth
-    from sim.control.hybrid import HybridController
-    from sim.paths import planar_path
-    from sim.plants.five_bar import GEAR_RATIO, FiveBarParams, build_five_bar, set_pose
-
-    if not k_e > 0:
-        raise ValueError(f"k_e must be > 0, got {k_e!r}")
-    if controller not in ("pi", "fuzzy"):
-        raise ValueError(f"controller must be 'pi' or 'fuzzy', got {controller!r}")
-    robot = FiveBarParams()
-    path = planar_path("straight", "cw")
-    model = build_five_bar(robot)
-    data = mujoco.MjData(model)
-    set_pose(model, data, path.start, robot)
-    ctl = HybridController(path, robot, controller, gains)  # type: ignore[arg-type]
-    q = (model.joint("theta1").qposadr[0], model.joint("theta2").qposadr[0])
-    v = (model.joint("theta1").dofadr[0], model.joint("theta2").dofadr[0])
-    motors = (model.actuator("motor1").id, model.actuator("motor2").id)
-    f_adr = model.sensor("ft_force").adr[0]
-    site = model.site("ft_site").id
-    clamp = model.body("clamp").id
-    anchor = np.array([*path.start, 0.0])
-    tangent = np.array([*path.tangents[0], 0.0])
-    period = 0.02
-    nsub = max(1, round(period / model.opt.timestep))
-    n = round(duration_s / period)
-    force = np.full(n, np.nan)
-    for k in range(n):
-        th = (float(data.qpos[q[0]]), float(data.qpos[q[1]]))
-        dth = (float(data.qvel[v[0]]), float(data.qvel[v[1]]))
-        f_world = data.site_xmat[site].reshape(3, 3) @ data.sensordata[f_adr : f_adr + 3]
-        out = ctl.step(th, dth, (float(f_world[0]), float(f_world[1])), desired_n)
-        force[k] = out.force_t_n
-        if not math.isfinite(out.force_t_n) or abs(out.force_t_n) > 1e4:
-            break
-        data.ctrl[motors[0]] = out.tau[0] / GEAR_RATIO
-        data.ctrl[motors[1]] = out.tau[1] / GEAR_RATIO
-        for _ in range(nsub):
-            mujoco.mj_kinematics(model, data)  # the spring acts on the clamp where it is now
-            disp = float((data.xpos[clamp] - anchor) @ tangent)
-            data.xfrc_applied[clamp, :3] = -k_e * disp * tangent
-            mujoco.mj_step(model, data)
-    err = np.abs(force - desired_n)
-    growth = _envelope_growth(err, period)
-    held = bool(np.isfinite(growth)) and float(err[-round(0.5 / period) :].max()) > abs(desired_n)
-    return ContactRun(
-        k_e=float(k_e),
-        diverged=not growth < 0.0 or held,
-        growth_per_s=growth,
-        peak_error_n=float(np.nanmax(err)) if np.any(np.isfinite(err)) else math.inf,
-        force=force,
-    )

@@ -47,6 +47,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import mujoco
 import numpy as np
@@ -54,6 +55,9 @@ import numpy.typing as npt
 from scipy.linalg import expm
 
 from sim.analysis.force_loop import ForceLoopParams, saturation_df
+
+if TYPE_CHECKING:
+    from sim.control.hybrid import HybridGains
 
 __all__ = [
     "ContactRun",
@@ -308,8 +312,13 @@ def simulate_station_contact(
     compensation: bool = True,
     coulomb_nm: float | None = None,
     fine_integration: bool = False,
+    gains: HybridGains | None = None,
 ) -> ContactRun:
     """The station's force loop at 50 Hz against a contact spring of ``k_e`` N/m (MuJoCo).
+
+    ``gains``: the controller's gains as a station gives them (its identified friction,
+    e.g. ``PlanarHybridStation(...).controller.gains``); then ``kp``, ``ki`` and
+    ``compensation`` are not used. Default: the paper's PI with the nominal friction.
 
     The five-bar robot (nominal friction, robot alone) starts at the path's start;
     a spring of stiffness ``k_e`` anchored there acts on the clamp along the path
@@ -335,11 +344,12 @@ def simulate_station_contact(
         model.opt.timestep = 0.001
     data = mujoco.MjData(model)
     set_pose(model, data, path.start, robot)
-    gains = (
-        HybridGains(kp=kp, ki=ki)
-        if compensation
-        else HybridGains(kp=kp, ki=ki, friction_b_f=0.0, friction_tau_c=0.0)
-    )
+    if gains is None:
+        gains = (
+            HybridGains(kp=kp, ki=ki)
+            if compensation
+            else HybridGains(kp=kp, ki=ki, friction_b_f=0.0, friction_tau_c=0.0)
+        )
     ctl = HybridController(path, robot, controller, gains)  # type: ignore[arg-type]
     q = (model.joint("theta1").qposadr[0], model.joint("theta2").qposadr[0])
     v = (model.joint("theta1").dofadr[0], model.joint("theta2").dofadr[0])

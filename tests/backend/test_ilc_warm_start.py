@@ -101,7 +101,7 @@ def _stored(
 def _context(patient_id: int, session_id: int | None = None) -> dict[str, Any]:
     with get_sessionmaker()() as db:
         return identification.station_context(
-            db=db, patient_id=patient_id, kind="exo3d_fes", session_id=session_id
+            db=db, patient_id=patient_id, kind="exo3d_fes", session_id=session_id, warm_start=True
         )
 
 

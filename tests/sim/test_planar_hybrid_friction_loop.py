@@ -19,8 +19,7 @@ from dataclasses import replace
 
 import pytest
 
-from sim.analysis.force_loop import station_contact
-from sim.analysis.sampled_stability import station_spectral_radius
+from sim.analysis.sampled_stability import simulate_station_contact, station_spectral_radius
 from sim.control.hybrid import HybridGains
 from sim.patient import ArmAnthropometrics
 from sim.protocol import PlanarHybridProtocol
@@ -43,7 +42,9 @@ def identified() -> HybridGains:
 
 def test_full_viscous_compensation_leaves_the_loop_undamped(identified: HybridGains) -> None:
     full = replace(identified, friction_viscous_time_s=0.0)
-    verdicts = {k_e: station_contact(k_e, full).diverged for k_e in (30.0, 100.0, 300.0)}
+    verdicts = {
+        k_e: simulate_station_contact(k_e, gains=full).diverged for k_e in (30.0, 100.0, 300.0)
+    }
     assert verdicts == {30.0: True, 100.0: False, 300.0: True}  # the issue's pattern
     # linearly no damping left at any K_E; uncompensated the loop is stable there
     for k_e in (30.0, 100.0, 300.0):
@@ -57,7 +58,7 @@ def test_the_station_loop_is_stable_at_30_100_300_with_identified_friction(
 ) -> None:
     assert identified.friction_viscous_time_s == 0.5
     for k_e in (30.0, 100.0, 300.0):
-        run = station_contact(k_e, identified, controller=controller)
+        run = simulate_station_contact(k_e, gains=identified, controller=controller)
         assert not run.diverged, (k_e, run.growth_per_s)
         assert run.growth_per_s < -0.03
 
@@ -68,7 +69,7 @@ def test_the_boundary_is_monotone_and_near_the_uncompensated_limit(
     """PI: stable up to 450 N/m, diverged from 600 (the uncompensated loop's sampled limit
     without Coulomb friction: 474 N/m predicted, 580 simulated)."""
     k_es = (100.0, 300.0, 450.0, 600.0, 1000.0, 2000.0)
-    verdicts = [station_contact(k_e, identified).diverged for k_e in k_es]
+    verdicts = [simulate_station_contact(k_e, gains=identified).diverged for k_e in k_es]
     assert verdicts == [False, False, False, True, True, True]
 
 
